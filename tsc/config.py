@@ -1,0 +1,76 @@
+"""Typed configuration schemas, registered in Hydra's ConfigStore.
+
+Every YAML file of a group extends its schema (``defaults: [<schema>, _self_]``),
+so a misspelt field or a wrong type fails when Hydra composes the config, with
+Hydra's own message, before any work starts. Values are checked once more by
+:func:`validate` (ranges, names), which also serves runs made without Hydra.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+from tsc.learner import LearnerConfig
+from tsc.trainer import Schedule
+
+
+@dataclass
+class AutomataScenarioConfig:
+    """A shared automata scenario (schema in the README): actions and two automata."""
+
+    kind: str = "automata"
+    name: str = MISSING
+    actions: list[str] = MISSING
+    control: Any = MISSING
+    black_box: Any = MISSING
+
+
+@dataclass
+class OracleConfig:
+    """Who answers a query: ``teacher`` (knows the joint system) or ``expert``
+    (knows the black box only); ``error_rate``: probability of a wrong answer."""
+
+    name: str = "teacher"
+    error_rate: float = 0.0
+    gamma: float = 0.9
+
+
+@dataclass
+class HeuristicConfig:
+    """When to query. ``beta``: the threshold of entropy (IG > beta) or util
+    (keep the learned action iff its probability > beta); ``at_test``: query during
+    test too; ``budget``: max queries per execution (-1: unlimited); ``query_cost``:
+    subtracted from the RL gate's reward for each query."""
+
+    name: str = "none"
+    at_test: bool = False
+    beta: float = 0.0
+    budget: int = -1
+    query_cost: float = 0.0
+
+
+@dataclass
+class TrainConfig:
+    scenario: Any = MISSING
+    oracle: OracleConfig = field(default_factory=OracleConfig)
+    heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    schedule: Schedule = field(default_factory=Schedule)
+    seed: int = 0
+    num_seeds: int = 5
+    logger: str = "csv"
+    progress: bool = True
+    num_threads: int = 1
+    output_dir: Optional[str] = None
+
+
+def register_configs() -> None:
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=TrainConfig)
+    cs.store(group="scenario", name="automata_schema", node=AutomataScenarioConfig)
+    cs.store(group="oracle", name="oracle_schema", node=OracleConfig)
+    cs.store(group="heuristic", name="heuristic_schema", node=HeuristicConfig)

@@ -1,0 +1,3 @@
+from tsc.envs.automata import SharedAutomataEnv
+
+__all__ = ["SharedAutomataEnv"]

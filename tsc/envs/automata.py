@@ -1,0 +1,127 @@
+"""The automata domain under the agreement protocol (SPEC §2.1) as a batched TorchRL env."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from tsc.rng import CounterRNG, derive_keys
+from tsc.scenarios import SharedAutomata
+
+BLACK_BOX_STATE = ("black_box", "state")
+
+
+class SharedAutomataEnv(EnvBase):
+    """``N`` independent copies of a shared control system, stepped as one tensor op.
+
+    The action is the one the control asks to execute (its learned action or the
+    oracle's answer). One step, per SPEC §2.1:
+
+    1. the action is enabled for both automata: both move, success;
+    2. enabled for the control only: failure, the control stays and the black box
+       moves by an action drawn uniformly from its enabled set;
+    3. not enabled for the control (an oracle named it): failure, the control stays,
+       its recorded ``last_action`` is drawn uniformly from its own enabled set, and
+       the black box executes the action (or, if it cannot, a uniform one of its own).
+
+    The control observes ``control_state``, ``last_action``, ``failure`` and its
+    ``action_mask``; the black box's state is kept under ``("black_box", "state")``,
+    which the learner never reads (the teacher oracle does).
+
+    Randomness comes from a :class:`~tsc.rng.CounterRNG` with one key per copy, so a
+    copy's trajectory depends only on its own key: ``set_seed`` derives the keys from
+    one seed, and :meth:`set_stream_keys` lets a trainer give each run its own.
+    """
+
+    def __init__(self, scenario: SharedAutomata, batch_size: int = 1, device: str | torch.device = "cpu"):
+        super().__init__(device=device, batch_size=torch.Size([batch_size]))
+        self.scenario = scenario
+        self.control_next = scenario.control_next.to(self.device)
+        self.black_box_next = scenario.black_box_next.to(self.device)
+        self.control_initial = scenario.control.states.index(scenario.control.initial)
+        self.black_box_initial = scenario.black_box.states.index(scenario.black_box.initial)
+        self.rng = CounterRNG(derive_keys(0, torch.arange(batch_size)))
+        self._make_spec()
+        self._state: TensorDict | None = None
+
+    @property
+    def num_actions(self) -> int:
+        return len(self.scenario.actions)
+
+    def _make_spec(self) -> None:
+        shape = self.batch_size
+        n_control = len(self.scenario.control.states)
+        n_black_box = len(self.scenario.black_box.states)
+        self.observation_spec = Composite(
+            control_state=Categorical(n_control, shape=shape, dtype=torch.long),
+            last_action=Categorical(self.num_actions, shape=shape, dtype=torch.long),
+            failure=Categorical(2, shape=shape, dtype=torch.bool),
+            action_mask=Binary(self.num_actions, shape=shape + (self.num_actions,), dtype=torch.bool),
+            black_box=Composite(state=Categorical(n_black_box, shape=shape, dtype=torch.long), shape=shape),
+            shape=shape,
+        )
+        self.action_spec = Categorical(self.num_actions, shape=shape, dtype=torch.long)
+        self.reward_spec = Unbounded(shape=shape + (1,), dtype=torch.float32)
+
+    def set_stream_keys(self, keys: torch.Tensor) -> None:
+        """Give each copy its own random stream (keys of shape ``batch_size``)."""
+        self.rng.reseed(keys.to(self.device))
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.rng.reseed(derive_keys(0 if seed is None else seed, torch.arange(self.batch_size[0])).to(self.device))
+
+    def _observation(self, control: torch.Tensor, black_box: torch.Tensor, last: torch.Tensor, failure: torch.Tensor) -> TensorDict:
+        return TensorDict(
+            {
+                "control_state": control,
+                "last_action": last,
+                "failure": failure,
+                "action_mask": self.control_next[control] >= 0,
+                "black_box": {"state": black_box},
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        n = self.batch_size[0]
+        control = torch.full((n,), self.control_initial, dtype=torch.long, device=self.device)
+        black_box = torch.full((n,), self.black_box_initial, dtype=torch.long, device=self.device)
+        if tensordict is not None and "_reset" in tensordict.keys() and self._state is not None:
+            reset = tensordict["_reset"].reshape(n)
+            control = torch.where(reset, control, self._state["control_state"])
+            black_box = torch.where(reset, black_box, self._state["black_box", "state"])
+        zeros = torch.zeros(n, dtype=torch.long, device=self.device)
+        out = self._observation(control, black_box, zeros, torch.zeros(n, dtype=torch.bool, device=self.device))
+        out.set("done", torch.zeros(n, 1, dtype=torch.bool, device=self.device))
+        out.set("terminated", torch.zeros(n, 1, dtype=torch.bool, device=self.device))
+        self._state = out.select("control_state", ("black_box", "state"))
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict["action"].reshape(-1)
+        control = tensordict["control_state"]
+        black_box = tensordict["black_box", "state"]
+        control_target = self.control_next[control, action]
+        black_box_target = self.black_box_next[black_box, action]
+        control_ok = control_target >= 0
+        black_box_ok = black_box_target >= 0
+        success = control_ok & black_box_ok
+
+        # The black box's own uniform move, used whenever the control's action is refused.
+        black_box_own = self.black_box_next[black_box, self.rng.choice(self.black_box_next[black_box] >= 0)]
+        own_control_action = self.rng.choice(self.control_next[control] >= 0)
+
+        next_control = torch.where(success, control_target, control)
+        black_box_moves_by_action = success | (~control_ok & black_box_ok)
+        next_black_box = torch.where(black_box_moves_by_action, black_box_target, black_box_own)
+        recorded = torch.where(control_ok, action, own_control_action)
+
+        out = self._observation(next_control, next_black_box, recorded, ~success)
+        out.set("reward", success.to(torch.float32).unsqueeze(-1))
+        out.set("done", torch.zeros_like(success).unsqueeze(-1))
+        out.set("terminated", torch.zeros_like(success).unsqueeze(-1))
+        self._state = out.select("control_state", ("black_box", "state"))
+        return out

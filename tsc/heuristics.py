@@ -1,0 +1,108 @@
+"""Query heuristics (SPEC §2.5, paper §IV): when the control asks the oracle.
+
+Each heuristic is a TensorDictModule that writes its wish to query under
+``("gate", "wants")`` and the quantity it decided on (information gain, confidence,
+Q-values). :class:`QueryGate` holds one module per heuristic present in a batch and
+a per-run heuristic index, so runs with different heuristics, thresholds and
+``at_test`` settings share one batched computation; it applies ``at_test`` and the
+per-execution query budget and writes the decision to ``("gate", "query")``.
+:class:`ActionSelector` then writes the executed ``action``.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+HEURISTICS = ("none", "random", "always", "entropy", "util", "rl")
+
+
+class NeverQuery(TensorDictModuleBase):
+    """``none`` (No Oracle) and ``random``: never ask."""
+
+    in_keys = [("learner", "action")]
+    out_keys = [("gate", "wants")]
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        td.set(("gate", "wants"), torch.zeros(td.batch_size, dtype=torch.bool))
+        return td
+
+
+class AlwaysQuery(TensorDictModuleBase):
+    """``always``: ask at every step."""
+
+    in_keys = [("learner", "action")]
+    out_keys = [("gate", "wants")]
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        td.set(("gate", "wants"), torch.ones(td.batch_size, dtype=torch.bool))
+        return td
+
+
+class QueryGate(TensorDictModuleBase):
+    """Per-run dispatch over heuristic modules, plus ``at_test`` and the budget.
+
+    ``kind[r]`` indexes :data:`HEURISTICS`; ``at_test[r]`` lets run ``r`` query
+    during test; ``budget[r]`` caps queries per execution (``-1``: unlimited).
+    """
+
+    in_keys = [("learner", "action")]
+    out_keys = [("gate", "query")]
+
+    def __init__(self, modules: dict[str, TensorDictModuleBase], kind: torch.Tensor, at_test: torch.Tensor, budget: torch.Tensor):
+        super().__init__()
+        self.heuristics = torch.nn.ModuleDict(modules)
+        self.kind = kind.long()
+        self.at_test = at_test.bool()
+        self.budget = budget.long()
+        self.copies = 1
+        self.testing = False
+        self.used = torch.zeros(len(kind), dtype=torch.long)
+
+    def begin(self, copies: int, testing: bool) -> None:
+        self.copies = copies
+        self.testing = testing
+        self.used = torch.zeros(len(self.kind) * copies, dtype=torch.long)
+        for module in self.heuristics.values():
+            if hasattr(module, "begin"):
+                module.begin(copies, testing)
+
+    def per_copy(self, values: torch.Tensor) -> torch.Tensor:
+        return values.repeat_interleave(self.copies)
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        kind = self.per_copy(self.kind)
+        wants = torch.zeros(td.batch_size, dtype=torch.bool)
+        for name, module in self.heuristics.items():
+            module(td)
+            wants = torch.where(kind == HEURISTICS.index(name), td["gate", "wants"], wants)
+        allowed = ~torch.tensor(self.testing) | self.per_copy(self.at_test)
+        budget = self.per_copy(self.budget)
+        within = (budget < 0) | (self.used < budget)
+        query = wants & allowed & within
+        self.used = self.used + query.long()
+        td.set(("gate", "wants"), wants)
+        td.set(("gate", "query"), query)
+        return td
+
+
+class ActionSelector(TensorDictModuleBase):
+    """The executed action: the oracle's answer on a query, else the learned one;
+    runs flagged ``uniform`` (the Random baseline) take a uniform enabled action."""
+
+    in_keys = [("learner", "action"), ("oracle", "action"), ("gate", "query"), "action_mask"]
+    out_keys = ["action"]
+
+    def __init__(self, uniform: torch.Tensor, rng):
+        super().__init__()
+        self.uniform = uniform.bool()
+        self.rng = rng
+        self.copies = 1
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        action = torch.where(td["gate", "query"], td["oracle", "action"], td["learner", "action"])
+        uniform = self.rng.choice(td["action_mask"])
+        action = torch.where(self.uniform.repeat_interleave(self.copies), uniform, action)
+        td.set("action", action)
+        return td

@@ -1,0 +1,198 @@
+"""The control's RNN learner (Iosti et al., SPEC §2.4), batched over independent runs.
+
+``R`` runs each own a one-layer LSTM (hidden size 5) with a linear head; every run
+keeps its own parameters and its own online SGD, stored as tensors with a leading
+run dimension, so one process trains a whole sweep as one computation. Each run can
+drive ``C`` executions side by side (the frozen learner at test time).
+
+Gradient semantics (``grad_mode``), SPEC §2.4's measured notes:
+
+- ``history`` (default, the reference engine's): each step's forward uses the
+  parameters of that moment, the execution's graph is kept, and each step's loss is
+  back-propagated through the whole execution so far, the gradients of every step's
+  use of the parameters summed into the one parameter set. In PyTorch this is one
+  zero "delta" leaf per execution added to every step's parameter snapshot: the
+  gradient with respect to it is exactly that sum, and the out-of-place SGD update
+  leaves the kept graph valid.
+- ``truncated``: the recurrent state is detached at every step (one-step gradients).
+- ``recompute``: each step re-runs the execution's prefix with the current
+  parameters and back-propagates through it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from tsc.rng import CounterRNG, derive_keys
+
+GRAD_MODES = ("history", "truncated", "recompute")
+LOSS_INPUTS = ("probs", "logits")
+
+
+@dataclass
+class LearnerConfig:
+    """Hyperparameters of the RNN learner (defaults are the paper's)."""
+
+    hidden_size: int = 5
+    lr: float = 0.1
+    lookahead: int = 0
+    clip_norm: float = 5.0
+    forget_bias: float = 1.0
+    grad_mode: str = "history"
+    loss_input: str = "probs"
+
+    def __post_init__(self):
+        if self.grad_mode not in GRAD_MODES:
+            raise ValueError(f"learner.grad_mode must be one of {GRAD_MODES}, got '{self.grad_mode}'")
+        if self.loss_input not in LOSS_INPUTS:
+            raise ValueError(f"learner.loss_input must be one of {LOSS_INPUTS}, got '{self.loss_input}'")
+        if self.lookahead < 0:
+            raise ValueError(f"learner.lookahead must be >= 0, got {self.lookahead}")
+        if self.lr <= 0 or self.hidden_size < 1:
+            raise ValueError("learner.lr must be > 0 and learner.hidden_size >= 1")
+
+
+PARAM_NAMES = ("w_input", "w_hidden", "bias", "w_out", "b_out")
+
+
+def glorot(shape: tuple[int, int], generator: torch.Generator) -> torch.Tensor:
+    bound = math.sqrt(6.0 / (shape[0] + shape[1]))
+    return (torch.rand(shape, generator=generator, dtype=torch.float32) * 2 - 1) * bound
+
+
+def init_params(num_inputs: int, num_actions: int, hidden: int, seeds: list[int]) -> dict[str, torch.Tensor]:
+    """Glorot-uniform weights and zero biases, one independent draw per run seed."""
+    per_run = []
+    for seed in seeds:
+        g = torch.Generator().manual_seed(int(seed))
+        per_run.append(
+            {
+                "w_input": glorot((4 * hidden, num_inputs), g),
+                "w_hidden": glorot((4 * hidden, hidden), g),
+                "bias": torch.zeros(4 * hidden),
+                "w_out": glorot((num_actions, hidden), g),
+                "b_out": torch.zeros(num_actions),
+            }
+        )
+    return {k: torch.stack([p[k] for p in per_run]) for k in PARAM_NAMES}
+
+
+class RNNLearner(nn.Module):
+    """Batched online LSTM learner; ``forward`` acts, :meth:`learn` updates.
+
+    Input encoding: a vector of length ``|A|·|S_C|``, zero but for the entry of
+    (last action, current control state), +1 if the last step succeeded and -1 if it
+    failed; all zeros at an execution's first step (``is_init``).
+    """
+
+    def __init__(self, num_states: int, num_actions: int, seeds: list[int], cfg: LearnerConfig | None = None):
+        super().__init__()
+        self.cfg = cfg or LearnerConfig()
+        self.num_states = num_states
+        self.num_actions = num_actions
+        self.num_runs = len(seeds)
+        self.params = init_params(num_states * num_actions, num_actions, self.cfg.hidden_size, seeds)
+        self.seeds = list(seeds)
+        self.copies = 1
+        self.rng = CounterRNG(derive_keys(0, torch.arange(self.num_runs)))
+        self.begin(1)
+
+    # -- executions -------------------------------------------------------------
+    def begin(self, copies: int, keys: torch.Tensor | None = None, train: bool = True) -> None:
+        """Start ``copies`` fresh executions per run: zero recurrent state, new graph."""
+        self.copies = copies
+        self.train_mode = train
+        shape = (self.num_runs, copies, self.cfg.hidden_size)
+        self.h = torch.zeros(shape)
+        self.c = torch.zeros(shape)
+        self.delta = None
+        if train and self.cfg.grad_mode == "history":
+            self.delta = {k: torch.zeros_like(v, requires_grad=True) for k, v in self.params.items()}
+        self.inputs: list[torch.Tensor] = []
+        self.pending: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = []
+        if keys is not None:
+            self.rng.reseed(keys)
+
+    def _weights(self) -> dict[str, torch.Tensor]:
+        if self.delta is None:
+            if self.train_mode:
+                return {k: v.detach().requires_grad_(True) for k, v in self.params.items()}
+            return self.params
+        return {k: self.params[k] + self.delta[k] for k in PARAM_NAMES}
+
+    def encode(self, control_state: torch.Tensor, last_action: torch.Tensor, failure: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
+        """The ±1 one-hot input, shape ``[R, C, |A|·|S_C|]``."""
+        index = last_action * self.num_states + control_state
+        sign = torch.where(failure, -1.0, 1.0).masked_fill(is_init, 0.0)
+        x = torch.zeros(index.shape + (self.num_states * self.num_actions,))
+        x.scatter_(-1, index.unsqueeze(-1), sign.unsqueeze(-1))
+        return x.reshape(self.num_runs, self.copies, -1)
+
+    def cell(self, w: dict[str, torch.Tensor], x: torch.Tensor, h: torch.Tensor, c: torch.Tensor):
+        z = torch.einsum("rci,rgi->rcg", x, w["w_input"]) + torch.einsum("rch,rgh->rcg", h, w["w_hidden"]) + w["bias"].unsqueeze(1)
+        i, f, o, g = z.chunk(4, dim=-1)
+        c = torch.sigmoid(f + self.cfg.forget_bias) * c + torch.sigmoid(i) * torch.tanh(g)
+        h = torch.sigmoid(o) * torch.tanh(c)
+        logits = torch.einsum("rch,rah->rca", h, w["w_out"]) + w["b_out"].unsqueeze(1)
+        return logits, h, c
+
+    def forward(self, control_state, last_action, failure, action_mask, is_init):
+        """Act: returns (sampling probabilities over enabled actions, the network's
+        softmax output over all actions, the sampled action), flat ``[R·C, ...]``."""
+        x = self.encode(control_state, last_action, failure, is_init.reshape(control_state.shape))
+        if self.cfg.grad_mode == "recompute" and self.train_mode:
+            self.inputs.append(x)
+            w = self._weights()
+            h = torch.zeros_like(self.h)
+            c = torch.zeros_like(self.c)
+            for xs in self.inputs:
+                logits, h, c = self.cell(w, xs, h, c)
+        else:
+            w = self._weights()
+            h, c = (self.h.detach(), self.c.detach()) if self.cfg.grad_mode == "truncated" else (self.h, self.c)
+            logits, h, c = self.cell(w, x, h, c)
+        self.h, self.c, self.w_used = h, c, w
+        output = torch.softmax(logits, dim=-1).reshape(-1, self.num_actions)
+        mask = action_mask.reshape(-1, self.num_actions)
+        probs = (output.detach() * mask) / (output.detach() * mask).sum(-1, keepdim=True)
+        action = self.rng.categorical(probs)
+        self.last_output = output if self.cfg.loss_input == "probs" else logits.reshape(-1, self.num_actions)
+        return probs, output.detach(), action
+
+    # -- online SGD -----------------------------------------------------------
+    def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
+        """One SGD step per run from the step just taken.
+
+        ``chosen``: the action trained on as if chosen (the oracle's when it
+        answered); ``failure``: whether the step failed; ``active`` (per run): runs
+        that learn (not the random baseline). With lookahead ``L`` the loss of the
+        step ``L`` back weighs its chosen action by the successes and the other
+        enabled actions by the failures among the last ``L+1`` steps.
+        """
+        self.pending.append((self.last_output, chosen, action_mask, failure.float()))
+        window = self.cfg.lookahead + 1
+        if len(self.pending) < window:
+            return
+        output, chosen, mask, _ = self.pending[-window]
+        k = torch.stack([p[3] for p in self.pending[-window:]]).sum(0)
+        nll = -torch.log_softmax(output, dim=-1)
+        chosen_1h = nn.functional.one_hot(chosen, self.num_actions).float()
+        others = mask.float() * (1 - chosen_1h)
+        weights = ((window - k) / window).unsqueeze(-1) * chosen_1h + (k / window).unsqueeze(-1) * others
+        weights = weights * active.float().repeat_interleave(self.copies).unsqueeze(-1)
+        loss = (weights * nll).sum()
+        leaves = self.delta if self.delta is not None else self.w_used
+        retain = self.cfg.grad_mode == "history"
+        grads = torch.autograd.grad(loss, [leaves[k] for k in PARAM_NAMES], retain_graph=retain, allow_unused=True)
+        grads = [torch.zeros_like(self.params[k]) if g is None else g for k, g in zip(PARAM_NAMES, grads)]
+        norm = torch.sqrt(sum(g.pow(2).flatten(1).sum(1) for g in grads))
+        scale = torch.clamp(self.cfg.clip_norm / (norm + 1e-12), max=1.0)
+        self.params = {
+            k: (self.params[k] - self.cfg.lr * scale.view(-1, *([1] * (g.dim() - 1))) * g).detach()
+            for k, g in zip(PARAM_NAMES, grads)
+        }
+        self.pending = self.pending[-(window - 1):] if window > 1 else []

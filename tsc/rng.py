@@ -1,0 +1,85 @@
+"""Counter-based random numbers, one independent stream per environment.
+
+A run's random draws must depend only on its own seed, never on which other runs
+share its batch: that is what lets a sweep train hundreds of runs side by side and
+still give every run exactly the numbers it gives alone. A shared
+``torch.Generator`` cannot do that (the draws of run 3 would depend on how many
+runs come before it), so each stream is a SplitMix64 hash of
+``(key, counter)`` evaluated element-wise in int64 arithmetic.
+"""
+
+from __future__ import annotations
+
+import torch
+
+_GOLDEN = -7046029254386353131  # 0x9E3779B97F4A7C15 as a signed int64
+_MIX1 = -4658895280553007687  # 0xBF58476D1CE4E5B9
+_MIX2 = -7723592293110705685  # 0x94D049BB133111EB
+
+
+def _shr(z: torch.Tensor, k: int) -> torch.Tensor:
+    """Logical right shift of int64 (torch's ``>>`` is arithmetic)."""
+    return (z >> k) & ((1 << (64 - k)) - 1)
+
+
+def mix64(z: torch.Tensor) -> torch.Tensor:
+    """SplitMix64's finaliser: a bijective, well-avalanching int64 hash."""
+    z = (z ^ _shr(z, 30)) * _MIX1
+    z = (z ^ _shr(z, 27)) * _MIX2
+    return z ^ _shr(z, 31)
+
+
+def derive_keys(seed: int | torch.Tensor, *salts: int | torch.Tensor) -> torch.Tensor:
+    """Hash a seed and any number of integer salts (stream name, run, execution)."""
+    z = mix64(torch.as_tensor(seed, dtype=torch.int64) * _GOLDEN + 0x5DEECE66D)
+    for salt in salts:
+        z = mix64(z + torch.as_tensor(salt, dtype=torch.int64) * _GOLDEN + 1)
+    return z
+
+
+def stream_id(name: str) -> int:
+    """A stable integer for a stream name (Python's ``hash`` is salted per process)."""
+    value = 0
+    for ch in name.encode():
+        value = (value * 131 + ch) % (1 << 61)
+    return value
+
+
+class CounterRNG:
+    """Element-wise uniform draws from per-element keys.
+
+    ``keys`` has the batch shape; every call to :meth:`uniform` advances one shared
+    counter, so a batch that makes the same sequence of calls gives each element the
+    same numbers whatever else is in the batch.
+    """
+
+    def __init__(self, keys: torch.Tensor):
+        self.keys = keys.to(torch.int64)
+        self.counter = 0
+
+    def reseed(self, keys: torch.Tensor) -> None:
+        self.keys = keys.to(torch.int64)
+        self.counter = 0
+
+    def uniform(self, *trailing: int) -> torch.Tensor:
+        """Floats in (0, 1], shape ``keys.shape + trailing``."""
+        self.counter += 1
+        keys = self.keys.reshape(self.keys.shape + (1,) * len(trailing))
+        if trailing:
+            offsets = torch.arange(int(torch.tensor(trailing).prod()), dtype=torch.int64)
+            keys = keys + offsets.reshape(trailing) * 0x632BE59BD9B4E019
+        z = mix64(keys + torch.tensor(self.counter, dtype=torch.int64) * _GOLDEN)
+        return (_shr(z, 40) + 1).to(torch.float32) * (1.0 / (1 << 24))
+
+    def choice(self, mask: torch.Tensor) -> torch.Tensor:
+        """A uniformly drawn index among the True entries of ``mask`` (last dim)."""
+        counts = mask.sum(-1)
+        u = self.uniform()
+        k = torch.clamp((u * counts).ceil().long() - 1, min=0)
+        return (mask.long().cumsum(-1) <= k.unsqueeze(-1)).sum(-1).clamp(max=mask.shape[-1] - 1)
+
+    def categorical(self, probs: torch.Tensor) -> torch.Tensor:
+        """An index drawn from ``probs`` (last dim, need not be normalised)."""
+        cdf = probs.cumsum(-1)
+        target = self.uniform().unsqueeze(-1) * cdf[..., -1:]
+        return (cdf < target).sum(-1).clamp(max=probs.shape[-1] - 1)

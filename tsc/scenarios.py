@@ -1,0 +1,103 @@
+"""Shared automata scenarios: parsing, validation and torch transition tables.
+
+A scenario file (``conf/scenario/*.yaml``, schema in the README) names a shared
+action alphabet and two automata, the control's and the black box's. Everything is
+checked at start-up so a typo fails with the file and the entry that is wrong,
+instead of as an index error deep inside training.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import torch
+
+
+class ScenarioError(ValueError):
+    """A scenario definition that cannot describe a shared automaton."""
+
+
+@dataclass(frozen=True)
+class Automaton:
+    """States, initial state and partial transition function over shared actions."""
+
+    states: tuple[str, ...]
+    initial: str
+    transitions: Mapping[str, Mapping[str, str]]
+
+    def table(self, actions: tuple[str, ...]) -> torch.Tensor:
+        """``next[state, action]`` as state indices, ``-1`` where undefined."""
+        index = {s: i for i, s in enumerate(self.states)}
+        table = torch.full((len(self.states), len(actions)), -1, dtype=torch.long)
+        for state, moves in self.transitions.items():
+            for action, target in moves.items():
+                table[index[state], actions.index(action)] = index[target]
+        return table
+
+
+@dataclass(frozen=True)
+class SharedAutomata:
+    """The agreement-protocol system of SPEC §2.1: a control and a black box."""
+
+    name: str
+    actions: tuple[str, ...]
+    control: Automaton
+    black_box: Automaton
+
+    @property
+    def control_next(self) -> torch.Tensor:
+        return self.control.table(self.actions)
+
+    @property
+    def black_box_next(self) -> torch.Tensor:
+        return self.black_box.table(self.actions)
+
+
+def _parse_automaton(raw: Any, role: str, actions: tuple[str, ...], where: str) -> Automaton:
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(f"{where}: '{role}' must be a mapping with 'initial' and 'transitions'")
+    if "transitions" not in raw or not isinstance(raw["transitions"], Mapping) or not raw["transitions"]:
+        raise ScenarioError(f"{where}: '{role}.transitions' is missing or empty")
+    if "initial" not in raw or raw["initial"] is None:
+        raise ScenarioError(f"{where}: '{role}.initial' is missing; name the state the {role} starts in")
+    transitions = {str(s): dict(m or {}) for s, m in raw["transitions"].items()}
+    targets = {str(t) for moves in transitions.values() for t in moves.values()}
+    states = tuple(transitions) + tuple(sorted(targets - set(transitions)))
+    for state in states:
+        moves = transitions.get(state, {})
+        if not moves:
+            raise ScenarioError(
+                f"{where}: {role} state '{state}' has no enabled action "
+                f"(every state needs at least one outgoing transition)"
+            )
+        for action, target in moves.items():
+            if str(action) not in actions:
+                raise ScenarioError(
+                    f"{where}: {role} transition {state} -{action}-> {target} uses unknown action "
+                    f"'{action}'; declared actions are {list(actions)}"
+                )
+    initial = str(raw["initial"])
+    if initial not in states:
+        raise ScenarioError(f"{where}: {role} initial state '{initial}' is not a state of the {role} ({list(states)})")
+    clean = {s: {str(a): str(t) for a, t in transitions[s].items()} for s in states}
+    return Automaton(states=states, initial=initial, transitions=clean)
+
+
+def parse_scenario(raw: Mapping[str, Any], name: str = "scenario", where: str | None = None) -> SharedAutomata:
+    """Validate a scenario mapping (a YAML file's content) into a :class:`SharedAutomata`."""
+    where = where or name
+    if raw.get("kind", "automata") != "automata":
+        raise ScenarioError(f"{where}: kind '{raw.get('kind')}' is not an automata scenario")
+    actions = raw.get("actions")
+    if not actions or not isinstance(actions, (list, tuple)):
+        raise ScenarioError(f"{where}: 'actions' must be a non-empty list of action names")
+    actions = tuple(str(a) for a in actions)
+    if len(set(actions)) != len(actions):
+        raise ScenarioError(f"{where}: 'actions' lists an action twice: {list(actions)}")
+    for role in ("control", "black_box"):
+        if role not in raw:
+            raise ScenarioError(f"{where}: the '{role}' automaton is missing")
+    control = _parse_automaton(raw["control"], "control", actions, where)
+    black_box = _parse_automaton(raw["black_box"], "black_box", actions, where)
+    return SharedAutomata(name=name, actions=actions, control=control, black_box=black_box)
