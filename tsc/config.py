@@ -51,6 +51,14 @@ class HeuristicConfig:
     beta: float = 0.0
     budget: int = -1
     query_cost: float = 0.0
+    # the RL gate (heuristic=rl): ε-greedy Q-learning over control states
+    epsilon: float = 0.05
+    alpha: float = 0.5
+    gamma: float = 0.9
+    reward_success: float = 50.0
+    reward_failure: float = -0.3
+    reward_streak: float = 50.0
+    streak_length: int = 5
 
 
 @dataclass

@@ -106,3 +106,59 @@ class ActionSelector(TensorDictModuleBase):
         action = torch.where(self.uniform.repeat_interleave(self.copies), uniform, action)
         td.set("action", action)
         return td
+
+
+def entropy_bits(p: torch.Tensor) -> torch.Tensor:
+    return -(p * torch.log2(p.clamp_min(1e-30))).sum(-1)
+
+
+class EntropyGate(TensorDictModuleBase):
+    """``entropy``: query iff IG(s) = H(s) - H(s|q) > beta (paper §IV-A, log base 2).
+
+    H(s) is the entropy of the learner's action distribution. H(s|q) = Σ_o p(s,o)
+    H(a|o) over every answer o of the alphabet, with p(s,o) the network's softmax
+    estimate: an answer the control can execute fixes its action (H = 0), one it
+    cannot leaves it a uniform draw from its enabled set (H = log2 |en_C(s)|).
+    """
+
+    in_keys = [("learner", "probs"), ("learner", "output"), "action_mask"]
+    out_keys = [("gate", "wants"), ("gate", "info_gain")]
+
+    def __init__(self, beta: torch.Tensor):
+        super().__init__()
+        self.beta = beta.float()
+        self.copies = 1
+
+    def begin(self, copies: int, testing: bool) -> None:
+        self.copies = copies
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        mask = td["action_mask"]
+        h_now = entropy_bits(td["learner", "probs"])
+        h_unexecutable = torch.log2(mask.sum(-1).float())
+        h_query = (td["learner", "output"] * (~mask)).sum(-1) * h_unexecutable
+        gain = h_now - h_query
+        td.set(("gate", "info_gain"), gain)
+        td.set(("gate", "wants"), gain > self.beta.repeat_interleave(self.copies))
+        return td
+
+
+class UtilityGate(TensorDictModuleBase):
+    """``util``: keep the learned action iff its probability > beta, else query."""
+
+    in_keys = [("learner", "probs"), ("learner", "action")]
+    out_keys = [("gate", "wants"), ("gate", "confidence")]
+
+    def __init__(self, beta: torch.Tensor):
+        super().__init__()
+        self.beta = beta.float()
+        self.copies = 1
+
+    def begin(self, copies: int, testing: bool) -> None:
+        self.copies = copies
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        confidence = td["learner", "probs"].gather(-1, td["learner", "action"].unsqueeze(-1)).squeeze(-1)
+        td.set(("gate", "confidence"), confidence)
+        td.set(("gate", "wants"), confidence <= self.beta.repeat_interleave(self.copies))
+        return td

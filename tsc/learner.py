@@ -30,6 +30,7 @@ from torch import nn
 from tsc.rng import CounterRNG, derive_keys
 
 GRAD_MODES = ("history", "truncated", "recompute")
+ENGINES = ("forward", "autograd")
 LOSS_INPUTS = ("probs", "logits")
 
 
@@ -44,8 +45,13 @@ class LearnerConfig:
     forget_bias: float = 1.0
     grad_mode: str = "history"
     loss_input: str = "probs"
+    engine: str = "forward"
 
     def __post_init__(self):
+        if self.engine not in ENGINES:
+            raise ValueError(f"learner.engine must be one of {ENGINES}, got '{self.engine}'")
+        if self.engine == "forward" and self.grad_mode == "recompute":
+            raise ValueError("learner.grad_mode=recompute needs learner.engine=autograd")
         if self.grad_mode not in GRAD_MODES:
             raise ValueError(f"learner.grad_mode must be one of {GRAD_MODES}, got '{self.grad_mode}'")
         if self.loss_input not in LOSS_INPUTS:
@@ -196,3 +202,121 @@ class RNNLearner(nn.Module):
             for k, g in zip(PARAM_NAMES, grads)
         }
         self.pending = self.pending[-(window - 1):] if window > 1 else []
+
+
+class ForwardAccumulationLearner(RNNLearner):
+    """The same learner and the same ``history``/``truncated`` gradients, computed
+    without autograd in O(1) tensor operations per step.
+
+    Because activations are never recomputed, the gradient through the execution so
+    far can be carried forward: for every past step ``s`` the learner keeps
+    ``M[s] = d(h_t, c_t)/d z_s`` (the sensitivity of today's cell state to that
+    step's gate pre-activations, ``2H x 4H`` numbers), updated by one batched matrix
+    product per step. Step ``s``'s parameter gradient is then ``delta_s ⊗ (x_s,
+    h_{s-1}, 1)`` with ``delta_s = dl/dh_t · M_h[s]``, summed over ``s``: exactly the
+    sum over every step's use of the parameters that back-propagation through the
+    kept graph gives (the tests check it against the autograd engine).
+    """
+
+    def begin(self, copies: int, keys: torch.Tensor | None = None, train: bool = True) -> None:
+        super().begin(copies, keys, train)
+        self.delta = None
+        self.trace: list[dict[str, torch.Tensor]] = []  # per step: inputs and M
+        self.sens = None  # [R, C, t, 2H, 4H]
+
+    def forward(self, control_state, last_action, failure, action_mask, is_init):
+        shape = (self.num_runs, self.copies)
+        index = (last_action * self.num_states + control_state).reshape(shape)
+        sign = torch.where(failure, -1.0, 1.0).masked_fill(is_init.reshape(failure.shape), 0.0).reshape(shape)
+        w = self.params
+        h_prev, c_prev = self.h, self.c
+        w_in = w["w_input"].gather(2, index.unsqueeze(1).expand(-1, w["w_input"].shape[1], -1))  # [R, 4H, C]
+        z = sign.unsqueeze(-1) * w_in.transpose(1, 2) + torch.einsum("rch,rgh->rcg", h_prev, w["w_hidden"]) + w["bias"].unsqueeze(1)
+        zi, zf, zo, zg = z.chunk(4, dim=-1)
+        i, f, o, g = torch.sigmoid(zi), torch.sigmoid(zf + self.cfg.forget_bias), torch.sigmoid(zo), torch.tanh(zg)
+        c = f * c_prev + i * g
+        tc = torch.tanh(c)
+        h = o * tc
+        logits = torch.einsum("rch,rah->rca", h, w["w_out"]) + w["b_out"].unsqueeze(1)
+        output = torch.softmax(logits, dim=-1)
+        self.h, self.c = h, c
+        if self.train_mode:
+            self._accumulate(index, sign, h_prev, c_prev, i, f, o, g, tc)
+            self.step_out = (output, logits, h)
+        flat = output.reshape(-1, self.num_actions)
+        mask = action_mask.reshape(-1, self.num_actions)
+        probs = flat * mask / (flat * mask).sum(-1, keepdim=True)
+        return probs, flat, self.rng.categorical(probs)
+
+    def _accumulate(self, index, sign, h_prev, c_prev, i, f, o, g, tc) -> None:
+        """Extend the sensitivities ``M`` by this step (SPEC §2.4, forward form)."""
+        hs = self.cfg.hidden_size
+        k = o * (1 - tc * tc)  # dh/dc
+        dc = torch.stack([g * i * (1 - i), c_prev * f * (1 - f), torch.zeros_like(o), i * (1 - g * g)], dim=-2)  # [R,C,4,H]
+        dh = k.unsqueeze(-2) * dc
+        dh[..., 2, :] = tc * o * (1 - o)
+        eye = torch.eye(hs)
+        # d(h_t, c_t)/d z_t: unit j depends on the four gates of unit j only.
+        direct = torch.cat([dh, dc], dim=-1)  # [R,C,4,2H]: gate block, output unit
+        direct = (direct.unsqueeze(-1) * torch.cat([eye, eye], dim=0).unsqueeze(0)).permute(0, 1, 3, 2, 4).reshape(
+            *dh.shape[:2], 2 * hs, 4 * hs
+        )
+        if self.sens is not None and self.cfg.grad_mode == "history":
+            # d(h_t, c_t)/d(h_{t-1}, c_{t-1}) = [direct · W_h | diag(k f); diag(f)]
+            jac_h = torch.einsum("rcog,rgh->rcoh", direct, self.params["w_hidden"])
+            jac_c = torch.cat([torch.diag_embed(k * f), torch.diag_embed(f)], dim=-2)
+            jac = torch.cat([jac_h, jac_c], dim=-1)  # [R,C,2H,2H]
+            self.sens = torch.cat([torch.einsum("rcop,rcspg->rcsog", jac, self.sens), direct.unsqueeze(2)], dim=2)
+        else:
+            self.sens = direct.unsqueeze(2)
+            self.trace = []
+        self.trace.append({"index": index, "sign": sign, "h_prev": h_prev})
+
+    def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
+        output, logits, h = self.step_out
+        self.pending.append((output, logits, h, {k: v for k, v in self.params.items() if k in ("w_out",)},
+                             self.sens[..., : self.cfg.hidden_size, :], list(self.trace),
+                             chosen, action_mask, failure.float()))
+        window = self.cfg.lookahead + 1
+        if len(self.pending) < window:
+            return
+        output, logits, h, head, sens_h, trace, chosen, mask, _ = self.pending[-window]
+        k_fail = torch.stack([p[-1] for p in self.pending[-window:]]).sum(0).view(self.num_runs, self.copies)
+        shape = (self.num_runs, self.copies, self.num_actions)
+        chosen_1h = nn.functional.one_hot(chosen, self.num_actions).float().view(shape)
+        others = mask.float().view(shape) * (1 - chosen_1h)
+        weights = ((window - k_fail) / window).unsqueeze(-1) * chosen_1h + (k_fail / window).unsqueeze(-1) * others
+        weights = weights * active.float().view(-1, 1, 1)
+        total = weights.sum(-1, keepdim=True)
+        if self.cfg.loss_input == "probs":
+            g_p = -weights + total * torch.softmax(output, dim=-1)
+            g_y = output * (g_p - (g_p * output).sum(-1, keepdim=True))
+        else:
+            g_y = -weights + total * torch.softmax(logits, dim=-1)
+        g_h = torch.einsum("rca,rah->rch", g_y, head["w_out"])
+        delta = torch.einsum("rch,rcshg->rcsg", g_h, sens_h)  # dl/dz_s for each past step s
+        index = torch.stack([s["index"] for s in trace], dim=2)  # [R,C,S]
+        sign = torch.stack([s["sign"] for s in trace], dim=2)
+        h_prev = torch.stack([s["h_prev"] for s in trace], dim=2)
+        grads = {
+            "w_input": torch.zeros_like(self.params["w_input"]).scatter_add_(
+                2,
+                index.flatten(1).unsqueeze(1).expand(-1, delta.shape[-1], -1),
+                (delta * sign.unsqueeze(-1)).flatten(1, 2).transpose(1, 2),
+            ),
+            "w_hidden": torch.einsum("rcsg,rcsh->rgh", delta, h_prev),
+            "bias": delta.sum((1, 2)),
+            "w_out": torch.einsum("rca,rch->rah", g_y, h),
+            "b_out": g_y.sum(1),
+        }
+        norm = torch.sqrt(sum(g.pow(2).flatten(1).sum(1) for g in grads.values()))
+        scale = torch.clamp(self.cfg.clip_norm / (norm + 1e-12), max=1.0) * self.cfg.lr
+        self.params = {k: v - scale.view(-1, *([1] * (v.dim() - 1))) * grads[k] for k, v in self.params.items()}
+        self.pending = self.pending[-(window - 1):] if window > 1 else []
+
+
+def make_learner(num_states: int, num_actions: int, seeds: list[int], cfg: LearnerConfig | None = None) -> RNNLearner:
+    """The learner for ``cfg.engine``: ``forward`` (fast) or ``autograd`` (reference)."""
+    cfg = cfg or LearnerConfig()
+    cls = ForwardAccumulationLearner if cfg.engine == "forward" else RNNLearner
+    return cls(num_states, num_actions, seeds, cfg)

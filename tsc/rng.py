@@ -50,26 +50,28 @@ class CounterRNG:
 
     ``keys`` has the batch shape; every call to :meth:`uniform` advances one shared
     counter, so a batch that makes the same sequence of calls gives each element the
-    same numbers whatever else is in the batch.
+    same numbers whatever else is in the batch. Draws are hashed ``block`` counters
+    at a time (one vectorised call instead of one per step).
     """
 
-    def __init__(self, keys: torch.Tensor):
-        self.keys = keys.to(torch.int64)
-        self.counter = 0
+    def __init__(self, keys: torch.Tensor, block: int = 64):
+        self.block = block
+        self.reseed(keys)
 
     def reseed(self, keys: torch.Tensor) -> None:
         self.keys = keys.to(torch.int64)
         self.counter = 0
+        self._cache = None
 
-    def uniform(self, *trailing: int) -> torch.Tensor:
-        """Floats in (0, 1], shape ``keys.shape + trailing``."""
+    def uniform(self) -> torch.Tensor:
+        """Floats in (0, 1], shape ``keys.shape``."""
+        pos = self.counter % self.block
+        if pos == 0 or self._cache is None:
+            counters = torch.arange(self.counter + 1, self.counter + 1 + self.block, dtype=torch.int64)
+            z = mix64(self.keys.unsqueeze(-1) + counters * _GOLDEN)
+            self._cache = ((_shr(z, 40) + 1).to(torch.float32) * (1.0 / (1 << 24))).movedim(-1, 0).contiguous()
         self.counter += 1
-        keys = self.keys.reshape(self.keys.shape + (1,) * len(trailing))
-        if trailing:
-            offsets = torch.arange(int(torch.tensor(trailing).prod()), dtype=torch.int64)
-            keys = keys + offsets.reshape(trailing) * 0x632BE59BD9B4E019
-        z = mix64(keys + torch.tensor(self.counter, dtype=torch.int64) * _GOLDEN)
-        return (_shr(z, 40) + 1).to(torch.float32) * (1.0 / (1 << 24))
+        return self._cache[pos]
 
     def choice(self, mask: torch.Tensor) -> torch.Tensor:
         """A uniformly drawn index among the True entries of ``mask`` (last dim)."""

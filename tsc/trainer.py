@@ -14,11 +14,13 @@ from typing import Callable
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs import Compose, InitTracker, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from tsc.envs import SharedAutomataEnv
-from tsc.heuristics import HEURISTICS, ActionSelector, AlwaysQuery, NeverQuery, QueryGate
-from tsc.learner import LearnerConfig, RNNLearner
+from tsc.heuristics import HEURISTICS, ActionSelector, AlwaysQuery, EntropyGate, NeverQuery, QueryGate, UtilityGate
+from tsc.learner import LearnerConfig, make_learner
 from tsc.oracles import ORACLES, OracleTransform
+from tsc.rl_gate import RLGate, RLGateConfig
 from tsc.rng import CounterRNG, derive_keys, stream_id
 from tsc.scenarios import SharedAutomata
 
@@ -50,6 +52,7 @@ class RunSpec:
     budget: int = -1
     query_cost: float = 0.0
     error_rate: float = 0.0
+    epsilon: float = 0.05
 
 
 @dataclass
@@ -71,7 +74,7 @@ class AutomataTrainer:
     """Builds env, oracle, learner and gate for a batch of runs; trains and tests."""
 
     def __init__(self, scenario: SharedAutomata, runs: list[RunSpec], schedule: Schedule | None = None,
-                 learner: LearnerConfig | None = None, teacher_gamma: float = 0.9):
+                 learner: LearnerConfig | None = None, teacher_gamma: float = 0.9, rl: RLGateConfig | None = None):
         for run in runs:
             if run.heuristic not in HEURISTICS:
                 raise ValueError(f"unknown heuristic '{run.heuristic}'; choose one of {HEURISTICS}")
@@ -82,7 +85,8 @@ class AutomataTrainer:
         self.schedule = schedule or Schedule()
         self.teacher_gamma = teacher_gamma
         self.seeds = torch.tensor([r.seed for r in runs], dtype=torch.int64)
-        self.learner = RNNLearner(len(scenario.control.states), len(scenario.actions), [r.seed for r in runs], learner)
+        self.rl_config = rl or RLGateConfig()
+        self.learner = make_learner(len(scenario.control.states), len(scenario.actions), [r.seed for r in runs], learner)
         kinds = torch.tensor([HEURISTICS.index(r.heuristic) for r in runs])
         present = {r.heuristic for r in runs}
         modules = {name: self._heuristic_module(name) for name in HEURISTICS if name in present}
@@ -104,7 +108,16 @@ class AutomataTrainer:
             return NeverQuery()
         if name == "always":
             return AlwaysQuery()
-        raise NotImplementedError(name)
+        beta = torch.tensor([r.beta for r in self.runs])
+        if name == "entropy":
+            return EntropyGate(beta)
+        if name == "util":
+            return UtilityGate(beta)
+        return RLGate(
+            len(self.scenario.control.states), len(self.runs), self.rl_config,
+            query_cost=torch.tensor([r.query_cost for r in self.runs]),
+            rng=CounterRNG(self.seeds), epsilon=torch.tensor([r.epsilon for r in self.runs]),
+        )
 
     def make_env(self, copies: int) -> TransformedEnv:
         n = len(self.runs) * copies
@@ -122,6 +135,8 @@ class AutomataTrainer:
         env.transform[-1].set_stream_keys(_stream(self.seeds, f"{phase}/oracle", copies))
         self.selector.rng.reseed(_stream(self.seeds, f"{phase}/random", copies))
         self.selector.copies = copies
+        if "rl" in self.gate.heuristics:
+            self.gate.heuristics["rl"].explore.rng.reseed(_stream(self.seeds, f"{phase}/rl", copies))
 
     def _execute(self, env: TransformedEnv, steps: int, train: bool, on_step: Callable | None = None):
         """One execution (of every copy): returns failures and queries per copy."""
@@ -133,6 +148,8 @@ class AutomataTrainer:
             td = env.step(td)
             if train:
                 self.learner.learn(td["action"], td["action_mask"], td["next", "failure"], self.learns)
+                if "rl" in self.gate.heuristics:
+                    self.gate.heuristics["rl"].learn(td, self.gate.kind == HEURISTICS.index("rl"))
             failures += td["next", "failure"].long()
             queries += td["gate", "query"].long()
             if on_step is not None:
@@ -145,6 +162,7 @@ class AutomataTrainer:
         self._reseed(env, "train", 1)
         self.learner.rng.reseed(_stream(self.seeds, "train/learner"))
         results = [RunResult() for _ in self.runs]
+        self.train_results_so_far = results
         steps_per_epoch = sum(self.schedule.lengths())
         for epoch in range(self.schedule.epochs):
             epoch_failures = torch.zeros(len(self.runs))
@@ -170,7 +188,8 @@ class AutomataTrainer:
         self._reseed(env, "test", copies)
         self.learner.begin(copies, keys=_stream(self.seeds, "test/learner", copies), train=False)
         self.gate.begin(copies, testing=True)
-        failures, queries = self._execute(env, self.schedule.test_steps, train=False)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            failures, queries = self._execute(env, self.schedule.test_steps, train=False)
         per_exec = 100.0 * failures.view(len(self.runs), copies).double() / self.schedule.test_steps
         queries = queries.view(len(self.runs), copies).double()
         results = getattr(self, "train_results", [RunResult() for _ in self.runs])

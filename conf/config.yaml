@@ -1,0 +1,29 @@
+# Composes one experiment: a scenario, an oracle and a heuristic (each a config
+# group), plus the learner, the schedule and the run settings below.
+defaults:
+  - train_schema
+  - scenario: combination_lock
+  - oracle: teacher
+  - heuristic: always
+  - _self_
+
+seed: 0
+num_seeds: 5
+logger: csv          # csv | tensorboard | wandb | none
+progress: true
+num_threads: 1       # the learner is tiny: one thread per process is fastest
+output_dir: null     # null: Hydra's run folder
+
+hydra:
+  run:
+    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${hydra.job.override_dirname}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        kv_sep: "="
+        item_sep: ","
+        exclude_keys: [output_dir]

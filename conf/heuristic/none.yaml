@@ -1,0 +1,3 @@
+defaults: [heuristic_schema, _self_]
+name: none
+at_test: false

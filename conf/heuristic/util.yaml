@@ -1,0 +1,4 @@
+defaults: [heuristic_schema, _self_]
+name: util
+beta: 0.95
+at_test: false

@@ -1,0 +1,201 @@
+"""One experiment, from a composed config to ``metrics.json``; no Hydra needed.
+
+``run_experiment(cfg, output_dir)`` validates the config, trains ``num_seeds``
+independent learners side by side, tests them, logs through a TorchRL logger and
+writes the results atomically. The Hydra entry point (:mod:`tsc.train`) only
+composes the config and passes the run folder down.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm.auto import tqdm
+
+from tsc.config import HeuristicConfig, OracleConfig, TrainConfig
+from tsc.heuristics import HEURISTICS
+from tsc.learner import LearnerConfig
+from tsc.oracles import ORACLES
+from tsc.rl_gate import RLGateConfig
+from tsc.scenarios import parse_scenario
+from tsc.trainer import AutomataTrainer, RunSpec, Schedule
+
+LOGGERS = ("csv", "tensorboard", "wandb", "none")
+
+
+class ConfigError(ValueError):
+    """A config value outside what the experiment accepts."""
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+def validate(cfg: TrainConfig) -> None:
+    """Range and name checks that a schema's types cannot express."""
+    h, o, s = cfg.heuristic, cfg.oracle, cfg.schedule
+    _check(h.name in HEURISTICS, f"heuristic.name='{h.name}' is unknown; choose one of {list(HEURISTICS)}")
+    _check(o.name in ORACLES, f"oracle.name='{o.name}' is unknown; choose one of {list(ORACLES)}")
+    _check(0.0 <= h.beta <= 1.0, f"heuristic.beta={h.beta} is outside [0, 1]")
+    _check(h.budget >= -1, f"heuristic.budget={h.budget} must be >= 0 (or -1 for unlimited)")
+    _check(h.query_cost >= 0, f"heuristic.query_cost={h.query_cost} must be >= 0")
+    _check(0.0 <= h.epsilon <= 1.0, f"heuristic.epsilon={h.epsilon} is outside [0, 1]")
+    _check(0.0 < h.alpha <= 1.0, f"heuristic.alpha={h.alpha} must be in (0, 1]")
+    _check(0.0 <= h.gamma < 1.0, f"heuristic.gamma={h.gamma} must be in [0, 1)")
+    _check(h.streak_length >= 1, f"heuristic.streak_length={h.streak_length} must be >= 1")
+    _check(0.0 <= o.error_rate <= 1.0, f"oracle.error_rate={o.error_rate} is outside [0, 1]")
+    _check(0.0 < o.gamma < 1.0, f"oracle.gamma={o.gamma} must be in (0, 1)")
+    _check(cfg.num_seeds >= 1, f"num_seeds={cfg.num_seeds} must be >= 1")
+    _check(min(s.epochs, s.max_length, s.repeats, s.test_executions, s.test_steps) >= 0,
+           "schedule fields must be >= 0")
+    _check(cfg.logger in LOGGERS, f"logger='{cfg.logger}' is unknown; choose one of {list(LOGGERS)}")
+
+
+def to_config(cfg: DictConfig | TrainConfig) -> TrainConfig:
+    """Turn a composed DictConfig into typed dataclasses (runs their own checks)."""
+    if isinstance(cfg, TrainConfig):
+        return cfg
+    try:
+        obj = OmegaConf.to_object(cfg)
+    except ValueError as err:  # a dataclass __post_init__ refused a value
+        raise ConfigError(str(err)) from err
+    if not isinstance(obj, TrainConfig):
+        raise ConfigError("the config does not follow the train schema")
+    return obj
+
+
+def run_specs(cfg: TrainConfig) -> list[RunSpec]:
+    """The ``num_seeds`` runs of this configuration: seeds ``seed .. seed+num_seeds-1``."""
+    h = cfg.heuristic
+    return [
+        RunSpec(seed=cfg.seed + k, oracle=cfg.oracle.name, heuristic=h.name, beta=h.beta, at_test=h.at_test,
+                budget=h.budget, query_cost=h.query_cost, error_rate=cfg.oracle.error_rate, epsilon=h.epsilon)
+        for k in range(cfg.num_seeds)
+    ]
+
+
+def rl_config(h: HeuristicConfig) -> RLGateConfig:
+    return RLGateConfig(epsilon=h.epsilon, alpha=h.alpha, gamma=h.gamma, reward_success=h.reward_success,
+                        reward_failure=h.reward_failure, reward_streak=h.reward_streak, streak_length=h.streak_length)
+
+
+def _std(values: list[float]) -> float:
+    mean = sum(values) / len(values)
+    return math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
+
+
+def _mean_lists(lists: list[list[float]]) -> list[float]:
+    return [sum(col) / len(col) for col in zip(*lists)]
+
+
+def summarise(results, cfg: TrainConfig) -> dict[str, Any]:
+    """Flat metrics over seeds (mean, population std, per seed)."""
+    fail = [r.test_failure_pct for r in results]
+    queries = [r.test_queries_per_execution for r in results]
+    train_q = [r.train_queries_per_epoch for r in results]
+    return {
+        "test/failure_pct": sum(fail) / len(fail),
+        "test/failure_pct_std": _std(fail),
+        "test/failure_pct_per_seed": fail,
+        "test/queries_per_execution": sum(queries) / len(queries),
+        "test/queries_per_execution_per_seed": queries,
+        "test/queries_total": sum(queries) * cfg.schedule.test_executions / len(queries),
+        "train/queries_per_epoch": _mean_lists(train_q) if train_q and train_q[0] else [],
+        "train/queries_per_epoch_per_seed": train_q,
+        "train/queries_total": sum(map(sum, train_q)) / len(train_q),
+        "train/failure_pct_per_epoch": _mean_lists([r.train_failure_pct_per_epoch for r in results])
+        if results[0].train_failure_pct_per_epoch else [],
+    }
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    """Write to a temporary file beside ``path`` and rename: never a half file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=2)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def make_logger(kind: str, output_dir: Path):
+    if kind == "none":
+        return None
+    from torchrl.record.loggers import get_logger
+
+    return get_logger(kind, logger_name=str(output_dir), experiment_name="tsc")
+
+
+def describe(cfg: TrainConfig, scenario_name: str) -> dict[str, Any]:
+    h = cfg.heuristic
+    return {
+        "scenario": scenario_name,
+        "oracle": cfg.oracle.name,
+        "heuristic": h.name,
+        "at_test": h.at_test,
+        "beta": h.beta,
+        "budget": h.budget,
+        "error_rate": cfg.oracle.error_rate,
+        "seed": cfg.seed,
+        "num_seeds": cfg.num_seeds,
+        "schedule": OmegaConf.to_container(OmegaConf.structured(cfg.schedule)),
+    }
+
+
+def run_experiment(cfg: DictConfig | TrainConfig, output_dir: str | os.PathLike) -> dict[str, Any]:
+    """Train and test one configuration's seeds; write ``metrics.json``; return it."""
+    cfg = to_config(cfg)
+    validate(cfg)
+    output_dir = Path(output_dir)
+    torch.set_num_threads(cfg.num_threads)
+    raw = dataclasses.asdict(cfg.scenario) if dataclasses.is_dataclass(cfg.scenario) else dict(cfg.scenario)
+    name = raw.get("name", "scenario")
+    scenario = parse_scenario(raw, name=name, where=f"scenario '{name}'")
+    trainer = AutomataTrainer(scenario, run_specs(cfg), cfg.schedule, cfg.learner, teacher_gamma=cfg.oracle.gamma,
+                              rl=rl_config(cfg.heuristic))
+    logger = make_logger(cfg.logger, output_dir)
+
+    bar = tqdm(total=cfg.schedule.epochs, desc=f"{name}/{cfg.oracle.name}/{cfg.heuristic.name}", disable=not cfg.progress)
+
+    def on_epoch(epoch: int) -> None:
+        bar.update(1)
+        if logger is not None:
+            r = trainer.train_results_so_far
+            logger.log_scalar("train/failure_pct", sum(x.train_failure_pct_per_epoch[-1] for x in r) / len(r), step=epoch)
+            logger.log_scalar("train/queries", sum(x.train_queries_per_epoch[-1] for x in r) / len(r), step=epoch)
+
+    start = time.perf_counter()
+    trainer.train(progress=on_epoch)
+    train_seconds = time.perf_counter() - start
+    bar.close()
+    results = trainer.test()
+    metrics = summarise(results, cfg)
+    metrics["time/train_seconds"] = train_seconds
+    metrics["time/total_seconds"] = time.perf_counter() - start
+    metrics["config"] = describe(cfg, name)
+    if logger is not None:
+        for key in ("test/failure_pct", "test/failure_pct_std", "test/queries_per_execution"):
+            logger.log_scalar(key, metrics[key], step=cfg.schedule.epochs)
+    write_json_atomic(output_dir / "metrics.json", metrics)
+    print(
+        f"[tsc] {name} oracle={cfg.oracle.name} heuristic={cfg.heuristic.name} at_test={cfg.heuristic.at_test}: "
+        f"test failure {metrics['test/failure_pct']:.2f} ± {metrics['test/failure_pct_std']:.2f} % "
+        f"over {cfg.num_seeds} seeds, {metrics['test/queries_per_execution']:.1f} queries/execution, "
+        f"{metrics['train/queries_total']:.0f} training queries ({metrics['time/total_seconds']:.1f} s) -> {output_dir}"
+    )
+    return metrics

@@ -1,0 +1,138 @@
+"""The RL query gate (SPEC §2.5): Q-learning over control states, actions {learned, query}.
+
+Built DQN-style from TorchRL parts: a Q-network (per-run, linear on the one-hot
+control state, which *is* a Q-table), ``QValueModule`` (greedy action and values)
+and an ``EGreedyModule`` (ε-greedy in training; at test the exploration type is
+deterministic, so the gate is greedy, and it is frozen). The update is tabular
+Q-learning, written in closed form for speed; ``tests/test_rl_gate.py`` shows it is
+exactly one SGD step of TorchRL's ``DQNLoss`` on this network.
+
+For large state spaces, :class:`DQNGate` is a real DQN: an MLP, a replay buffer, a
+target network with soft updates and TorchRL's ``DQNLoss``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from torch import nn
+from torchrl.data import Categorical
+from torchrl.envs.utils import ExplorationType, exploration_type
+from torchrl.modules import EGreedyModule, QValueModule
+
+from tsc.rng import CounterRNG
+
+LEARNED, QUERY = 0, 1
+
+
+@dataclass
+class RLGateConfig:
+    """Q-learning of the query decision (the paper's values)."""
+
+    epsilon: float = 0.05
+    alpha: float = 0.5
+    gamma: float = 0.9
+    reward_success: float = 50.0
+    reward_failure: float = -0.3
+    reward_streak: float = 50.0
+    streak_length: int = 5
+
+
+class RunLinear(nn.Module):
+    """A linear map with one weight matrix per run: ``[R·C, in] -> [R·C, out]``.
+
+    On a one-hot input this is exactly a table lookup, so Q-learning on it with
+    learning rate α is tabular Q-learning.
+    """
+
+    def __init__(self, runs: int, num_inputs: int, num_outputs: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.zeros(runs, num_outputs, num_inputs))
+        self.copies = 1
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        run = torch.arange(self.weight.shape[0]).repeat_interleave(self.copies)
+        return self.weight[run, :, state]
+
+
+class SeededEGreedyModule(EGreedyModule):
+    """``EGreedyModule`` whose draws come from per-run counter streams, so a run
+    explores the same way whichever other runs share its batch."""
+
+    def __init__(self, spec, eps: torch.Tensor, rng: CounterRNG, action_key):
+        super().__init__(spec, eps_init=1.0, eps_end=0.0, action_key=action_key)
+        self.run_eps = eps.float()
+        self.rng = rng
+        self.copies = 1
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if exploration_type() not in (ExplorationType.RANDOM, None):
+            return tensordict
+        action = tensordict.get(self.action_key)
+        explore = self.rng.uniform() < self.run_eps.repeat_interleave(self.copies)
+        random_action = self.rng.choice(torch.ones(action.shape + (self.spec[self.action_key].n,), dtype=torch.bool))
+        tensordict.set(self.action_key, torch.where(explore, random_action, action))
+        return tensordict
+
+
+class RLGate(TensorDictModuleBase):
+    """Writes ``("gate", "q_values")`` and ``("gate", "wants")``; :meth:`learn` updates."""
+
+    in_keys = ["control_state"]
+    out_keys = [("gate", "wants"), ("gate", "q_values")]
+
+    def __init__(self, num_states: int, runs: int, cfg: RLGateConfig, query_cost: torch.Tensor, rng: CounterRNG,
+                 epsilon: torch.Tensor | None = None):
+        super().__init__()
+        self.cfg = cfg
+        self.query_cost = query_cost.float()
+        self.q_net = RunLinear(runs, num_states, 2)
+        spec = Categorical(2, dtype=torch.long)
+        keys = dict(action_value_key=("gate", "q_values"),
+                    out_keys=[("gate", "rl_choice"), ("gate", "q_values"), ("gate", "chosen_q")])
+        eps = epsilon if epsilon is not None else torch.full((runs,), cfg.epsilon)
+        self.explore = SeededEGreedyModule(spec, eps, rng, action_key=("gate", "rl_choice"))
+        self.policy = TensorDictSequential(
+            TensorDictModule(self.q_net, in_keys=["control_state"], out_keys=[("gate", "q_values")]),
+            QValueModule(spec=spec, **keys),
+            self.explore,
+        )
+        self.copies = 1
+        self.testing = False
+
+    def begin(self, copies: int, testing: bool) -> None:
+        self.copies = self.q_net.copies = self.explore.copies = copies
+        self.testing = testing
+        self.streak = torch.zeros(self.q_net.weight.shape[0] * copies, dtype=torch.long)
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        with torch.no_grad():
+            self.policy(td)
+        td.set(("gate", "wants"), td["gate", "rl_choice"] == QUERY)
+        return td
+
+    def reward(self, failure: torch.Tensor, queried: torch.Tensor) -> torch.Tensor:
+        """+50 success, -0.3 failure, +50 more once the last five steps succeeded."""
+        cfg = self.cfg
+        self.streak = torch.where(failure, 0, self.streak + 1)
+        r = torch.where(failure, cfg.reward_failure, cfg.reward_success)
+        r = r + torch.where(self.streak >= cfg.streak_length, cfg.reward_streak, 0.0)
+        return r - queried.float() * self.query_cost.repeat_interleave(self.copies)
+
+    @torch.no_grad()
+    def learn(self, td: TensorDictBase, active: torch.Tensor) -> None:
+        """Tabular Q-learning: Q(s,a) += α (r + γ max Q(s') - Q(s,a)), per run."""
+        if self.testing:
+            return
+        choice = td["gate", "rl_choice"]
+        r = self.reward(td["next", "failure"], td["gate", "query"])
+        state, next_state = td["control_state"], td["next", "control_state"]
+        weight = self.q_net.weight
+        run = torch.arange(weight.shape[0]).repeat_interleave(self.copies)
+        target = r + self.cfg.gamma * weight[run, :, next_state].max(-1).values
+        error = target - weight[run, choice, state]
+        step = self.cfg.alpha * error * active.repeat_interleave(self.copies).float()
+        weight.index_put_((run, choice, state), step, accumulate=True)
