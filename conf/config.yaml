@@ -13,6 +13,7 @@ logger: csv          # csv | tensorboard | wandb | none
 progress: true
 num_threads: 1       # the learner is tiny: one thread per process is fastest
 output_dir: null     # null: Hydra's run folder
+force: false         # re-run a job whose metrics.json is already complete
 
 hydra:
   run:
@@ -26,4 +27,4 @@ hydra:
       override_dirname:
         kv_sep: "="
         item_sep: ","
-        exclude_keys: [output_dir]
+        exclude_keys: [output_dir, experiment, +experiment, force]

@@ -23,7 +23,7 @@ class AutomataScenarioConfig:
     """A shared automata scenario (schema in the README): actions and two automata."""
 
     kind: str = "automata"
-    name: str = MISSING
+    name: str = ""  # defaults to the file's name
     actions: list[str] = MISSING
     control: Any = MISSING
     black_box: Any = MISSING
@@ -74,6 +74,7 @@ class TrainConfig:
     progress: bool = True
     num_threads: int = 1
     output_dir: Optional[str] = None
+    force: bool = False
 
 
 def register_configs() -> None:

@@ -157,45 +157,114 @@ def describe(cfg: TrainConfig, scenario_name: str) -> dict[str, Any]:
     }
 
 
-def run_experiment(cfg: DictConfig | TrainConfig, output_dir: str | os.PathLike) -> dict[str, Any]:
-    """Train and test one configuration's seeds; write ``metrics.json``; return it."""
-    cfg = to_config(cfg)
-    validate(cfg)
-    output_dir = Path(output_dir)
-    torch.set_num_threads(cfg.num_threads)
+def _scenario_file() -> str | None:
+    """The scenario file Hydra composed (its name in the ``scenario`` group), if any."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if HydraConfig.initialized():
+        return HydraConfig.get().runtime.choices.get("scenario")
+    return None
+
+
+def scenario_of(cfg: TrainConfig):
     raw = dataclasses.asdict(cfg.scenario) if dataclasses.is_dataclass(cfg.scenario) else dict(cfg.scenario)
-    name = raw.get("name", "scenario")
-    scenario = parse_scenario(raw, name=name, where=f"scenario '{name}'")
-    trainer = AutomataTrainer(scenario, run_specs(cfg), cfg.schedule, cfg.learner, teacher_gamma=cfg.oracle.gamma,
-                              rl=rl_config(cfg.heuristic))
-    logger = make_logger(cfg.logger, output_dir)
+    choice = _scenario_file()
+    name = raw.get("name") or choice or "scenario"
+    where = f"scenario file '{choice}.yaml'" if choice else f"scenario '{name}'"
+    return parse_scenario(raw, name=name, where=where)
 
-    bar = tqdm(total=cfg.schedule.epochs, desc=f"{name}/{cfg.oracle.name}/{cfg.heuristic.name}", disable=not cfg.progress)
 
-    def on_epoch(epoch: int) -> None:
-        bar.update(1)
-        if logger is not None:
-            r = trainer.train_results_so_far
-            logger.log_scalar("train/failure_pct", sum(x.train_failure_pct_per_epoch[-1] for x in r) / len(r), step=epoch)
-            logger.log_scalar("train/queries", sum(x.train_queries_per_epoch[-1] for x in r) / len(r), step=epoch)
+def batch_key(cfg: TrainConfig) -> str:
+    """Configs with the same key can train side by side in one batch: everything but
+    the per-run settings (seeds, oracle, error rate, heuristic and its thresholds)."""
+    shared = {
+        "scenario": dataclasses.asdict(cfg.scenario) if dataclasses.is_dataclass(cfg.scenario) else dict(cfg.scenario),
+        "learner": dataclasses.asdict(cfg.learner),
+        "schedule": dataclasses.asdict(cfg.schedule),
+        "teacher_gamma": cfg.oracle.gamma,
+        "rl": dataclasses.asdict(dataclasses.replace(rl_config(cfg.heuristic), epsilon=0.0)),
+    }
+    return json.dumps(shared, sort_keys=True, default=str)
 
+
+def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, Any]]:
+    """Train and test several configs sharing a :func:`batch_key` as one batch.
+
+    Returns one metrics dict per config, the same as each gives alone."""
+    for cfg in cfgs:
+        validate(cfg)
+        scenario_of(cfg)
+    keys = {batch_key(c) for c in cfgs}
+    if len(keys) != 1:
+        raise ConfigError("run_batch needs configs that differ only in seeds, oracle and heuristic settings")
+    first = cfgs[0]
+    torch.set_num_threads(first.num_threads)
+    scenario = scenario_of(first)
+    specs = [run_specs(c) for c in cfgs]
+    trainer = AutomataTrainer(scenario, [s for group in specs for s in group], first.schedule, first.learner,
+                              teacher_gamma=first.oracle.gamma, rl=rl_config(first.heuristic))
+    label = scenario.name if len(cfgs) > 1 else f"{scenario.name}/{first.oracle.name}/{first.heuristic.name}"
+    bar = tqdm(total=first.schedule.epochs, desc=f"{label} ({len(trainer.runs)} runs)", disable=not progress)
     start = time.perf_counter()
-    trainer.train(progress=on_epoch)
+    trainer.train(progress=lambda epoch: bar.update(1))
     train_seconds = time.perf_counter() - start
     bar.close()
     results = trainer.test()
-    metrics = summarise(results, cfg)
-    metrics["time/train_seconds"] = train_seconds
-    metrics["time/total_seconds"] = time.perf_counter() - start
-    metrics["config"] = describe(cfg, name)
+    total_seconds = time.perf_counter() - start
+    out, offset = [], 0
+    for cfg, group in zip(cfgs, specs):
+        metrics = summarise(results[offset: offset + len(group)], cfg)
+        offset += len(group)
+        metrics["time/train_seconds"] = train_seconds
+        metrics["time/total_seconds"] = total_seconds
+        metrics["time/batched_runs"] = len(trainer.runs)
+        metrics["config"] = describe(cfg, scenario.name)
+        out.append(metrics)
+    return out
+
+
+def completed_metrics(output_dir: Path) -> dict[str, Any] | None:
+    """The metrics of a finished job in ``output_dir``, or None (absent, unreadable)."""
+    path = Path(output_dir) / "metrics.json"
+    try:
+        metrics = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return metrics if "test/failure_pct" in metrics else None
+
+
+def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathLike) -> dict[str, Any]:
+    """Log through the TorchRL logger, write ``metrics.json`` atomically, print a line."""
+    output_dir = Path(output_dir)
+    logger = make_logger(cfg.logger, output_dir)
     if logger is not None:
+        for epoch, (f, q) in enumerate(zip(metrics["train/failure_pct_per_epoch"], metrics["train/queries_per_epoch"])):
+            logger.log_scalar("train/failure_pct", f, step=epoch)
+            logger.log_scalar("train/queries", q, step=epoch)
         for key in ("test/failure_pct", "test/failure_pct_std", "test/queries_per_execution"):
             logger.log_scalar(key, metrics[key], step=cfg.schedule.epochs)
+        logger.log_scalar("time/total_seconds", metrics["time/total_seconds"], step=cfg.schedule.epochs)
     write_json_atomic(output_dir / "metrics.json", metrics)
+    c = metrics["config"]
     print(
-        f"[tsc] {name} oracle={cfg.oracle.name} heuristic={cfg.heuristic.name} at_test={cfg.heuristic.at_test}: "
+        f"[tsc] {c['scenario']} oracle={c['oracle']} heuristic={c['heuristic']} at_test={c['at_test']}: "
         f"test failure {metrics['test/failure_pct']:.2f} ± {metrics['test/failure_pct_std']:.2f} % "
         f"over {cfg.num_seeds} seeds, {metrics['test/queries_per_execution']:.1f} queries/execution, "
         f"{metrics['train/queries_total']:.0f} training queries ({metrics['time/total_seconds']:.1f} s) -> {output_dir}"
     )
     return metrics
+
+
+def run_experiment(cfg: DictConfig | TrainConfig, output_dir: str | os.PathLike) -> dict[str, Any]:
+    """Train and test one configuration's seeds; write ``metrics.json``; return it.
+
+    A folder that already holds complete metrics is skipped (a resumed sweep) unless
+    ``force`` is set."""
+    cfg = to_config(cfg)
+    validate(cfg)
+    done = None if cfg.force else completed_metrics(Path(output_dir))
+    if done is not None:
+        print(f"[tsc] skipping {output_dir}: metrics.json is complete (force=true re-runs it)")
+        return done
+    metrics = run_batch([cfg], progress=cfg.progress)[0]
+    return finish(cfg, metrics, output_dir)

@@ -65,6 +65,19 @@ class LearnerConfig:
 PARAM_NAMES = ("w_input", "w_hidden", "bias", "w_out", "b_out")
 
 
+def loss_weights(chosen: torch.Tensor, mask: torch.Tensor, failures: torch.Tensor, window: int) -> torch.Tensor:
+    """Weights of each action's NLL in the lookahead loss (SPEC §2.4).
+
+    ``(L+1-k)/(L+1)`` on the chosen action and ``k/(L+1)`` on every other enabled
+    action, ``k`` the failures among the last ``L+1 = window`` steps: with L = 0 a
+    success reinforces the chosen action and a failure the alternatives.
+    """
+    chosen_1h = nn.functional.one_hot(chosen, mask.shape[-1]).to(torch.float32)
+    others = mask.to(torch.float32) * (1 - chosen_1h)
+    k = failures.to(torch.float32).unsqueeze(-1)
+    return (window - k) / window * chosen_1h + k / window * others
+
+
 def glorot(shape: tuple[int, int], generator: torch.Generator) -> torch.Tensor:
     bound = math.sqrt(6.0 / (shape[0] + shape[1]))
     return (torch.rand(shape, generator=generator, dtype=torch.float32) * 2 - 1) * bound
@@ -186,10 +199,7 @@ class RNNLearner(nn.Module):
         output, chosen, mask, _ = self.pending[-window]
         k = torch.stack([p[3] for p in self.pending[-window:]]).sum(0)
         nll = -torch.log_softmax(output, dim=-1)
-        chosen_1h = nn.functional.one_hot(chosen, self.num_actions).float()
-        others = mask.float() * (1 - chosen_1h)
-        weights = ((window - k) / window).unsqueeze(-1) * chosen_1h + (k / window).unsqueeze(-1) * others
-        weights = weights * active.float().repeat_interleave(self.copies).unsqueeze(-1)
+        weights = loss_weights(chosen, mask, k, window) * active.float().repeat_interleave(self.copies).unsqueeze(-1)
         loss = (weights * nll).sum()
         leaves = self.delta if self.delta is not None else self.w_used
         retain = self.cfg.grad_mode == "history"
@@ -283,10 +293,7 @@ class ForwardAccumulationLearner(RNNLearner):
         output, logits, h, head, sens_h, trace, chosen, mask, _ = self.pending[-window]
         k_fail = torch.stack([p[-1] for p in self.pending[-window:]]).sum(0).view(self.num_runs, self.copies)
         shape = (self.num_runs, self.copies, self.num_actions)
-        chosen_1h = nn.functional.one_hot(chosen, self.num_actions).float().view(shape)
-        others = mask.float().view(shape) * (1 - chosen_1h)
-        weights = ((window - k_fail) / window).unsqueeze(-1) * chosen_1h + (k_fail / window).unsqueeze(-1) * others
-        weights = weights * active.float().view(-1, 1, 1)
+        weights = loss_weights(chosen, mask, k_fail.flatten(), window).view(shape) * active.float().view(-1, 1, 1)
         total = weights.sum(-1, keepdim=True)
         if self.cfg.loss_input == "probs":
             g_p = -weights + total * torch.softmax(output, dim=-1)

@@ -1,6 +1,6 @@
 defaults: [heuristic_schema, _self_]
 name: rl
-at_test: false      # true: the paper's "RL Train+Test" (greedy, frozen Q at test)
+at_test: false      # rl_test: the paper's "RL Train+Test" (greedy, frozen Q at test)
 epsilon: 0.05
 alpha: 0.5
 gamma: 0.9

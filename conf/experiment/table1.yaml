@@ -1,0 +1,23 @@
+# @package _global_
+# Table I of the paper: 3 use cases x 2 oracles x 8 columns, 5 seeds each.
+#   python -m tsc.train -m +experiment=table1
+# Jobs sharing a use case train side by side in one batch (hydra/launcher=tsc_batched);
+# choose another launcher on the command line to run them one by one.
+defaults:
+  - override /hydra/launcher: tsc_batched
+
+num_seeds: 5
+progress: false
+
+hydra:
+  mode: MULTIRUN
+  launcher:
+    n_jobs: 2
+  sweep:
+    dir: outputs/table1/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.override_dirname}
+  sweeper:
+    params:
+      scenario: cases,strategy,combination_lock
+      oracle: teacher,expert
+      heuristic: none,random,always,always_test,entropy,util,rl,rl_test

@@ -1,0 +1,3 @@
+defaults: [heuristic_schema, _self_]
+name: always
+at_test: true   # the paper's "Always Train+Test"

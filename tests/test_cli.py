@@ -1,0 +1,37 @@
+"""The real entry point in a subprocess, with a tiny schedule."""
+
+import json
+import subprocess
+import sys
+
+from tests.conftest import ROOT, TINY_OVERRIDES
+
+
+def _train(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "tsc.train", *args, *TINY_OVERRIDES, "num_seeds=2"],
+                          cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+def test_single_run_writes_metrics_and_csv_logs(tmp_path):
+    proc = _train("scenario=cases", "heuristic=util", f"hydra.run.dir={tmp_path}/run", cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["config"]["heuristic"] == "util" and len(metrics["test/failure_pct_per_seed"]) == 2
+    assert "[tsc] cases oracle=teacher heuristic=util" in proc.stdout
+    assert list((tmp_path / "run").rglob("*.csv")), "the CSV logger wrote nothing"
+    assert not list((tmp_path / "run").glob(".metrics.json.*")), "a temporary file was left behind"
+
+
+def test_two_job_multirun_gives_one_folder_per_job(tmp_path):
+    proc = _train("-m", "scenario=cases,strategy", "heuristic=none", f"hydra.sweep.dir={tmp_path}/sweep", cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    jobs = sorted(p.parent.name for p in (tmp_path / "sweep").glob("*/metrics.json"))
+    assert len(jobs) == 2
+    assert jobs[0].startswith("0_heuristic=none,") and "scenario=cases" in jobs[0]
+    assert jobs[1].startswith("1_heuristic=none,") and "scenario=strategy" in jobs[1]
+
+
+def test_unknown_scenario_fails_clearly(tmp_path):
+    proc = _train("scenario=lunr", f"hydra.run.dir={tmp_path}/run", cwd=ROOT)
+    assert proc.returncode != 0
+    assert "Could not find 'scenario/lunr'" in proc.stderr and "Available options" in proc.stderr

@@ -1,0 +1,105 @@
+import json
+import textwrap
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+
+from tests.conftest import ROOT, TINY_OVERRIDES
+from tsc.config import register_configs
+from tsc.experiment import ConfigError, run_experiment
+from tsc.scenarios import ScenarioError
+
+register_configs()
+CONF = str(ROOT / "conf")
+
+
+def _compose(overrides, config_dir=CONF):
+    with initialize_config_dir(config_dir=config_dir, version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)
+
+
+@pytest.mark.parametrize("group,options", [
+    ("scenario", ["cases", "strategy", "combination_lock"]),
+    ("oracle", ["teacher", "expert"]),
+    ("heuristic", ["none", "random", "always", "always_test", "entropy", "util", "rl", "rl_test"]),
+])
+def test_every_config_in_every_group_composes(group, options):
+    for option in options:
+        cfg = _compose([f"{group}={option}"])
+        assert cfg[group] is not None
+
+
+def test_unknown_option_fails_at_composition():
+    with pytest.raises(ConfigCompositionException, match="heuristic/foo"):
+        _compose(["heuristic=foo"])
+
+
+def test_wrong_type_and_unknown_field_fail_at_composition():
+    with pytest.raises(ConfigCompositionException, match="heuristic.beta=abc"):
+        _compose(["heuristic.beta=abc"])
+    with pytest.raises(ConfigCompositionException, match="betta"):
+        _compose(["heuristic.betta=0.3"])
+
+
+@pytest.mark.parametrize("override,message", [
+    ("heuristic.beta=1.5", r"heuristic.beta=1.5 is outside \[0, 1\]"),
+    ("heuristic.budget=-3", "heuristic.budget=-3"),
+    ("oracle.error_rate=2", r"oracle.error_rate=2.0 is outside \[0, 1\]"),
+    ("heuristic.name=psychic", "heuristic.name='psychic' is unknown"),
+    ("learner.grad_mode=bptt", "learner.grad_mode must be one of"),
+])
+def test_out_of_range_values_fail_before_work(tmp_path, override, message):
+    cfg = _compose([override] + TINY_OVERRIDES)
+    with pytest.raises(ConfigError, match=message):
+        run_experiment(cfg, tmp_path)
+    assert not (tmp_path / "metrics.json").exists()
+
+
+BAD_SCENARIOS = {
+    "unknown_action": ("{g1: {a: g2, z: g1}, g2: {b: g1}}", "{e1: {a: e1}}", "unknown action 'z'"),
+    "dead_end": ("{g1: {a: g2}}", "{e1: {a: e1}}", "state 'g2' has no enabled action"),
+    "bad_initial": ("{g1: {a: g1}}", "{e1: {a: e1}}", "initial state 'g9' is not a state"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENARIOS))
+def test_malformed_scenario_names_file_and_entry(tmp_path, case):
+    control, black_box, message = BAD_SCENARIOS[case]
+    initial = "g9" if case == "bad_initial" else "g1"
+    (tmp_path / "scenario").mkdir()
+    (tmp_path / "scenario" / f"{case}.yaml").write_text(textwrap.dedent(f"""\
+        defaults: [automata_schema, _self_]
+        actions: [a, b]
+        control: {{initial: {initial}, transitions: {control}}}
+        black_box: {{initial: e1, transitions: {black_box}}}
+        """))
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[f"scenario={case}", "hydra.searchpath=[file://" + str(tmp_path) + "]"] + TINY_OVERRIDES,
+                      return_hydra_config=False)
+    with pytest.raises(ScenarioError, match=message):
+        run_experiment(cfg, tmp_path / "out")
+    assert not (tmp_path / "out" / "metrics.json").exists()
+
+
+def test_missing_initial_state_is_reported(tmp_path):
+    from tsc.scenarios import parse_scenario
+
+    with pytest.raises(ScenarioError, match=r"mine.yaml: 'control.initial' is missing"):
+        parse_scenario({"actions": ["a"], "control": {"transitions": {"g": {"a": "g"}}},
+                        "black_box": {"initial": "e", "transitions": {"e": {"a": "e"}}}}, where="mine.yaml")
+
+
+def test_run_without_hydra_and_resume_skip(tmp_path):
+    cfg = _compose(["scenario=cases", "heuristic=util", "num_seeds=2", "logger=none"] + TINY_OVERRIDES)
+    first = run_experiment(cfg, tmp_path)
+    stored = json.loads((tmp_path / "metrics.json").read_text())
+    for key in ("test/failure_pct", "test/failure_pct_std", "test/failure_pct_per_seed", "test/queries_per_execution",
+                "train/queries_per_epoch", "train/failure_pct_per_epoch"):
+        assert key in stored
+    assert len(stored["test/failure_pct_per_seed"]) == 2 and len(stored["train/queries_per_epoch"]) == 2
+    (tmp_path / "metrics.json").write_text(json.dumps({**stored, "marker": 1}))
+    assert run_experiment(cfg, tmp_path)["marker"] == 1  # complete: skipped
+    cfg.force = True
+    assert "marker" not in run_experiment(cfg, tmp_path)  # force re-runs
+    assert first["test/failure_pct"] == stored["test/failure_pct"]

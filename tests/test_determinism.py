@@ -1,0 +1,43 @@
+import torch
+
+from tests.conftest import load_scenario
+from tsc.trainer import AutomataTrainer, RunSpec, Schedule
+
+SCHEDULE = Schedule(epochs=2, max_length=5, repeats=2, test_executions=6, test_steps=30)
+MIXED = [
+    RunSpec(seed=4, heuristic="none"), RunSpec(seed=5, heuristic="random"),
+    RunSpec(seed=6, heuristic="always", oracle="expert", at_test=True), RunSpec(seed=7, heuristic="entropy", beta=0.25),
+    RunSpec(seed=8, heuristic="util", beta=0.95, budget=2), RunSpec(seed=9, heuristic="rl", at_test=True, query_cost=1.0),
+    RunSpec(seed=10, heuristic="always", error_rate=0.3),
+]
+
+
+def _numbers(scenario, runs):
+    trainer = AutomataTrainer(scenario, runs, SCHEDULE)
+    trainer.train()
+    results = trainer.test()
+    return [(r.test_failure_pct, r.train_queries_per_epoch, r.train_failure_pct_per_epoch, r.test_queries_per_execution)
+            for r in results], trainer.learner.params
+
+
+def test_same_seed_same_numbers(scenario):
+    a, pa = _numbers(scenario, MIXED)
+    b, pb = _numbers(scenario, MIXED)
+    assert a == b
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+
+
+def test_different_seeds_differ():
+    s = load_scenario("cases")
+    a, _ = _numbers(s, [RunSpec(seed=1)])
+    b, _ = _numbers(s, [RunSpec(seed=2)])
+    assert a != b
+
+
+def test_run_in_a_batch_equals_run_alone(scenario):
+    batch, pbatch = _numbers(scenario, MIXED)
+    for i, run in enumerate(MIXED):
+        alone, palone = _numbers(scenario, [run])
+        assert alone[0] == batch[i], run
+        for k in palone:
+            assert torch.allclose(palone[k][0], pbatch[k][i], atol=1e-6), (run, k)

@@ -1,0 +1,125 @@
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.data import OneHot
+from torchrl.modules import QValueActor
+from torchrl.objectives import DQNLoss
+
+from tests.conftest import load_scenario
+from tsc.heuristics import AlwaysQuery, EntropyGate, QueryGate, UtilityGate
+from tsc.rl_gate import RLGate, RLGateConfig
+from tsc.rng import CounterRNG
+from tsc.trainer import AutomataTrainer, RunSpec, Schedule
+
+
+def _td(probs, output, mask, action):
+    return TensorDict({
+        "learner": {"probs": torch.tensor(probs), "output": torch.tensor(output), "action": torch.tensor(action)},
+        "action_mask": torch.tensor(mask),
+    }, batch_size=[len(probs)])
+
+
+def test_entropy_rule_hand_worked():
+    td = _td([[0.5, 0.5, 0.0], [0.99, 0.01, 0.0], [0.5, 0.5, 0.0]],
+             [[0.4, 0.4, 0.2], [0.9, 0.0091, 0.0909], [0.05, 0.05, 0.9]],
+             [[True, True, False]] * 3, [0, 0, 0])
+    EntropyGate(torch.tensor([0.25]))(td)
+    # IG = H(s) - sum over unexecutable answers of p(s,o) * log2 |en_C(s)|
+    h1 = 1.0
+    h2 = -(0.99 * torch.log2(torch.tensor(0.99)) + 0.01 * torch.log2(torch.tensor(0.01)))
+    expected = torch.tensor([h1 - 0.2, float(h2) - 0.0909, h1 - 0.9])
+    assert torch.allclose(td["gate", "info_gain"], expected, atol=1e-4)
+    assert td["gate", "wants"].tolist() == [True, False, False]
+
+
+def test_entropy_never_queries_with_one_enabled_action():
+    td = _td([[1.0, 0.0, 0.0]], [[0.3, 0.3, 0.4]], [[True, False, False]], [0])
+    EntropyGate(torch.tensor([0.0]))(td)
+    assert td["gate", "info_gain"].item() == 0.0 and not td["gate", "wants"].item()
+
+
+def test_util_rule_hand_worked():
+    td = _td([[0.96, 0.04, 0.0], [0.96, 0.04, 0.0], [0.95, 0.05, 0.0]], [[0.9, 0.05, 0.05]] * 3,
+             [[True, True, False]] * 3, [0, 1, 0])
+    UtilityGate(torch.tensor([0.95]))(td)
+    assert torch.allclose(td["gate", "confidence"], torch.tensor([0.96, 0.04, 0.95]))
+    assert td["gate", "wants"].tolist() == [False, True, True]  # keep iff p > beta
+
+
+def test_at_test_and_budget():
+    td = _td([[0.5, 0.5, 0.0]] * 4, [[0.4, 0.4, 0.2]] * 4, [[True, True, False]] * 4, [0] * 4)
+    gate = QueryGate({"always": AlwaysQuery()}, kind=torch.tensor([2, 2, 2, 2]),
+                     at_test=torch.tensor([False, True, True, False]), budget=torch.tensor([-1, -1, 2, 0]))
+    gate.begin(1, testing=True)
+    assert gate(td.clone())["gate", "query"].tolist() == [False, True, True, False]
+    gate.begin(1, testing=False)
+    seen = torch.stack([gate(td.clone())["gate", "query"] for _ in range(5)]).sum(0)
+    assert seen.tolist() == [5, 5, 2, 0]  # budget 2 never exceeded; budget 0 never asks
+    gate.begin(1, testing=False)  # a new execution restores the budget
+    assert gate(td.clone())["gate", "query"].tolist() == [True, True, True, False]
+
+
+def test_rl_update_is_tabular_q_learning_and_one_dqn_loss_step():
+    cfg = RLGateConfig()
+    gate = RLGate(num_states=3, runs=1, cfg=cfg, query_cost=torch.zeros(1), rng=CounterRNG(torch.tensor([1])))
+    q0 = torch.tensor([[1.0, 2.0, -1.0], [0.5, 3.0, 4.0]])  # weight[action, state]
+    gate.q_net.weight.data.copy_(q0)
+    gate.begin(1, testing=False)
+    td = TensorDict({"control_state": torch.tensor([1]), "gate": {"rl_choice": torch.tensor([1]),
+                     "query": torch.tensor([True])},
+                     "next": {"failure": torch.tensor([False]), "control_state": torch.tensor([2])}}, [1])
+    gate.learn(td, torch.tensor([True]))
+    # tabular rule: Q(1, query) += alpha (r + gamma max_a Q(2, a) - Q(1, query)), r = +50
+    expected = q0.clone()
+    expected[1, 1] += 0.5 * (50 + 0.9 * 4.0 - 3.0)
+    assert torch.allclose(gate.q_net.weight.data, expected)
+
+    # the same as one SGD step (lr alpha/2 on the squared TD error) of TorchRL's DQNLoss
+    net = nn.Linear(3, 2, bias=False)
+    net.weight.data.copy_(q0)
+    loss = DQNLoss(QValueActor(net, in_keys=["observation"], spec=OneHot(2)), loss_function="l2",
+                   delay_value=False, action_space="one-hot")
+    loss.make_value_estimator(gamma=0.9)
+    batch = TensorDict({
+        "observation": torch.eye(3)[[1]], "action": torch.eye(2)[[1]].long(),
+        "next": {"observation": torch.eye(3)[[2]], "reward": torch.tensor([[50.0]]),
+                 "done": torch.tensor([[False]]), "terminated": torch.tensor([[False]])},
+    }, [1])
+    loss(batch)["loss"].backward()
+    with torch.no_grad():
+        net.weight -= 0.25 * net.weight.grad
+    assert torch.allclose(net.weight.data, expected, atol=1e-5)
+
+
+def test_rl_reward_streak_and_query_cost():
+    gate = RLGate(2, 1, RLGateConfig(), query_cost=torch.tensor([1.0]), rng=CounterRNG(torch.tensor([0])))
+    gate.begin(1, testing=False)
+    fails = [False] * 6 + [True, False]
+    rewards = [float(gate.reward(torch.tensor([f]), torch.tensor([q]))) for f, q in zip(fails, [False] * 7 + [True])]
+    assert rewards == pytest.approx([50, 50, 50, 50, 100, 100, -0.3, 49])
+
+
+def test_rl_test_is_greedy_and_frozen():
+    s = load_scenario("strategy")
+    trainer = AutomataTrainer(s, [RunSpec(seed=3, heuristic="rl", at_test=True)], Schedule(epochs=1, max_length=4,
+                              repeats=1, test_executions=4, test_steps=15))
+    trainer.train()
+    q = trainer.gate.heuristics["rl"].q_net.weight.detach().clone()
+    trainer.test()
+    assert torch.equal(q, trainer.gate.heuristics["rl"].q_net.weight)
+
+
+@pytest.mark.parametrize("heuristic", ["entropy", "util", "rl"])
+def test_heuristics_write_their_reasons(heuristic):
+    s = load_scenario("combination_lock")
+    trainer = AutomataTrainer(s, [RunSpec(seed=0, heuristic=heuristic, beta=0.5)], Schedule(epochs=1, max_length=2,
+                              repeats=1, test_executions=2, test_steps=5))
+    seen = []
+    env = trainer.make_env(1)
+    trainer._reseed(env, "train", 1)
+    trainer.learner.begin(1)
+    trainer.gate.begin(1, testing=False)
+    trainer._execute(env, 3, train=True, on_step=seen.append)
+    reason = {"entropy": "info_gain", "util": "confidence", "rl": "q_values"}[heuristic]
+    assert all(("gate", reason) in td.keys(True) and ("gate", "query") in td.keys(True) for td in seen)

@@ -1,0 +1,126 @@
+import pytest
+import torch
+
+from tsc.learner import ForwardAccumulationLearner, LearnerConfig, RNNLearner, loss_weights, make_learner
+
+
+def test_encoding_hand_worked():
+    learner = RNNLearner(num_states=2, num_actions=3, seeds=[0])
+    # last action b (1) into control state g2 (1), succeeded: entry b*|S_C| + g2 = 3 is +1
+    x = learner.encode(torch.tensor([1]), torch.tensor([1]), torch.tensor([False]), torch.tensor([False]))
+    assert x.flatten().tolist() == [0, 0, 0, 1, 0, 0]
+    x = learner.encode(torch.tensor([0]), torch.tensor([2]), torch.tensor([True]), torch.tensor([False]))
+    assert x.flatten().tolist() == [0, 0, 0, 0, -1, 0]
+    x = learner.encode(torch.tensor([0]), torch.tensor([2]), torch.tensor([True]), torch.tensor([True]))
+    assert x.flatten().tolist() == [0] * 6  # first step of an execution
+
+
+def test_loss_weights_hand_worked():
+    mask = torch.tensor([[True, True, False], [True, True, True], [True, True, True]])
+    chosen = torch.tensor([0, 2, 1])
+    w = loss_weights(chosen, mask, torch.tensor([0.0, 1.0, 1.0]), window=1)
+    assert w.tolist() == [[1, 0, 0], [1, 1, 0], [1, 0, 1]]
+    w = loss_weights(torch.tensor([0]), mask[1:2], torch.tensor([1.0]), window=3)
+    assert torch.allclose(w, torch.tensor([[2 / 3, 1 / 3, 1 / 3]]))
+
+
+def test_loss_takes_log_softmax_of_the_softmax_output():
+    """One step from the zero state: the head bias moves by -lr * dL/db_out with
+    L = NLL(log_softmax(softmax(y)))[chosen], computed here with autograd."""
+    learner = make_learner(2, 3, [5], LearnerConfig())
+    learner.begin(1)
+    mask = torch.tensor([[True, True, True]])
+    probs, output, _ = learner(torch.tensor([0]), torch.tensor([0]), torch.tensor([False]), mask, torch.tensor([True]))
+    y = torch.log(output).detach().requires_grad_(True)  # logits up to a constant
+    loss = -torch.log_softmax(torch.softmax(y, -1), -1)[0, 1]
+    (g,) = torch.autograd.grad(loss, y)
+    before = learner.params["b_out"].clone()
+    learner.learn(torch.tensor([1]), mask, torch.tensor([False]), torch.tensor([True]))
+    assert torch.allclose(learner.params["b_out"] - before, -0.1 * g, atol=1e-6)
+
+
+def _drive(learner, steps, executions, seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    runs = learner.num_runs
+    for _ in range(executions):
+        learner.begin(1)
+        state = torch.zeros(runs, dtype=torch.long)
+        last = torch.zeros(runs, dtype=torch.long)
+        fail = torch.zeros(runs, dtype=torch.bool)
+        init = torch.ones(runs, dtype=torch.bool)
+        for _ in range(steps):
+            mask = torch.rand(runs, 3, generator=gen) < 0.7
+            mask[:, 0] = True
+            probs, _, _ = learner(state, last, fail, mask, init)
+            chosen = torch.randint(0, 3, (runs,), generator=gen)
+            f = torch.rand(runs, generator=gen) < 0.5
+            learner.learn(chosen, mask, f, torch.tensor([True] * (runs - 1) + [False]))
+            state = torch.randint(0, 4, (runs,), generator=gen)
+            last, fail, init = chosen, f, torch.zeros(runs, dtype=torch.bool)
+    return learner
+
+
+@pytest.mark.parametrize("grad_mode,lookahead,loss_input", [
+    ("history", 0, "probs"), ("truncated", 0, "probs"), ("history", 2, "logits"), ("history", 1, "probs")])
+def test_forward_engine_equals_autograd(grad_mode, lookahead, loss_input):
+    cfg = dict(grad_mode=grad_mode, lookahead=lookahead, loss_input=loss_input)
+    a = _drive(RNNLearner(4, 3, [1, 2, 3], LearnerConfig(engine="autograd", **cfg)), steps=9, executions=5)
+    b = _drive(ForwardAccumulationLearner(4, 3, [1, 2, 3], LearnerConfig(**cfg)), steps=9, executions=5)
+    for k in a.params:
+        assert torch.allclose(a.params[k], b.params[k], atol=2e-6), k
+    assert torch.equal(a.params["w_out"][2], RNNLearner(4, 3, [1, 2, 3]).params["w_out"][2])  # inactive run
+
+
+def test_history_semantics_equal_literal_leaf_copies():
+    """The reference engine: a fresh leaf copy of the parameters at every step, the
+    graph kept, each step's loss back-propagated through the execution so far and
+    the copies' gradients summed, then clip and SGD."""
+    torch.manual_seed(0)
+    learner = ForwardAccumulationLearner(3, 3, [7], LearnerConfig())
+    params = {k: v.clone() for k, v in learner.params.items()}
+    ref = RNNLearner(3, 3, [7], LearnerConfig(engine="autograd"))
+    learner.begin(1)
+    h = torch.zeros(1, 1, 5)
+    c = torch.zeros(1, 1, 5)
+    copies = []
+    mask = torch.tensor([[True, True, False]])
+    states, actions, fails = [0, 1, 2, 1, 0, 2], [0, 1, 0, 1, 1, 0], [False, True, True, False, True, False]
+    last, fail, init = torch.tensor([0]), torch.tensor([False]), torch.tensor([True])
+    for t in range(6):
+        theta = {k: v.detach().clone().requires_grad_(True) for k, v in params.items()}
+        copies.append(theta)
+        x = ref.encode(torch.tensor([states[t]]), last, fail, init)
+        logits, h, c = ref.cell(theta, x, h, c)
+        out = torch.softmax(logits, -1).reshape(1, 3)
+        learner(torch.tensor([states[t]]), last, fail, mask, init)
+        chosen, f = torch.tensor([actions[t]]), torch.tensor([fails[t]])
+        w = loss_weights(chosen, mask, f.float(), 1)
+        loss = (w * -torch.log_softmax(out, -1)).sum()
+        names = list(params)
+        grads = torch.autograd.grad(loss, [cp[k] for cp in copies for k in names], retain_graph=True,
+                                    allow_unused=True, materialize_grads=True)
+        total = {k: sum(grads[i * len(names) + j] for i in range(len(copies))) for j, k in enumerate(names)}
+        norm = torch.sqrt(sum(g.pow(2).sum() for g in total.values()))
+        scale = min(1.0, 5.0 / float(norm))
+        params = {k: (params[k] - 0.1 * scale * total[k]).detach() for k in names}
+        learner.learn(chosen, mask, f, torch.tensor([True]))
+        last, fail, init = chosen, f, torch.tensor([False])
+    for k in params:
+        assert torch.allclose(params[k], learner.params[k], atol=1e-6), k
+
+
+def test_single_enabled_action_is_taken():
+    learner = make_learner(2, 3, [0, 1])
+    learner.begin(1)
+    mask = torch.tensor([[False, True, False]] * 2)
+    probs, _, action = learner(torch.tensor([0, 0]), torch.tensor([0, 0]), torch.tensor([False] * 2), mask,
+                               torch.tensor([True] * 2))
+    assert action.tolist() == [1, 1] and torch.allclose(probs[:, 1], torch.ones(2))
+
+
+def test_bad_learner_config_rejected():
+    with pytest.raises(ValueError, match="grad_mode"):
+        LearnerConfig(grad_mode="bptt")
+    with pytest.raises(ValueError, match="recompute"):
+        LearnerConfig(grad_mode="recompute")
+    LearnerConfig(grad_mode="recompute", engine="autograd")
