@@ -59,6 +59,7 @@ class HeuristicConfig:
     reward_failure: float = -0.3
     reward_streak: float = 50.0
     streak_length: int = 5
+    variant: str = "tabular"  # tabular: the paper's Q-table; dqn: MLP + replay buffer + target network
 
 
 @dataclass

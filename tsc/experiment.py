@@ -52,6 +52,7 @@ def validate(cfg: TrainConfig) -> None:
     _check(0.0 <= h.epsilon <= 1.0, f"heuristic.epsilon={h.epsilon} is outside [0, 1]")
     _check(0.0 < h.alpha <= 1.0, f"heuristic.alpha={h.alpha} must be in (0, 1]")
     _check(0.0 <= h.gamma < 1.0, f"heuristic.gamma={h.gamma} must be in [0, 1)")
+    _check(h.variant in ("tabular", "dqn"), f"heuristic.variant='{h.variant}' must be tabular or dqn")
     _check(h.streak_length >= 1, f"heuristic.streak_length={h.streak_length} must be >= 1")
     _check(0.0 <= o.error_rate <= 1.0, f"oracle.error_rate={o.error_rate} is outside [0, 1]")
     _check(0.0 < o.gamma < 1.0, f"oracle.gamma={o.gamma} must be in (0, 1)")
@@ -86,7 +87,8 @@ def run_specs(cfg: TrainConfig) -> list[RunSpec]:
 
 def rl_config(h: HeuristicConfig) -> RLGateConfig:
     return RLGateConfig(epsilon=h.epsilon, alpha=h.alpha, gamma=h.gamma, reward_success=h.reward_success,
-                        reward_failure=h.reward_failure, reward_streak=h.reward_streak, streak_length=h.streak_length)
+                        reward_failure=h.reward_failure, reward_streak=h.reward_streak, streak_length=h.streak_length,
+                        variant=h.variant)
 
 
 def _std(values: list[float]) -> float:

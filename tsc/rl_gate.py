@@ -39,6 +39,7 @@ class RLGateConfig:
     reward_failure: float = -0.3
     reward_streak: float = 50.0
     streak_length: int = 5
+    variant: str = "tabular"  # tabular (the paper's) | dqn (MLP, replay buffer, target network)
 
 
 class RunLinear(nn.Module):
@@ -100,13 +101,14 @@ class RLGate(TensorDictModuleBase):
             QValueModule(spec=spec, **keys),
             self.explore,
         )
+        self.runs = runs
         self.copies = 1
         self.testing = False
 
     def begin(self, copies: int, testing: bool) -> None:
         self.copies = self.q_net.copies = self.explore.copies = copies
         self.testing = testing
-        self.streak = torch.zeros(self.q_net.weight.shape[0] * copies, dtype=torch.long)
+        self.streak = torch.zeros(self.runs * copies, dtype=torch.long)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         with torch.no_grad():
@@ -136,3 +138,74 @@ class RLGate(TensorDictModuleBase):
         error = target - weight[run, choice, state]
         step = self.cfg.alpha * error * active.repeat_interleave(self.copies).float()
         weight.index_put_((run, choice, state), step, accumulate=True)
+
+
+class RunMLP(nn.Module):
+    """A two-layer MLP with one set of weights per run, on the one-hot control
+    state: ``[..., R·C] states -> [..., R·C, 2]`` Q-values."""
+
+    def __init__(self, runs: int, num_inputs: int, hidden: int, generator: torch.Generator):
+        super().__init__()
+        self.num_inputs = num_inputs
+        bound1, bound2 = 1 / num_inputs**0.5, 1 / hidden**0.5
+        self.w1 = nn.Parameter((torch.rand(runs, hidden, num_inputs, generator=generator) * 2 - 1) * bound1)
+        self.b1 = nn.Parameter(torch.zeros(runs, hidden))
+        self.w2 = nn.Parameter((torch.rand(runs, 2, hidden, generator=generator) * 2 - 1) * bound2)
+        self.b2 = nn.Parameter(torch.zeros(runs, 2))
+        self.copies = 1
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        runs = self.w1.shape[0]
+        x = nn.functional.one_hot(state, self.num_inputs).to(torch.float32)
+        x = x.reshape(*x.shape[:-2], runs, -1, self.num_inputs)  # [..., R, C, S]
+        h = torch.relu(torch.einsum("...rcs,rhs->...rch", x, self.w1) + self.b1.unsqueeze(1))
+        q = torch.einsum("...rch,rah->...rca", h, self.w2) + self.b2.unsqueeze(1)
+        return q.reshape(*q.shape[:-3], -1, 2)
+
+
+class DQNGate(RLGate):
+    """The RL gate as a real DQN for large state spaces: per-run MLP Q-networks,
+    a replay buffer, a target network (soft updates) and TorchRL's ``DQNLoss``.
+
+    Its replay sampling uses torch's global generator (seeded by the trainer), so
+    unlike the tabular gate its runs are reproducible per batch, not per run."""
+
+    def __init__(self, num_states: int, runs: int, cfg: RLGateConfig, query_cost: torch.Tensor, rng: CounterRNG,
+                 epsilon: torch.Tensor | None = None, hidden: int = 32, buffer_size: int = 10_000,
+                 batch_size: int = 32, lr: float = 1e-3, tau: float = 0.005, seed: int = 0):
+        super().__init__(num_states, runs, cfg, query_cost, rng, epsilon)
+        from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        from torchrl.objectives import DQNLoss, SoftUpdate
+
+        torch.manual_seed(seed)
+        self.q_net = RunMLP(runs, num_states, hidden, torch.Generator().manual_seed(seed))
+        self.policy[0].module = self.q_net
+        actor = TensorDictModule(self.q_net, in_keys=["control_state"], out_keys=["action_value"])
+        from torchrl.modules import QValueActor
+
+        self.loss = DQNLoss(QValueActor(actor, spec=Categorical(2), action_space="categorical"),
+                            loss_function="l2", delay_value=True, action_space="categorical")
+        self.loss.make_value_estimator(gamma=cfg.gamma)
+        self.target_update = SoftUpdate(self.loss, tau=tau)
+        self.optim = torch.optim.Adam(self.loss.parameters(), lr=lr)
+        self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(buffer_size), batch_size=batch_size)
+        self.batch_size = batch_size
+
+    def learn(self, td: TensorDictBase, active: torch.Tensor) -> None:
+        if self.testing:
+            return
+        r = self.reward(td["next", "failure"], td["gate", "query"])
+        self.buffer.add(TensorDict({
+            "control_state": td["control_state"], "action": td["gate", "rl_choice"],
+            "next": {"control_state": td["next", "control_state"], "reward": r.unsqueeze(-1),
+                     "done": torch.zeros_like(r, dtype=torch.bool).unsqueeze(-1),
+                     "terminated": torch.zeros_like(r, dtype=torch.bool).unsqueeze(-1)},
+        }, batch_size=td.batch_size))
+        if len(self.buffer) < self.batch_size:
+            return
+        sample = self.buffer.sample()
+        loss = self.loss(sample)["loss"]
+        self.optim.zero_grad()
+        loss.backward()
+        self.optim.step()
+        self.target_update.step()

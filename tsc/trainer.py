@@ -20,7 +20,7 @@ from tsc.envs import SharedAutomataEnv
 from tsc.heuristics import HEURISTICS, ActionSelector, AlwaysQuery, EntropyGate, NeverQuery, QueryGate, UtilityGate
 from tsc.learner import LearnerConfig, make_learner
 from tsc.oracles import ORACLES, OracleTransform
-from tsc.rl_gate import RLGate, RLGateConfig
+from tsc.rl_gate import DQNGate, RLGate, RLGateConfig
 from tsc.rng import CounterRNG, derive_keys, stream_id
 from tsc.scenarios import SharedAutomata
 
@@ -113,8 +113,10 @@ class AutomataTrainer:
             return EntropyGate(beta)
         if name == "util":
             return UtilityGate(beta)
-        return RLGate(
-            len(self.scenario.control.states), len(self.runs), self.rl_config,
+        cls = DQNGate if self.rl_config.variant == "dqn" else RLGate
+        extra = {"seed": int(self.seeds[0])} if cls is DQNGate else {}
+        return cls(
+            len(self.scenario.control.states), len(self.runs), self.rl_config, **extra,
             query_cost=torch.tensor([r.query_cost for r in self.runs]),
             rng=CounterRNG(self.seeds), epsilon=torch.tensor([r.epsilon for r in self.runs]),
         )

@@ -1,0 +1,205 @@
+"""``python -m tsc.report <sweep folder>``: the paper's tables and Figure 3 from a sweep.
+
+Collects every job's ``metrics.json`` below the folder and writes, into it (or
+``--out``): Table I and/or Table II in the paper's layout (mean ± std over seeds)
+as Markdown, CSV and LaTeX, Figure 3 as PNG, and ``ours_vs_paper.md`` beside the
+published values shipped in ``tsc/data/paper_results.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from importlib import resources
+from pathlib import Path
+
+import pandas as pd
+
+SCENARIO_ORDER = ["cases", "strategy", "combination_lock"]
+COLUMNS = ["No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy", "Util", "RL Train", "RL Train+Test"]
+LUNAR_COLUMNS = ["No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy", "Util", "RL"]
+
+
+class ReportError(RuntimeError):
+    """A sweep folder the report cannot turn into tables."""
+
+
+def paper_results() -> dict:
+    return json.loads(resources.files("tsc").joinpath("data/paper_results.json").read_text())
+
+
+def column_of(heuristic: str, at_test: bool, lunar: bool = False) -> str:
+    names = {"none": "No Oracle", "random": "Random", "entropy": "Entropy", "util": "Util"}
+    if heuristic in ("always", "rl"):
+        base = "Always" if heuristic == "always" else "RL"
+        if lunar and heuristic == "rl":
+            return "RL"
+        return f"{base} Train+Test" if at_test else f"{base} Train"
+    name = names[heuristic]
+    return f"{name} Train+Test" if at_test else name
+
+
+def collect(folder: Path) -> pd.DataFrame:
+    """One row per job: its config and its metrics."""
+    rows = []
+    for path in sorted(folder.rglob("metrics.json")):
+        try:
+            m = json.loads(path.read_text())
+        except ValueError:
+            continue
+        if "test/failure_pct" not in m:
+            continue
+        c = m["config"]
+        lunar = c["scenario"] == "lunar"
+        rows.append({
+            "job": str(path.parent.relative_to(folder)), "scenario": c["scenario"], "oracle": c["oracle"],
+            "column": column_of(c["heuristic"], c["at_test"], lunar), "heuristic": c["heuristic"],
+            "at_test": c["at_test"], "schedule": json.dumps(c["schedule"], sort_keys=True),
+            "num_seeds": c["num_seeds"], "failure": m["test/failure_pct"], "failure_std": m["test/failure_pct_std"],
+            "failure_per_seed": m["test/failure_pct_per_seed"], "queries": m["test/queries_per_execution"],
+            "queries_std": m.get("test/queries_per_execution_std", 0.0),
+            "train_queries_per_seed": m["train/queries_per_epoch_per_seed"],
+            "reward": m.get("test/total_reward"), "reward_std": m.get("test/total_reward_std"),
+        })
+    if not rows:
+        raise ReportError(f"no runs under {folder}: no complete metrics.json found (did the sweep finish?)")
+    df = pd.DataFrame(rows)
+    for scenario, group in df.groupby("scenario"):
+        if group["schedule"].nunique() > 1:
+            raise ReportError(
+                f"runs of '{scenario}' under {folder} used different schedules ({group['schedule'].nunique()} kinds); "
+                "report one sweep at a time or re-run with a single schedule")
+    return df
+
+
+def fmt(mean: float, std: float) -> str:
+    return f"{mean:.2f} ± {std:.2f}"
+
+
+def table1(df: pd.DataFrame) -> pd.DataFrame:
+    auto = df[df.scenario != "lunar"]
+    if auto.empty:
+        return pd.DataFrame()
+    table = {}
+    for (scenario, oracle), group in auto.groupby(["scenario", "oracle"]):
+        table[f"{scenario}/{oracle}"] = {r.column: fmt(r.failure, r.failure_std) for r in group.itertuples()}
+    order = [f"{s}/{o}" for s in SCENARIO_ORDER + sorted(set(auto.scenario) - set(SCENARIO_ORDER))
+             for o in ("teacher", "expert") if f"{s}/{o}" in table]
+    out = pd.DataFrame.from_dict(table, orient="index").reindex(order)
+    return out[[c for c in COLUMNS if c in out.columns] + [c for c in out.columns if c not in COLUMNS]]
+
+
+def table2(df: pd.DataFrame) -> pd.DataFrame:
+    lunar = df[df.scenario == "lunar"]
+    if lunar.empty:
+        return pd.DataFrame()
+    rows = {"Failure rate (%)": {}, "Oracle use (len=200)": {}, "Total reward": {}}
+    for r in lunar.itertuples():
+        rows["Failure rate (%)"][r.column] = fmt(r.failure, r.failure_std)
+        rows["Oracle use (len=200)"][r.column] = fmt(r.queries, r.queries_std)
+        rows["Total reward"][r.column] = fmt(r.reward, r.reward_std)
+    out = pd.DataFrame.from_dict(rows, orient="index")
+    return out[[c for c in LUNAR_COLUMNS if c in out.columns]]
+
+
+def versus_paper(t1: pd.DataFrame, t2: pd.DataFrame) -> str:
+    paper = paper_results()
+    lines = ["# Ours vs the paper", "", "Each cell: ours (mean ± std over seeds) / the paper's published value.", ""]
+    if not t1.empty:
+        cols = paper["table1"]["columns"]
+        lines += ["## Table I (failure %)", "", "| case/oracle | " + " | ".join(cols) + " |",
+                  "|---|" + "---|" * len(cols)]
+        for row in t1.index:
+            published = paper["table1"]["rows"].get(row)
+            cells = [f"{t1.loc[row].get(c, '–')} / {published[i] if published else '–'}" for i, c in enumerate(cols)]
+            lines.append(f"| {row} | " + " | ".join(cells) + " |")
+        lines.append("")
+    if not t2.empty:
+        cols = paper["table2"]["columns"]
+        keys = dict(zip(t2.index, ["failure_pct", "oracle_uses_per_200", "total_reward"]))
+        lines += ["## Table II (Lunar Lander, teacher)", "", "| metric | " + " | ".join(cols) + " |",
+                  "|---|" + "---|" * len(cols)]
+        for row in t2.index:
+            published = paper["table2"]["rows"][keys[row]]
+            cells = [f"{t2.loc[row].get(c, '–')} / {published[i]}" for i, c in enumerate(cols)]
+            lines.append(f"| {row} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", epochs: int = 15) -> bool:
+    """Queries per training epoch, one panel per heuristic, one line per seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sub = df[(df.scenario == scenario) & df.heuristic.isin(["entropy", "util", "rl"]) & ~df.at_test]
+    if sub.empty:
+        return False
+    panels = [h for h in ("entropy", "util", "rl") if h in set(sub.heuristic)]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False, sharey=True)
+    for ax, heuristic in zip(axes[0], panels):
+        for r in sub[sub.heuristic == heuristic].itertuples():
+            color = "tab:blue" if r.oracle == "teacher" else "tab:red"
+            for k, seed_curve in enumerate(r.train_queries_per_seed):
+                ax.plot(range(1, min(epochs, len(seed_curve)) + 1), seed_curve[:epochs], color=color, alpha=0.75,
+                        label=r.oracle if k == 0 else None)
+        ax.set_title(heuristic)
+        ax.set_xlabel("training epoch")
+        ax.legend()
+    axes[0][0].set_ylabel("queries per epoch")
+    fig.suptitle(f"Queries per training epoch ({scenario}; teacher blue, expert red)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True
+
+
+def write_table(table: pd.DataFrame, stem: Path) -> None:
+    table.to_csv(stem.with_suffix(".csv"))
+    stem.with_suffix(".md").write_text(table.to_markdown() + "\n")
+    stem.with_suffix(".tex").write_text(table.to_latex(escape=True))
+
+
+def report(folder: Path, out: Path | None = None) -> list[Path]:
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ReportError(f"{folder} is not a folder; pass the sweep folder (hydra.sweep.dir)")
+    out = Path(out or folder)
+    out.mkdir(parents=True, exist_ok=True)
+    df = collect(folder)
+    written = []
+    t1, t2 = table1(df), table2(df)
+    if not t1.empty:
+        write_table(t1, out / "table1")
+        written += [out / f"table1.{e}" for e in ("md", "csv", "tex")]
+    if not t2.empty:
+        write_table(t2, out / "table2")
+        written += [out / f"table2.{e}" for e in ("md", "csv", "tex")]
+    if figure3(df, out / "figure3.png"):
+        written.append(out / "figure3.png")
+    (out / "ours_vs_paper.md").write_text(versus_paper(t1, t2))
+    written.append(out / "ours_vs_paper.md")
+    per_seed = df[["job", "failure", "failure_std", "failure_per_seed", "queries"]]
+    per_seed.to_csv(out / "jobs.csv", index=False)
+    written.append(out / "jobs.csv")
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m tsc.report", description=__doc__.splitlines()[0])
+    parser.add_argument("folder", type=Path, help="a sweep folder (holds job folders with metrics.json)")
+    parser.add_argument("--out", type=Path, default=None, help="where to write (default: the sweep folder)")
+    args = parser.parse_args(argv)
+    try:
+        for path in report(args.folder, args.out):
+            print(path)
+    except ReportError as err:
+        print(f"tsc.report: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
