@@ -117,9 +117,9 @@ def test_heuristics_write_their_reasons(heuristic):
                               repeats=1, test_executions=2, test_steps=5))
     seen = []
     env = trainer.make_env(1)
-    trainer._reseed(env, "train", 1)
+    trainer.reseed(env, "train", 1)
     trainer.learner.begin(1)
     trainer.gate.begin(1, testing=False)
-    trainer._execute(env, 3, train=True, on_step=seen.append)
+    trainer.execute(env, 3, train=True, on_step=seen.append)
     reason = {"entropy": "info_gain", "util": "confidence", "rl": "q_values"}[heuristic]
     assert all(("gate", reason) in td.keys(True) and ("gate", "query") in td.keys(True) for td in seen)

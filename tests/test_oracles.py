@@ -48,7 +48,7 @@ def test_expert_is_the_black_box_enabled_set(scenario):
 def test_transform_injects_answers_and_specs(scenario):
     n = 6
     kind = torch.tensor([0, 1] * 3)
-    env = TransformedEnv(SharedAutomataEnv(scenario, n), OracleTransform(scenario, kind, torch.zeros(n)))
+    env = TransformedEnv(SharedAutomataEnv(scenario, n), OracleTransform.for_scenario(scenario, kind, torch.zeros(n)))
     check_env_specs(env)
     td = env.reset()
     assert td["oracle", "available"][td["oracle", "action"].new_tensor(range(n)), td["oracle", "action"]].all()
@@ -59,7 +59,7 @@ def test_transform_injects_answers_and_specs(scenario):
 def test_error_rate_answers_outside_the_set():
     s = load_scenario("combination_lock")
     n = 2000
-    env = TransformedEnv(SharedAutomataEnv(s, n), OracleTransform(s, torch.zeros(n), torch.full((n,), 0.3)))
+    env = TransformedEnv(SharedAutomataEnv(s, n), OracleTransform.for_scenario(s, torch.zeros(n), torch.full((n,), 0.3)))
     td = env.reset()
     right = td["oracle", "available"].gather(-1, td["oracle", "action"].unsqueeze(-1)).squeeze(-1)
     assert torch.equal(~right, td["oracle", "erred"])

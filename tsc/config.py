@@ -9,11 +9,12 @@ Hydra's own message, before any work starts. Values are checked once more by
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, Dict, List, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from tsc.envs.lunar import DEFAULT_EDGES
 from tsc.learner import LearnerConfig
 from tsc.trainer import Schedule
 
@@ -27,6 +28,23 @@ class AutomataScenarioConfig:
     actions: list[str] = MISSING
     control: Any = MISSING
     black_box: Any = MISSING
+
+
+@dataclass
+class LunarScenarioConfig:
+    """Lunar Lander shared control (SPEC §2.6). ``operator``: the black box,
+    ``heuristic`` (gymnasium's pilot), ``laggy`` or ``noisy`` (``operator_p``: their
+    probability, default 0.8 / 0.15); ``edges``: the discretisation's bin edges per
+    coordinate (4 edges: 5 bins); ``render``: save a test episode as a GIF."""
+
+    kind: str = "lunar"
+    name: str = "lunar"
+    operator: str = "heuristic"
+    operator_p: Optional[float] = None
+    episode_steps: int = 200
+    test_episodes: int = 5
+    edges: Dict[str, List[float]] = field(default_factory=lambda: {k: list(v) for k, v in DEFAULT_EDGES.items()})
+    render: bool = False
 
 
 @dataclass
@@ -82,5 +100,6 @@ def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(group="scenario", name="automata_schema", node=AutomataScenarioConfig)
+    cs.store(group="scenario", name="lunar_schema", node=LunarScenarioConfig)
     cs.store(group="oracle", name="oracle_schema", node=OracleConfig)
     cs.store(group="heuristic", name="heuristic_schema", node=HeuristicConfig)

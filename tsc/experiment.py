@@ -26,6 +26,8 @@ from tsc.heuristics import HEURISTICS
 from tsc.learner import LearnerConfig
 from tsc.oracles import ORACLES
 from tsc.rl_gate import RLGateConfig
+from tsc.envs.lunar import DiscretizeTransform, Operator
+from tsc.lunar import LunarScenario, LunarTrainer, lunar_scenario_from
 from tsc.scenarios import parse_scenario
 from tsc.trainer import AutomataTrainer, RunSpec, Schedule
 
@@ -120,11 +122,34 @@ def summarise(results, cfg: TrainConfig) -> dict[str, Any]:
     }
 
 
+def lunar_metrics(results) -> dict[str, Any]:
+    """Table II's quantities: reward, oracle uses per 200 steps, episode outcomes."""
+    reward = [r.test_total_reward for r in results]
+    uses = [r.test_queries_per_200_steps for r in results]
+    outcomes = {k: sum(r.test_outcomes[k] for r in results) for k in ("landed", "crashed", "timed_out")}
+    return {
+        "test/total_reward": sum(reward) / len(reward), "test/total_reward_std": _std(reward),
+        "test/total_reward_per_seed": reward,
+        "test/queries_per_200_steps": sum(uses) / len(uses), "test/queries_per_200_steps_std": _std(uses),
+        "test/queries_per_execution_std": _std([r.test_queries_per_execution for r in results]),
+        "test/outcomes": outcomes,
+    }
+
+
+def write_gif(path: Path, frames: list) -> None:
+    import imageio.v2 as imageio
+
+    tmp = path.with_name(f".{path.name}.tmp.gif")
+    imageio.mimsave(tmp, frames[::2], duration=1 / 25, loop=0)
+    os.replace(tmp, path)
+
+
 def write_json_atomic(path: Path, data: dict) -> None:
     """Write to a temporary file beside ``path`` and rename: never a half file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, 0o644)
         with os.fdopen(fd, "w") as fh:
             json.dump(data, fh, indent=2)
             fh.flush()
@@ -168,8 +193,18 @@ def _scenario_file() -> str | None:
     return None
 
 
+def _raw_scenario(cfg: TrainConfig) -> dict[str, Any]:
+    return dataclasses.asdict(cfg.scenario) if dataclasses.is_dataclass(cfg.scenario) else dict(cfg.scenario)
+
+
 def scenario_of(cfg: TrainConfig):
-    raw = dataclasses.asdict(cfg.scenario) if dataclasses.is_dataclass(cfg.scenario) else dict(cfg.scenario)
+    """The scenario of a config: a :class:`SharedAutomata` or a :class:`LunarScenario`."""
+    raw = _raw_scenario(cfg)
+    if raw.get("kind") == "lunar":
+        scenario = lunar_scenario_from(raw)
+        Operator(scenario.operator, scenario.operator_p)
+        DiscretizeTransform(scenario.edges)
+        return scenario
     choice = _scenario_file()
     name = raw.get("name") or choice or "scenario"
     where = f"scenario file '{choice}.yaml'" if choice else f"scenario '{name}'"
@@ -180,7 +215,7 @@ def batch_key(cfg: TrainConfig) -> str:
     """Configs with the same key can train side by side in one batch: everything but
     the per-run settings (seeds, oracle, error rate, heuristic and its thresholds)."""
     shared = {
-        "scenario": dataclasses.asdict(cfg.scenario) if dataclasses.is_dataclass(cfg.scenario) else dict(cfg.scenario),
+        "scenario": _raw_scenario(cfg),
         "learner": dataclasses.asdict(cfg.learner),
         "schedule": dataclasses.asdict(cfg.schedule),
         "teacher_gamma": cfg.oracle.gamma,
@@ -203,8 +238,12 @@ def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, 
     torch.set_num_threads(first.num_threads)
     scenario = scenario_of(first)
     specs = [run_specs(c) for c in cfgs]
-    trainer = AutomataTrainer(scenario, [s for group in specs for s in group], first.schedule, first.learner,
-                              teacher_gamma=first.oracle.gamma, rl=rl_config(first.heuristic))
+    runs = [s for group in specs for s in group]
+    if isinstance(scenario, LunarScenario):
+        trainer = LunarTrainer(scenario, runs, first.schedule, first.learner, rl=rl_config(first.heuristic))
+    else:
+        trainer = AutomataTrainer(scenario, runs, first.schedule, first.learner, teacher_gamma=first.oracle.gamma,
+                                  rl=rl_config(first.heuristic))
     label = scenario.name if len(cfgs) > 1 else f"{scenario.name}/{first.oracle.name}/{first.heuristic.name}"
     bar = tqdm(total=first.schedule.epochs, desc=f"{label} ({len(trainer.runs)} runs)", disable=not progress)
     start = time.perf_counter()
@@ -221,6 +260,11 @@ def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, 
         metrics["time/total_seconds"] = total_seconds
         metrics["time/batched_runs"] = len(trainer.runs)
         metrics["config"] = describe(cfg, scenario.name)
+        if isinstance(scenario, LunarScenario):
+            metrics.update(lunar_metrics(results[offset - len(group): offset]))
+            metrics["config"]["operator"] = scenario.operator
+            if scenario.render and offset == len(group):
+                metrics["_frames"] = trainer.frames
         out.append(metrics)
     return out
 
@@ -238,13 +282,18 @@ def completed_metrics(output_dir: Path) -> dict[str, Any] | None:
 def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathLike) -> dict[str, Any]:
     """Log through the TorchRL logger, write ``metrics.json`` atomically, print a line."""
     output_dir = Path(output_dir)
+    frames = metrics.pop("_frames", None)
+    if frames:
+        write_gif(output_dir / "test_episode.gif", frames)
     logger = make_logger(cfg.logger, output_dir)
     if logger is not None:
         for epoch, (f, q) in enumerate(zip(metrics["train/failure_pct_per_epoch"], metrics["train/queries_per_epoch"])):
             logger.log_scalar("train/failure_pct", f, step=epoch)
             logger.log_scalar("train/queries", q, step=epoch)
-        for key in ("test/failure_pct", "test/failure_pct_std", "test/queries_per_execution"):
-            logger.log_scalar(key, metrics[key], step=cfg.schedule.epochs)
+        for key in ("test/failure_pct", "test/failure_pct_std", "test/queries_per_execution", "test/total_reward",
+                    "test/queries_per_200_steps"):
+            if key in metrics:
+                logger.log_scalar(key, metrics[key], step=cfg.schedule.epochs)
         logger.log_scalar("time/total_seconds", metrics["time/total_seconds"], step=cfg.schedule.epochs)
     write_json_atomic(output_dir / "metrics.json", metrics)
     c = metrics["config"]
@@ -252,7 +301,9 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
         f"[tsc] {c['scenario']} oracle={c['oracle']} heuristic={c['heuristic']} at_test={c['at_test']}: "
         f"test failure {metrics['test/failure_pct']:.2f} ± {metrics['test/failure_pct_std']:.2f} % "
         f"over {cfg.num_seeds} seeds, {metrics['test/queries_per_execution']:.1f} queries/execution, "
-        f"{metrics['train/queries_total']:.0f} training queries ({metrics['time/total_seconds']:.1f} s) -> {output_dir}"
+        f"{metrics['train/queries_total']:.0f} training queries"
+        + (f", reward {metrics['test/total_reward']:.1f}" if "test/total_reward" in metrics else "")
+        + f" ({metrics['time/total_seconds']:.1f} s) -> {output_dir}"
     )
     return metrics
 

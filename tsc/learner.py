@@ -90,7 +90,7 @@ def init_params(num_inputs: int, num_actions: int, hidden: int, seeds: list[int]
         g = torch.Generator().manual_seed(int(seed))
         per_run.append(
             {
-                "w_input": glorot((4 * hidden, num_inputs), g),
+                "w_input": glorot((4 * hidden, num_inputs), g).T.contiguous(),  # [input, gate]: rows are embeddings
                 "w_hidden": glorot((4 * hidden, hidden), g),
                 "bias": torch.zeros(4 * hidden),
                 "w_out": glorot((num_actions, hidden), g),
@@ -152,7 +152,7 @@ class RNNLearner(nn.Module):
         return x.reshape(self.num_runs, self.copies, -1)
 
     def cell(self, w: dict[str, torch.Tensor], x: torch.Tensor, h: torch.Tensor, c: torch.Tensor):
-        z = torch.einsum("rci,rgi->rcg", x, w["w_input"]) + torch.einsum("rch,rgh->rcg", h, w["w_hidden"]) + w["bias"].unsqueeze(1)
+        z = torch.einsum("rci,rig->rcg", x, w["w_input"]) + torch.einsum("rch,rgh->rcg", h, w["w_hidden"]) + w["bias"].unsqueeze(1)
         i, f, o, g = z.chunk(4, dim=-1)
         c = torch.sigmoid(f + self.cfg.forget_bias) * c + torch.sigmoid(i) * torch.tanh(g)
         h = torch.sigmoid(o) * torch.tanh(c)
@@ -240,8 +240,8 @@ class ForwardAccumulationLearner(RNNLearner):
         sign = torch.where(failure, -1.0, 1.0).masked_fill(is_init.reshape(failure.shape), 0.0).reshape(shape)
         w = self.params
         h_prev, c_prev = self.h, self.c
-        w_in = w["w_input"].gather(2, index.unsqueeze(1).expand(-1, w["w_input"].shape[1], -1))  # [R, 4H, C]
-        z = sign.unsqueeze(-1) * w_in.transpose(1, 2) + torch.einsum("rch,rgh->rcg", h_prev, w["w_hidden"]) + w["bias"].unsqueeze(1)
+        w_in = w["w_input"].gather(1, index.unsqueeze(-1).expand(-1, -1, w["w_input"].shape[-1]))  # [R, C, 4H]
+        z = sign.unsqueeze(-1) * w_in + torch.einsum("rch,rgh->rcg", h_prev, w["w_hidden"]) + w["bias"].unsqueeze(1)
         zi, zf, zo, zg = z.chunk(4, dim=-1)
         i, f, o, g = torch.sigmoid(zi), torch.sigmoid(zf + self.cfg.forget_bias), torch.sigmoid(zo), torch.tanh(zg)
         c = f * c_prev + i * g
@@ -305,20 +305,25 @@ class ForwardAccumulationLearner(RNNLearner):
         index = torch.stack([s["index"] for s in trace], dim=2)  # [R,C,S]
         sign = torch.stack([s["sign"] for s in trace], dim=2)
         h_prev = torch.stack([s["h_prev"] for s in trace], dim=2)
+        # The input weights are an embedding: only the rows of the inputs seen in this
+        # execution get a gradient, so they are updated sparsely (Lunar Lander has
+        # 31,250 inputs). Their squared norm counts repeated rows once: a Gram sum.
+        rows = index.flatten(1)  # [R, T]
+        row_grad = (delta * sign.unsqueeze(-1)).flatten(1, 2)  # [R, T, 4H]
+        same_row = rows.unsqueeze(2) == rows.unsqueeze(1)
+        input_norm2 = (same_row * torch.bmm(row_grad, row_grad.transpose(1, 2))).sum((1, 2))
         grads = {
-            "w_input": torch.zeros_like(self.params["w_input"]).scatter_add_(
-                2,
-                index.flatten(1).unsqueeze(1).expand(-1, delta.shape[-1], -1),
-                (delta * sign.unsqueeze(-1)).flatten(1, 2).transpose(1, 2),
-            ),
             "w_hidden": torch.einsum("rcsg,rcsh->rgh", delta, h_prev),
             "bias": delta.sum((1, 2)),
             "w_out": torch.einsum("rca,rch->rah", g_y, h),
             "b_out": g_y.sum(1),
         }
-        norm = torch.sqrt(sum(g.pow(2).flatten(1).sum(1) for g in grads.values()))
+        norm = torch.sqrt(input_norm2 + sum(g.pow(2).flatten(1).sum(1) for g in grads.values()))
         scale = torch.clamp(self.cfg.clip_norm / (norm + 1e-12), max=1.0) * self.cfg.lr
-        self.params = {k: v - scale.view(-1, *([1] * (v.dim() - 1))) * grads[k] for k, v in self.params.items()}
+        self.params = {k: (v - scale.view(-1, *([1] * (v.dim() - 1))) * grads[k]) if k in grads else v
+                       for k, v in self.params.items()}
+        run = torch.arange(self.num_runs).unsqueeze(1).expand_as(rows)
+        self.params["w_input"].index_put_((run, rows), -scale.view(-1, 1, 1) * row_grad, accumulate=True)
         self.pending = self.pending[-(window - 1):] if window > 1 else []
 
 

@@ -67,14 +67,19 @@ class OracleTransform(Transform):
     answer set (a misleading oracle, the paper's future work).
     """
 
-    def __init__(self, scenario: SharedAutomata, kind: torch.Tensor, error_rate: torch.Tensor, gamma: float = 0.9):
+    def __init__(self, teacher: torch.Tensor, expert: torch.Tensor, kind: torch.Tensor, error_rate: torch.Tensor):
         super().__init__(in_keys=[], out_keys=[("oracle", "action"), ("oracle", "available")])
-        self.register_buffer("teacher", teacher_answers(scenario, gamma))
-        self.register_buffer("expert", expert_answers(scenario))
+        self.register_buffer("teacher", teacher)  # [control_state, black_box_state, action]
+        self.register_buffer("expert", expert)  # [black_box_state, action]
         self.register_buffer("kind", kind.long())
         self.register_buffer("error_rate", error_rate.float())
-        self.num_actions = len(scenario.actions)
+        self.num_actions = expert.shape[-1]
         self.rng = CounterRNG(derive_keys(0, torch.arange(kind.numel())))
+
+    @classmethod
+    def for_scenario(cls, scenario: SharedAutomata, kind: torch.Tensor, error_rate: torch.Tensor, gamma: float = 0.9):
+        """Teacher by value iteration, expert = the black box's enabled actions."""
+        return cls(teacher_answers(scenario, gamma), expert_answers(scenario), kind, error_rate)
 
     def set_stream_keys(self, keys: torch.Tensor) -> None:
         self.rng.reseed(keys)

@@ -1,9 +1,9 @@
-"""Training and testing a batch of runs on one automata scenario (SPEC §2.4 schedule).
+"""Training and testing a batch of runs (SPEC §2.4 schedule, §2.6 for Lunar Lander).
 
 A *run* is one seed of one configuration (oracle, heuristic, thresholds). All runs
-of a batch share the scenario and the schedule and step in lock-step, each with its
-own environment copy, learner parameters, gate state and random streams, so a run's
-numbers do not depend on which other runs share its batch.
+of a batch share the domain and the schedule and step in lock-step, each with its
+own environment copies, learner parameters, gate state and random streams, so a
+run's numbers do not depend on which other runs share its batch.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ from tsc.scenarios import SharedAutomata
 @dataclass
 class Schedule:
     """The paper's schedule: epochs of executions of length 1..max_length, each
-    ``repeats`` times; test: ``test_executions`` executions of ``test_steps`` steps."""
+    ``repeats`` times; test: ``test_executions`` executions of ``test_steps`` steps.
+    (Lunar Lander: one episode per epoch; its scenario sets episode and test sizes.)"""
 
     epochs: int = 40
     max_length: int = 19
@@ -62,35 +63,52 @@ class RunResult:
     test_failure_pct: float = 0.0
     test_queries_per_execution: float = 0.0
     test_failure_pct_per_execution: list[float] = field(default_factory=list)
+    test_queries_per_200_steps: float = 0.0
+    test_total_reward: float = 0.0
+    test_outcomes: dict[str, int] = field(default_factory=dict)
 
 
-def _stream(seeds: torch.Tensor, name: str, copies: int = 1) -> torch.Tensor:
+def stream(seeds: torch.Tensor, name: str, copies: int = 1) -> torch.Tensor:
     """Per-copy keys for a named stream: depend on the run's seed and copy index only."""
     copy = torch.arange(copies).repeat(len(seeds))
     return derive_keys(seeds.repeat_interleave(copies), stream_id(name), copy)
 
 
-class AutomataTrainer:
-    """Builds env, oracle, learner and gate for a batch of runs; trains and tests."""
+@dataclass
+class Execution:
+    """What one execution of every copy produced (flat over runs x copies)."""
 
-    def __init__(self, scenario: SharedAutomata, runs: list[RunSpec], schedule: Schedule | None = None,
-                 learner: LearnerConfig | None = None, teacher_gamma: float = 0.9, rl: RLGateConfig | None = None):
+    failures: torch.Tensor
+    queries: torch.Tensor
+    steps: torch.Tensor
+    reward: torch.Tensor
+    terminated: torch.Tensor  # the episode ended by itself (not by the step limit)
+    landed: torch.Tensor  # ... and the lander came to rest (Lunar Lander)
+
+
+class Trainer:
+    """Learner, gate and policy for a batch of runs; domains supply the env."""
+
+    num_states: int
+    num_actions: int
+
+    def __init__(self, runs: list[RunSpec], schedule: Schedule | None = None, learner: LearnerConfig | None = None,
+                 rl: RLGateConfig | None = None):
         for run in runs:
             if run.heuristic not in HEURISTICS:
                 raise ValueError(f"unknown heuristic '{run.heuristic}'; choose one of {HEURISTICS}")
             if run.oracle not in ORACLES:
                 raise ValueError(f"unknown oracle '{run.oracle}'; choose one of {ORACLES}")
-        self.scenario = scenario
         self.runs = runs
         self.schedule = schedule or Schedule()
-        self.teacher_gamma = teacher_gamma
         self.seeds = torch.tensor([r.seed for r in runs], dtype=torch.int64)
         self.rl_config = rl or RLGateConfig()
-        self.learner = make_learner(len(scenario.control.states), len(scenario.actions), [r.seed for r in runs], learner)
+        self.learner = make_learner(self.num_states, self.num_actions, [r.seed for r in runs], learner)
         kinds = torch.tensor([HEURISTICS.index(r.heuristic) for r in runs])
         present = {r.heuristic for r in runs}
         modules = {name: self._heuristic_module(name) for name in HEURISTICS if name in present}
-        self.gate = QueryGate(modules, kinds, torch.tensor([r.at_test for r in runs]), torch.tensor([r.budget for r in runs]))
+        self.gate = QueryGate(modules, kinds, torch.tensor([r.at_test for r in runs]),
+                              torch.tensor([r.budget for r in runs]))
         self.learns = torch.tensor([r.heuristic != "random" for r in runs])
         self.selector = ActionSelector(torch.tensor([r.heuristic == "random" for r in runs]), CounterRNG(self.seeds))
         self.policy = TensorDictSequential(
@@ -102,6 +120,7 @@ class AutomataTrainer:
             self.gate,
             self.selector,
         )
+        self.train_results = [RunResult() for _ in runs]
 
     def _heuristic_module(self, name: str):
         if name in ("none", "random"):
@@ -116,87 +135,141 @@ class AutomataTrainer:
         cls = DQNGate if self.rl_config.variant == "dqn" else RLGate
         extra = {"seed": int(self.seeds[0])} if cls is DQNGate else {}
         return cls(
-            len(self.scenario.control.states), len(self.runs), self.rl_config, **extra,
+            self.num_states, len(self.runs), self.rl_config, **extra,
             query_cost=torch.tensor([r.query_cost for r in self.runs]),
             rng=CounterRNG(self.seeds), epsilon=torch.tensor([r.epsilon for r in self.runs]),
         )
 
-    def make_env(self, copies: int) -> TransformedEnv:
-        n = len(self.runs) * copies
-        base = SharedAutomataEnv(self.scenario, batch_size=n)
-        oracle = OracleTransform(
-            self.scenario,
-            kind=torch.tensor([ORACLES.index(r.oracle) for r in self.runs]).repeat_interleave(copies),
-            error_rate=torch.tensor([r.error_rate for r in self.runs]).repeat_interleave(copies),
-            gamma=self.teacher_gamma,
-        )
-        return TransformedEnv(base, Compose(InitTracker(), oracle))
+    def per_copy(self, values: list, copies: int) -> torch.Tensor:
+        return torch.tensor(values).repeat_interleave(copies)
 
-    def _reseed(self, env: TransformedEnv, phase: str, copies: int) -> None:
-        env.base_env.set_stream_keys(_stream(self.seeds, f"{phase}/env", copies))
-        env.transform[-1].set_stream_keys(_stream(self.seeds, f"{phase}/oracle", copies))
-        self.selector.rng.reseed(_stream(self.seeds, f"{phase}/random", copies))
+    # -- domain hooks ---------------------------------------------------------
+    def make_env(self, copies: int, phase: str) -> TransformedEnv:
+        raise NotImplementedError
+
+    def begin_execution(self, env: TransformedEnv, phase: str, index: int) -> None:
+        """Called before each execution (Lunar Lander seeds its landers here)."""
+
+    def train_lengths(self) -> list[int]:
+        return self.schedule.lengths()
+
+    def test_size(self) -> tuple[int, int]:
+        return self.schedule.test_executions, self.schedule.test_steps
+
+    # -- the loop ---------------------------------------------------------------
+    def reseed(self, env: TransformedEnv, phase: str, copies: int) -> None:
+        env.base_env.set_stream_keys(stream(self.seeds, f"{phase}/env", copies))
+        env.transform[-1].set_stream_keys(stream(self.seeds, f"{phase}/oracle", copies))
+        self.selector.rng.reseed(stream(self.seeds, f"{phase}/random", copies))
         self.selector.copies = copies
         if "rl" in self.gate.heuristics:
-            self.gate.heuristics["rl"].explore.rng.reseed(_stream(self.seeds, f"{phase}/rl", copies))
+            self.gate.heuristics["rl"].explore.rng.reseed(stream(self.seeds, f"{phase}/rl", copies))
 
-    def _execute(self, env: TransformedEnv, steps: int, train: bool, on_step: Callable | None = None):
-        """One execution (of every copy): returns failures and queries per copy."""
+    def execute(self, env: TransformedEnv, steps: int, train: bool, on_step: Callable | None = None) -> Execution:
+        """One execution of every copy; a copy that reaches ``done`` stops counting."""
         td = env.reset()
-        failures = torch.zeros(env.batch_size, dtype=torch.long)
-        queries = torch.zeros(env.batch_size, dtype=torch.long)
+        n = env.batch_size[0]
+        failures = torch.zeros(n, dtype=torch.long)
+        queries = torch.zeros(n, dtype=torch.long)
+        taken = torch.zeros(n, dtype=torch.long)
+        reward = torch.zeros(n)
+        alive = torch.ones(n, dtype=torch.bool)
+        terminated = torch.zeros(n, dtype=torch.bool)
+        landed = torch.zeros(n, dtype=torch.bool)
+        rl = self.gate.heuristics["rl"] if "rl" in self.gate.heuristics else None
         for _ in range(steps):
             td = self.policy(td)
             td = env.step(td)
             if train:
-                self.learner.learn(td["action"], td["action_mask"], td["next", "failure"], self.learns)
-                if "rl" in self.gate.heuristics:
-                    self.gate.heuristics["rl"].learn(td, self.gate.kind == HEURISTICS.index("rl"))
-            failures += td["next", "failure"].long()
-            queries += td["gate", "query"].long()
+                self.learner.learn(td["action"], td["action_mask"], td["next", "failure"], self.learns & alive)
+                if rl is not None:
+                    rl.learn(td, (self.gate.kind == HEURISTICS.index("rl")) & alive)
+            failures += (td["next", "failure"] & alive).long()
+            queries += (td["gate", "query"] & alive).long()
+            taken += alive.long()
+            reward += td["next", "reward"].squeeze(-1) * alive
             if on_step is not None:
                 on_step(td)
+            terminated |= alive & td["next", "terminated"].squeeze(-1)
+            if "landed" in td["next"].keys():
+                landed |= alive & td["next", "landed"]
+            alive = alive & ~td["next", "done"].squeeze(-1)
+            if not alive.any():
+                break
             td = td["next"]
-        return failures, queries
+        return Execution(failures, queries, taken, reward, terminated, landed)
 
     def train(self, progress: Callable[[int], None] | None = None) -> list[RunResult]:
-        env = self.make_env(1)
-        self._reseed(env, "train", 1)
-        self.learner.rng.reseed(_stream(self.seeds, "train/learner"))
-        results = [RunResult() for _ in self.runs]
-        self.train_results_so_far = results
-        steps_per_epoch = sum(self.schedule.lengths())
+        env = self.make_env(1, "train")
+        self.reseed(env, "train", 1)
+        self.learner.rng.reseed(stream(self.seeds, "train/learner"))
+        results = self.train_results = [RunResult() for _ in self.runs]
+        index = 0
         for epoch in range(self.schedule.epochs):
-            epoch_failures = torch.zeros(len(self.runs))
-            epoch_queries = torch.zeros(len(self.runs))
-            for length in self.schedule.lengths():
+            failures = torch.zeros(len(self.runs))
+            queries = torch.zeros(len(self.runs))
+            steps = torch.zeros(len(self.runs))
+            for length in self.train_lengths():
+                self.begin_execution(env, "train", index)
+                index += 1
                 self.learner.begin(1, train=True)
                 self.gate.begin(1, testing=False)
-                failures, queries = self._execute(env, length, train=True)
-                epoch_failures += failures
-                epoch_queries += queries
+                out = self.execute(env, length, train=True)
+                failures += out.failures
+                queries += out.queries
+                steps += out.steps
             for r, result in enumerate(results):
-                result.train_failure_pct_per_epoch.append(100.0 * float(epoch_failures[r]) / steps_per_epoch)
-                result.train_queries_per_epoch.append(float(epoch_queries[r]))
+                result.train_failure_pct_per_epoch.append(100.0 * float(failures[r]) / max(float(steps[r]), 1.0))
+                result.train_queries_per_epoch.append(float(queries[r]))
             if progress is not None:
                 progress(epoch)
-        self.train_results = results
+        env.close()
         return results
 
     @torch.no_grad()
-    def test(self) -> list[RunResult]:
-        copies = self.schedule.test_executions
-        env = self.make_env(copies)
-        self._reseed(env, "test", copies)
-        self.learner.begin(copies, keys=_stream(self.seeds, "test/learner", copies), train=False)
+    def test(self, on_step: Callable | None = None) -> list[RunResult]:
+        copies, steps = self.test_size()
+        env = self.make_env(copies, "test")
+        self.reseed(env, "test", copies)
+        self.begin_execution(env, "test", 0)
+        self.learner.begin(copies, keys=stream(self.seeds, "test/learner", copies), train=False)
         self.gate.begin(copies, testing=True)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            failures, queries = self._execute(env, self.schedule.test_steps, train=False)
-        per_exec = 100.0 * failures.view(len(self.runs), copies).double() / self.schedule.test_steps
-        queries = queries.view(len(self.runs), copies).double()
-        results = getattr(self, "train_results", [RunResult() for _ in self.runs])
-        for r, result in enumerate(results):
+            out = self.execute(env, steps, train=False, on_step=on_step)
+        self.summarise_test(env, out, copies)
+        env.close()
+        return self.train_results
+
+    def summarise_test(self, env: TransformedEnv, out: Execution, copies: int) -> None:
+        shape = (len(self.runs), copies)
+        taken = out.steps.view(shape).double().clamp(min=1)
+        per_exec = 100.0 * out.failures.view(shape).double() / taken
+        queries = out.queries.view(shape).double()
+        for r, result in enumerate(self.train_results):
             result.test_failure_pct = float(per_exec[r].mean())
             result.test_queries_per_execution = float(queries[r].mean())
+            result.test_queries_per_200_steps = float((queries[r] / taken[r] * 200).mean())
             result.test_failure_pct_per_execution = per_exec[r].tolist()
-        return results
+            result.test_total_reward = float(out.reward.view(shape)[r].double().mean())
+
+
+class AutomataTrainer(Trainer):
+    """The automata domain (agreement protocol): SPEC §2.1–2.4."""
+
+    def __init__(self, scenario: SharedAutomata, runs: list[RunSpec], schedule: Schedule | None = None,
+                 learner: LearnerConfig | None = None, teacher_gamma: float = 0.9, rl: RLGateConfig | None = None):
+        self.scenario = scenario
+        self.teacher_gamma = teacher_gamma
+        self.num_states = len(scenario.control.states)
+        self.num_actions = len(scenario.actions)
+        super().__init__(runs, schedule, learner, rl)
+
+    def make_env(self, copies: int, phase: str = "train") -> TransformedEnv:
+        base = SharedAutomataEnv(self.scenario, batch_size=len(self.runs) * copies)
+        oracle = OracleTransform.for_scenario(
+            self.scenario,
+            kind=self.per_copy([ORACLES.index(r.oracle) for r in self.runs], copies),
+            error_rate=self.per_copy([r.error_rate for r in self.runs], copies),
+            gamma=self.teacher_gamma,
+        )
+        return TransformedEnv(base, Compose(InitTracker(), oracle))

@@ -1,0 +1,20 @@
+# @package _global_
+# Table II of the paper: Lunar Lander with the teacher, the 7 columns, 5 seeds each.
+#   python -m tsc.train -m +experiment=table2
+# All 35 trainings run side by side in one batch (hydra/launcher=tsc_batched).
+defaults:
+  - override /hydra/launcher: tsc_batched
+
+num_seeds: 5
+progress: true
+
+hydra:
+  mode: MULTIRUN
+  sweep:
+    dir: outputs/table2/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.override_dirname}
+  sweeper:
+    params:
+      scenario: lunar
+      oracle: teacher
+      heuristic: none,random,always,always_test,entropy,util,rl

@@ -1,0 +1,84 @@
+import pytest
+import torch
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from tsc.envs.lunar import INJECT, WITHHOLD, DiscretizeTransform, LunarSharedEnv, Operator
+from tsc.lunar import LunarScenario, LunarTrainer, restriction_oracle_tables
+from tsc.trainer import RunSpec, Schedule
+
+
+def test_specs():
+    check_env_specs(TransformedEnv(LunarSharedEnv(2), DiscretizeTransform()))
+
+
+@pytest.mark.parametrize("wanted,control,executed,failure", [
+    (2, INJECT, 2, False),    # operator fires the main engine, fuel flows: success
+    (2, WITHHOLD, 0, True),   # operator fires, fuel withheld: the lander idles, failure
+    (0, WITHHOLD, 0, False),  # operator idles, nothing injected: success
+    (0, INJECT, 0, True),     # fuel injected for nothing: failure
+    (1, INJECT, 1, False), (3, WITHHOLD, 0, True),
+])
+def test_restriction_protocol_and_success_rule(wanted, control, executed, failure):
+    env = LunarSharedEnv(1)
+    td = env.reset()
+    td["black_box", "action"] = torch.tensor([wanted])
+    td["action"] = torch.tensor([control])
+    nxt = env.step(td)["next"]
+    assert nxt["executed_action"].item() == executed
+    assert nxt["failure"].item() is failure
+    assert nxt["last_action"].item() == control
+
+
+def test_discretisation_edges():
+    d = DiscretizeTransform({"x": [-1.0, 0.0, 1.0, 2.0]})
+    assert d.num_states == 5 ** 6
+    obs = torch.tensor([[-5.0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.5, 0.0, 0.0, 0.0, 0.0, 0.0], [9.0, 2.0, 1.0, 1.0, 1.0, 1.0]])
+    bins = d.bin_indices(obs)
+    assert bins[:, 0].tolist() == [0, 2, 4]
+    assert bins[2].tolist() == [4] * 6
+    assert d._apply_transform(obs)[2].item() == 5 ** 6 - 1
+    with pytest.raises(ValueError, match="increasing"):
+        DiscretizeTransform({"y": [1.0, 0.0]})
+    with pytest.raises(ValueError, match="unknown discretisation dimension"):
+        DiscretizeTransform({"z": [0.0]})
+
+
+def test_operators():
+    env = LunarSharedEnv(4)
+    obs, _ = env.vec.reset(seed=[1, 2, 3, 4])
+    from gymnasium.envs.box2d.lunar_lander import heuristic
+
+    expected = [heuristic(e, o) for e, o in zip(env.landers, obs)]
+    assert Operator("heuristic", num_landers=4)(env.landers, obs).tolist() == expected
+    laggy = Operator("laggy", p=1.0, num_landers=4)
+    laggy.last = torch.tensor([3, 3, 3, 3])
+    assert laggy(env.landers, obs).tolist() == [3, 3, 3, 3]  # always repeats
+    noisy = Operator("noisy", num_landers=2000)
+    big = LunarSharedEnv(1)
+    o, _ = big.vec.reset(seed=0)
+    pilot = heuristic(big.landers[0], o[0])
+    acts = noisy(big.landers * 2000, o.repeat(2000, 0))
+    changed = (acts != pilot).float().mean().item()
+    assert 0.08 < changed < 0.16  # p = 0.15, of which 1/4 redraws the same action
+    with pytest.raises(ValueError, match="unknown operator"):
+        Operator("sleepy")
+
+
+def test_teacher_equals_expert_inject_iff_fires():
+    teacher, expert = restriction_oracle_tables(7)
+    assert torch.equal(teacher[3], expert) and expert.tolist() == [[True, False], [False, True]]
+
+
+@pytest.mark.parametrize("heuristic", ["none", "random", "always", "entropy", "util", "rl"])
+def test_smoke_run_per_heuristic(heuristic):
+    runs = [RunSpec(seed=1, heuristic=heuristic, beta=0.9, at_test=True)]
+    trainer = LunarTrainer(LunarScenario(episode_steps=25, test_episodes=2), runs, Schedule(epochs=2))
+    trainer.train()
+    (result,) = trainer.test()
+    assert len(result.train_queries_per_epoch) == 2
+    assert sum(result.test_outcomes.values()) == 2
+    if heuristic == "always":
+        assert result.test_failure_pct == 0.0 and result.test_queries_per_200_steps == 200.0
+    if heuristic in ("none", "random"):
+        assert result.train_queries_per_epoch == [0.0, 0.0]

@@ -1,0 +1,214 @@
+"""Lunar Lander shared control under the restriction protocol (SPEC §2.6).
+
+The real gymnasium ``LunarLander-v3`` (Box2D, discrete), ``N`` landers in a
+gymnasium ``SyncVectorEnv``. The **black box** is the operator choosing among noop /
+left / main / right (by default gymnasium's own heuristic lander controller); the
+**control** is the fuel system, {withhold, inject}. The lander executes the
+operator's action if the control injects, else noop. A step succeeds iff the
+control's choice matches the operator's need (inject iff the operator fires an
+engine).
+
+The control sees the lander's six continuous coordinates (``"observation"``, made a
+discrete ``control_state`` by :class:`DiscretizeTransform`), its last action and
+whether the step failed; the operator's intention stays under ``("black_box", ...)``.
+"""
+
+from __future__ import annotations
+
+import os
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium.envs.box2d.lunar_lander import heuristic
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase, Transform
+
+from tsc.rng import CounterRNG, derive_keys
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # rendering to rgb arrays needs no display
+
+WITHHOLD, INJECT = 0, 1
+NOOP = 0
+OPERATORS = ("heuristic", "laggy", "noisy")
+DIMENSIONS = ("x", "y", "vx", "vy", "angle", "angular_velocity")
+DEFAULT_EDGES = {
+    "x": [-0.5, -0.15, 0.15, 0.5],
+    "y": [0.2, 0.5, 0.9, 1.3],
+    "vx": [-0.5, -0.15, 0.15, 0.5],
+    "vy": [-0.8, -0.4, -0.15, 0.1],
+    "angle": [-0.3, -0.1, 0.1, 0.3],
+    "angular_velocity": [-0.3, -0.1, 0.1, 0.3],
+}
+
+
+class Operator:
+    """The black box: gymnasium's heuristic pilot, optionally ``laggy`` (repeats its
+    last action with probability ``p``, default 0.8) or ``noisy`` (a uniformly random
+    action with probability ``p``, default 0.15)."""
+
+    def __init__(self, kind: str = "heuristic", p: float | None = None, num_landers: int = 1):
+        if kind not in OPERATORS:
+            raise ValueError(f"unknown operator '{kind}'; choose one of {list(OPERATORS)}")
+        self.kind = kind
+        self.p = {"heuristic": 0.0, "laggy": 0.8, "noisy": 0.15}[kind] if p is None else p
+        if not 0.0 <= self.p <= 1.0:
+            raise ValueError(f"operator p={self.p} is outside [0, 1]")
+        self.rng = CounterRNG(derive_keys(0, torch.arange(num_landers)))
+        self.last = torch.zeros(num_landers, dtype=torch.long)
+
+    def reset(self) -> None:
+        self.last = torch.zeros_like(self.last)
+
+    def __call__(self, envs: list, obs: np.ndarray) -> torch.Tensor:
+        wanted = torch.tensor([heuristic(env, o) for env, o in zip(envs, obs)], dtype=torch.long)
+        u, pick = self.rng.uniform(), self.rng.choice(torch.ones(len(wanted), 4, dtype=torch.bool))
+        if self.kind == "laggy":
+            wanted = torch.where(u < self.p, self.last, wanted)
+        elif self.kind == "noisy":
+            wanted = torch.where(u < self.p, pick, wanted)
+        self.last = wanted
+        return wanted
+
+
+class LunarSharedEnv(EnvBase):
+    """``N`` landers: action = the control's {withhold, inject}; restriction protocol."""
+
+    def __init__(self, num_landers: int = 1, operator: Operator | None = None, max_steps: int = 200,
+                 render_first: bool = False):
+        super().__init__(batch_size=torch.Size([num_landers]))
+        render = ["rgb_array" if (i == 0 and render_first) else None for i in range(num_landers)]
+        self.vec = gym.vector.SyncVectorEnv(
+            [lambda mode=mode: gym.make("LunarLander-v3", render_mode=mode) for mode in render],
+            autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,  # a finished lander restarts; its data is ignored
+        )
+        self.landers = [e.unwrapped for e in self.vec.envs]
+        self.operator = operator or Operator(num_landers=num_landers)
+        self.max_steps = max_steps
+        self.episode_seeds = [0] * num_landers
+        self._obs = None
+        self._make_spec()
+
+    def _make_spec(self) -> None:
+        shape = self.batch_size
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=shape + (6,), dtype=torch.float32),
+            last_action=Categorical(2, shape=shape, dtype=torch.long),
+            failure=Categorical(2, shape=shape, dtype=torch.bool),
+            action_mask=Binary(2, shape=shape + (2,), dtype=torch.bool),
+            black_box=Composite(
+                state=Categorical(2, shape=shape, dtype=torch.long),  # 1: the operator fires an engine
+                action=Categorical(4, shape=shape, dtype=torch.long),
+                shape=shape,
+            ),
+            step_count=Bounded(0, self.max_steps, shape=shape, dtype=torch.long),
+            executed_action=Categorical(4, shape=shape, dtype=torch.long),
+            landed=Categorical(2, shape=shape, dtype=torch.bool),
+            shape=shape,
+        )
+        self.done_spec = Composite(
+            done=Categorical(2, shape=shape + (1,), dtype=torch.bool),
+            terminated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
+            truncated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
+            shape=shape,
+        )
+        self.action_spec = Categorical(2, shape=shape, dtype=torch.long)
+        self.reward_spec = Unbounded(shape=shape + (1,), dtype=torch.float32)
+
+    def set_episode_seeds(self, seeds: list[int]) -> None:
+        """Seeds of the landers' next reset (terrain, initial push, engine dispersion)."""
+        self.episode_seeds = [int(s) for s in seeds]
+
+    def set_stream_keys(self, keys: torch.Tensor) -> None:
+        self.operator.rng.reseed(keys)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.episode_seeds = [(0 if seed is None else seed) + i for i in range(self.batch_size[0])]
+
+    def _observe(self, obs: np.ndarray, last: torch.Tensor, failure: torch.Tensor, steps: torch.Tensor) -> TensorDict:
+        self._obs = obs
+        wanted = self.operator(self.landers, obs)
+        n = self.batch_size[0]
+        return TensorDict({
+            "observation": torch.as_tensor(obs[:, :6], dtype=torch.float32),
+            "last_action": last,
+            "failure": failure,
+            "action_mask": torch.ones(n, 2, dtype=torch.bool),
+            "black_box": {"state": (wanted != NOOP).long(), "action": wanted},
+            "step_count": steps,
+        }, batch_size=self.batch_size)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        obs, _ = self.vec.reset(seed=self.episode_seeds)
+        self.operator.reset()
+        n = self.batch_size[0]
+        out = self._observe(obs, torch.zeros(n, dtype=torch.long), torch.zeros(n, dtype=torch.bool),
+                            torch.zeros(n, dtype=torch.long))
+        out.set("done", torch.zeros(n, 1, dtype=torch.bool))
+        out.set("terminated", torch.zeros(n, 1, dtype=torch.bool))
+        out.set("truncated", torch.zeros(n, 1, dtype=torch.bool))
+        out.set("executed_action", torch.zeros(n, dtype=torch.long))
+        out.set("landed", torch.zeros(n, dtype=torch.bool))
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        control = tensordict["action"].reshape(-1)
+        wanted = tensordict["black_box", "action"]
+        executed = torch.where(control == INJECT, wanted, torch.full_like(wanted, NOOP))
+        success = (control == INJECT) == (wanted != NOOP)
+        obs, reward, terminated, truncated, _ = self.vec.step(executed.numpy())
+        steps = tensordict["step_count"] + 1
+        out = self._observe(obs, control, ~success, steps)
+        terminated = torch.as_tensor(terminated)
+        truncated = torch.as_tensor(truncated) | (steps >= self.max_steps)
+        out.set("reward", torch.as_tensor(reward, dtype=torch.float32).unsqueeze(-1))
+        out.set("terminated", terminated.unsqueeze(-1))
+        out.set("truncated", truncated.unsqueeze(-1))
+        out.set("done", (terminated | truncated).unsqueeze(-1))
+        out.set("executed_action", executed)
+        # gymnasium ends an episode at rest (+100, landed) or on a crash / flying off (-100)
+        out.set("landed", terminated & torch.tensor([not lander.lander.awake for lander in self.landers]))
+        return out
+
+    def render_first(self) -> np.ndarray:
+        return self.vec.envs[0].render()
+
+    def close(self, *args, **kwargs):
+        self.vec.close()
+        return super().close(*args, **kwargs)
+
+
+class DiscretizeTransform(Transform):
+    """``observation`` (x, y, vx, vy, angle, angular velocity) -> ``control_state``:
+    each coordinate into ``len(edges)+1`` bins (5 by default: 5^6 states), the bin
+    indices combined in mixed radix (x most significant)."""
+
+    def __init__(self, edges: dict[str, list[float]] | None = None):
+        super().__init__(in_keys=["observation"], out_keys=["control_state"])
+        edges = {**DEFAULT_EDGES, **(edges or {})}
+        unknown = set(edges) - set(DIMENSIONS)
+        if unknown:
+            raise ValueError(f"unknown discretisation dimension(s) {sorted(unknown)}; use {list(DIMENSIONS)}")
+        for name in DIMENSIONS:
+            if list(edges[name]) != sorted(edges[name]) or len(edges[name]) < 1:
+                raise ValueError(f"discretisation edges for '{name}' must be a non-empty increasing list, got {edges[name]}")
+        self.edges = [torch.tensor(edges[d], dtype=torch.float32) for d in DIMENSIONS]
+        self.bins = [len(e) + 1 for e in self.edges]
+        self.num_states = int(np.prod(self.bins))
+
+    def bin_indices(self, observation: torch.Tensor) -> torch.Tensor:
+        return torch.stack([torch.bucketize(observation[..., i].contiguous(), e) for i, e in enumerate(self.edges)], -1)
+
+    def _apply_transform(self, observation: torch.Tensor) -> torch.Tensor:
+        index = torch.zeros(observation.shape[:-1], dtype=torch.long)
+        for i, b in enumerate(self.bins):
+            index = index * b + self.bin_indices(observation)[..., i]
+        return index
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec["control_state"] = Categorical(self.num_states, shape=observation_spec.shape, dtype=torch.long)
+        return observation_spec
