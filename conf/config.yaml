@@ -14,6 +14,7 @@ progress: true
 num_threads: 1       # the learner is tiny: one thread per process is fastest
 output_dir: null     # null: Hydra's run folder
 force: false         # re-run a job whose metrics.json is already complete
+rollouts: none       # none | test | all: save rollouts (memory-mapped TensorDicts) in the run folder
 
 hydra:
   run:

@@ -94,6 +94,7 @@ class TrainConfig:
     num_threads: int = 1
     output_dir: Optional[str] = None
     force: bool = False
+    rollouts: str = "none"  # none | test | all: save rollouts as memory-mapped TensorDicts
 
 
 def register_configs() -> None:

@@ -28,6 +28,7 @@ from tsc.oracles import ORACLES
 from tsc.rl_gate import RLGateConfig
 from tsc.envs.lunar import DiscretizeTransform, Operator
 from tsc.lunar import LunarScenario, LunarTrainer, lunar_scenario_from
+from tsc.rollouts import ROLLOUT_MODES, RolloutRecorder, save_rollouts
 from tsc.scenarios import parse_scenario
 from tsc.trainer import AutomataTrainer, RunSpec, Schedule
 
@@ -61,6 +62,7 @@ def validate(cfg: TrainConfig) -> None:
     _check(cfg.num_seeds >= 1, f"num_seeds={cfg.num_seeds} must be >= 1")
     _check(min(s.epochs, s.max_length, s.repeats, s.test_executions, s.test_steps) >= 0,
            "schedule fields must be >= 0")
+    _check(cfg.rollouts in ROLLOUT_MODES, f"rollouts='{cfg.rollouts}' is unknown; choose one of {list(ROLLOUT_MODES)}")
     _check(cfg.logger in LOGGERS, f"logger='{cfg.logger}' is unknown; choose one of {list(LOGGERS)}")
 
 
@@ -122,17 +124,28 @@ def summarise(results, cfg: TrainConfig) -> dict[str, Any]:
     }
 
 
+def names_of(scenario) -> dict[str, list[str]]:
+    """Names of control states, black-box states and actions, for reading rollouts."""
+    if isinstance(scenario, LunarScenario):
+        return {"actions": ["withhold", "inject"], "black_box_states": ["idle", "fires"], "control_states": []}
+    return {"actions": list(scenario.actions), "control_states": list(scenario.control.states),
+            "black_box_states": list(scenario.black_box.states)}
+
+
 def lunar_metrics(results) -> dict[str, Any]:
     """Table II's quantities: reward, oracle uses per 200 steps, episode outcomes."""
     reward = [r.test_total_reward for r in results]
     uses = [r.test_queries_per_200_steps for r in results]
     outcomes = {k: sum(r.test_outcomes[k] for r in results) for k in ("landed", "crashed", "timed_out")}
+    train_uses = [200.0 * sum(r.train_queries_per_epoch) / max(sum(r.train_steps_per_epoch), 1.0) for r in results]
     return {
         "test/total_reward": sum(reward) / len(reward), "test/total_reward_std": _std(reward),
         "test/total_reward_per_seed": reward,
         "test/queries_per_200_steps": sum(uses) / len(uses), "test/queries_per_200_steps_std": _std(uses),
         "test/queries_per_execution_std": _std([r.test_queries_per_execution for r in results]),
         "test/outcomes": outcomes,
+        "train/queries_per_200_steps": sum(train_uses) / len(train_uses),
+        "train/queries_per_200_steps_std": _std(train_uses),
     }
 
 
@@ -246,11 +259,15 @@ def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, 
                                   rl=rl_config(first.heuristic))
     label = scenario.name if len(cfgs) > 1 else f"{scenario.name}/{first.oracle.name}/{first.heuristic.name}"
     bar = tqdm(total=first.schedule.epochs, desc=f"{label} ({len(trainer.runs)} runs)", disable=not progress)
+    modes = {c.rollouts for c in cfgs}
+    train_rec = RolloutRecorder() if "all" in modes else None
+    test_rec = RolloutRecorder() if modes & {"test", "all"} else None
     start = time.perf_counter()
-    trainer.train(progress=lambda epoch: bar.update(1))
+    trainer.train(progress=lambda epoch: bar.update(1), on_step=train_rec)
     train_seconds = time.perf_counter() - start
     bar.close()
-    results = trainer.test()
+    results = trainer.test(on_step=test_rec)
+    rollouts = {phase: rec.stacked(len(runs)) for phase, rec in (("train", train_rec), ("test", test_rec)) if rec}
     total_seconds = time.perf_counter() - start
     out, offset = [], 0
     for cfg, group in zip(cfgs, specs):
@@ -260,6 +277,9 @@ def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, 
         metrics["time/total_seconds"] = total_seconds
         metrics["time/batched_runs"] = len(trainer.runs)
         metrics["config"] = describe(cfg, scenario.name)
+        if cfg.rollouts != "none":
+            phases = ("train", "test") if cfg.rollouts == "all" else ("test",)
+            metrics["_rollouts"] = ({p: rollouts[p][offset - len(group): offset] for p in phases}, names_of(scenario))
         if isinstance(scenario, LunarScenario):
             metrics.update(lunar_metrics(results[offset - len(group): offset]))
             metrics["config"]["operator"] = scenario.operator
@@ -283,6 +303,9 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
     """Log through the TorchRL logger, write ``metrics.json`` atomically, print a line."""
     output_dir = Path(output_dir)
     frames = metrics.pop("_frames", None)
+    rollouts = metrics.pop("_rollouts", None)
+    if rollouts is not None:
+        save_rollouts(output_dir / "rollouts", *rollouts)
     if frames:
         write_gif(output_dir / "test_episode.gif", frames)
     logger = make_logger(cfg.logger, output_dir)

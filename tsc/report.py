@@ -61,6 +61,8 @@ def collect(folder: Path) -> pd.DataFrame:
             "queries_std": m.get("test/queries_per_execution_std", 0.0),
             "train_queries_per_seed": m["train/queries_per_epoch_per_seed"],
             "reward": m.get("test/total_reward"), "reward_std": m.get("test/total_reward_std"),
+            "train_uses": m.get("train/queries_per_200_steps"), "train_uses_std": m.get("train/queries_per_200_steps_std"),
+            "test_uses": m.get("test/queries_per_200_steps"), "test_uses_std": m.get("test/queries_per_200_steps_std"),
         })
     if not rows:
         raise ReportError(f"no runs under {folder}: no complete metrics.json found (did the sweep finish?)")
@@ -94,11 +96,12 @@ def table2(df: pd.DataFrame) -> pd.DataFrame:
     lunar = df[df.scenario == "lunar"]
     if lunar.empty:
         return pd.DataFrame()
-    rows = {"Failure rate (%)": {}, "Oracle use (len=200)": {}, "Total reward": {}}
+    rows = {"Failure rate (%)": {}, "Oracle use (len=200)": {}, "Total reward": {}, "Oracle use at test (len=200)": {}}
     for r in lunar.itertuples():
         rows["Failure rate (%)"][r.column] = fmt(r.failure, r.failure_std)
-        rows["Oracle use (len=200)"][r.column] = fmt(r.queries, r.queries_std)
+        rows["Oracle use (len=200)"][r.column] = fmt(r.train_uses, r.train_uses_std)  # the paper counts training use
         rows["Total reward"][r.column] = fmt(r.reward, r.reward_std)
+        rows["Oracle use at test (len=200)"][r.column] = fmt(r.test_uses, r.test_uses_std)
     out = pd.DataFrame.from_dict(rows, orient="index")
     return out[[c for c in LUNAR_COLUMNS if c in out.columns]]
 
@@ -117,10 +120,10 @@ def versus_paper(t1: pd.DataFrame, t2: pd.DataFrame) -> str:
         lines.append("")
     if not t2.empty:
         cols = paper["table2"]["columns"]
-        keys = dict(zip(t2.index, ["failure_pct", "oracle_uses_per_200", "total_reward"]))
+        keys = dict(zip(t2.index[:3], ["failure_pct", "oracle_uses_per_200", "total_reward"]))
         lines += ["## Table II (Lunar Lander, teacher)", "", "| metric | " + " | ".join(cols) + " |",
                   "|---|" + "---|" * len(cols)]
-        for row in t2.index:
+        for row in t2.index[:3]:
             published = paper["table2"]["rows"][keys[row]]
             cells = [f"{t2.loc[row].get(c, '–')} / {published[i]}" for i, c in enumerate(cols)]
             lines.append(f"| {row} | " + " | ".join(cells) + " |")

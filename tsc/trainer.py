@@ -60,6 +60,7 @@ class RunSpec:
 class RunResult:
     train_failure_pct_per_epoch: list[float] = field(default_factory=list)
     train_queries_per_epoch: list[float] = field(default_factory=list)
+    train_steps_per_epoch: list[float] = field(default_factory=list)
     test_failure_pct: float = 0.0
     test_queries_per_execution: float = 0.0
     test_failure_pct_per_execution: list[float] = field(default_factory=list)
@@ -199,7 +200,7 @@ class Trainer:
             td = td["next"]
         return Execution(failures, queries, taken, reward, terminated, landed)
 
-    def train(self, progress: Callable[[int], None] | None = None) -> list[RunResult]:
+    def train(self, progress: Callable[[int], None] | None = None, on_step: Callable | None = None) -> list[RunResult]:
         env = self.make_env(1, "train")
         self.reseed(env, "train", 1)
         self.learner.rng.reseed(stream(self.seeds, "train/learner"))
@@ -214,13 +215,21 @@ class Trainer:
                 index += 1
                 self.learner.begin(1, train=True)
                 self.gate.begin(1, testing=False)
-                out = self.execute(env, length, train=True)
+                annotate = None
+                if on_step is not None:
+                    def annotate(td, epoch=epoch, execution=index - 1):
+                        n = td.batch_size
+                        td.set("epoch", torch.full(n, epoch))
+                        td.set("execution", torch.full(n, execution))
+                        on_step(td)
+                out = self.execute(env, length, train=True, on_step=annotate)
                 failures += out.failures
                 queries += out.queries
                 steps += out.steps
             for r, result in enumerate(results):
                 result.train_failure_pct_per_epoch.append(100.0 * float(failures[r]) / max(float(steps[r]), 1.0))
                 result.train_queries_per_epoch.append(float(queries[r]))
+                result.train_steps_per_epoch.append(float(steps[r]))
             if progress is not None:
                 progress(epoch)
         env.close()

@@ -1,0 +1,57 @@
+"""Saving a run's rollouts as memory-mapped TensorDicts for step-by-step inspection.
+
+``rollouts=test`` keeps every step of the test (shape ``[seeds, executions, steps]``),
+``rollouts=all`` also the training steps (``[seeds, steps]``, with their ``epoch``
+and ``execution`` indices). Load one with ``TensorDict.load_memmap(folder)`` or
+:func:`load_rollouts`; ``notebooks/inspect_rollouts.ipynb`` shows how to read it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+ROLLOUT_MODES = ("none", "test", "all")
+
+
+class RolloutRecorder:
+    """Collects the per-step tensordicts of one phase and stacks them over time."""
+
+    def __init__(self):
+        self.steps: list[TensorDictBase] = []
+        self.keys = None
+
+    def __call__(self, td: TensorDictBase) -> None:
+        # an execution's first step has the fewest keys (no previous reward): keep those
+        if self.keys is None:
+            self.keys = list(td.keys(True, True))
+        self.steps.append(td.select(*self.keys).detach().clone())
+
+    def stacked(self, runs: int) -> TensorDict | None:
+        """``[runs, copies, T]`` (copies dropped when 1)."""
+        if not self.steps:
+            return None
+        td = torch.stack(self.steps, dim=-1)  # [R*C, T]
+        copies = td.shape[0] // runs
+        td = td.reshape(runs, copies, td.shape[-1])
+        return td.squeeze(1) if copies == 1 else td
+
+
+def save_rollouts(folder: Path, rollouts: dict[str, TensorDict], names: dict) -> None:
+    """Write each phase's rollout under ``folder/<phase>`` and the state/action names."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for phase, td in rollouts.items():
+        td.memmap(folder / phase)
+    (folder / "names.json").write_text(json.dumps(names, indent=2))
+
+
+def load_rollouts(run_folder: str | Path) -> tuple[dict[str, TensorDict], dict]:
+    """The rollouts saved in a run folder and the names of states and actions."""
+    folder = Path(run_folder) / "rollouts"
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder} does not exist: run with rollouts=test (or all) to save rollouts")
+    phases = {p.name: TensorDict.load_memmap(p) for p in sorted(folder.iterdir()) if p.is_dir()}
+    return phases, json.loads((folder / "names.json").read_text())
