@@ -55,3 +55,36 @@ def load_rollouts(run_folder: str | Path) -> tuple[dict[str, TensorDict], dict]:
         raise FileNotFoundError(f"{folder} does not exist: run with rollouts=test (or all) to save rollouts")
     phases = {p.name: TensorDict.load_memmap(p) for p in sorted(folder.iterdir()) if p.is_dir()}
     return phases, json.loads((folder / "names.json").read_text())
+
+
+def step_table(rollout: TensorDict, names: dict, seed: int = 0, execution: int | None = 0, steps: int | None = None):
+    """A per-step table (pandas) of one seed's execution: what the control saw, the
+    black box's hidden state, the learner's probabilities, the oracle's answer, the
+    gate's decision and why, the action taken and whether the step failed."""
+    import pandas as pd
+
+    td = rollout[seed] if execution is None else rollout[seed, execution]
+    td = td[:steps] if steps else td
+    actions = names["actions"]
+
+    def name(values, table):
+        return [table[int(v)] if table else int(v) for v in values]
+
+    frame = {
+        "control_state": name(td["control_state"], names.get("control_states")),
+        "black_box_state (hidden)": name(td["black_box", "state"], names.get("black_box_states")),
+        "learner_probs": [" ".join(f"{actions[i]}:{p:.2f}" for i, p in enumerate(row)) for row in td["learner", "probs"].tolist()],
+        "learned": name(td["learner", "action"], actions),
+        "oracle": name(td["oracle", "action"], actions),
+        "query": td["gate", "query"].tolist(),
+    }
+    gate = td["gate"]
+    if "info_gain" in gate.keys():
+        frame["why: info_gain"] = [round(v, 3) for v in gate["info_gain"].tolist()]
+    if "confidence" in gate.keys():
+        frame["why: confidence"] = [round(v, 3) for v in gate["confidence"].tolist()]
+    if "q_values" in gate.keys():
+        frame["why: Q(learned, query)"] = [tuple(round(x, 2) for x in q) for q in gate["q_values"].tolist()]
+    frame["action"] = name(td["action"], actions)
+    frame["failure"] = td["next", "failure"].tolist()
+    return pd.DataFrame(frame)

@@ -1,0 +1,125 @@
+"""Launchers, resume after a kill, and the report, on tiny sweeps."""
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from tests.conftest import ROOT, TINY_OVERRIDES
+from tsc.config import register_configs
+from tsc.report import ReportError, report
+
+register_configs()
+
+
+def _sweep(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "tsc.train", "-m", *args, "logger=none", "num_seeds=2"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def _jobs(folder):
+    return {p.parent.name: json.loads(p.read_text()) for p in folder.glob("*/metrics.json")}
+
+
+def test_presets_compose():
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        for name, n_jobs in (("table1", 48), ("table2", 7), ("figure3", 6)):
+            cfg = compose(config_name="config", overrides=[f"+experiment={name}"], return_hydra_config=True)
+            params = cfg.hydra.sweeper.params
+            count = 1
+            for value in params.values():
+                count *= len(str(value).split(","))
+            assert count == n_jobs, name
+            assert cfg.hydra.launcher._target_.endswith("BatchedLauncher")
+        cfg = compose(config_name="config", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
+        assert cfg.hydra.launcher._target_.endswith("SlurmLauncher")
+        assert {"partition", "timeout_min", "cpus_per_task"} <= set(cfg.hydra.launcher)
+
+
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local", "tsc_batched"])
+def test_tiny_sweep_with_each_launcher(tmp_path, launcher):
+    extra = ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else []
+    proc = _sweep("scenario=cases", "heuristic=none,always", f"hydra/launcher={launcher}",
+                  f"hydra.sweep.dir={tmp_path}", *extra, *TINY_OVERRIDES)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    jobs = _jobs(tmp_path)
+    assert len(jobs) == 2 and {m["config"]["heuristic"] for m in jobs.values()} == {"none", "always"}
+
+
+def test_batched_jobs_equal_jobs_alone(tmp_path):
+    args = ["scenario=strategy", "heuristic=none,util,rl_test", "oracle=teacher,expert", *TINY_OVERRIDES]
+    assert _sweep(*args, "hydra/launcher=tsc_batched", f"hydra.sweep.dir={tmp_path}/b").returncode == 0
+    assert _sweep(*args, f"hydra.sweep.dir={tmp_path}/a").returncode == 0
+    batched, alone = _jobs(tmp_path / "b"), _jobs(tmp_path / "a")
+    assert len(batched) == 6
+    assert sorted(batched) == sorted(alone)  # same job folders
+    for name, metrics in batched.items():
+        twin = alone[name]
+        assert metrics["time/batched_runs"] == 12 and twin["time/batched_runs"] == 2
+        for key in ("test/failure_pct_per_seed", "train/queries_per_epoch_per_seed", "train/failure_pct_per_epoch"):
+            assert metrics[key] == twin[key], (name, key)
+
+
+def test_a_failing_job_fails_alone(tmp_path):
+    proc = _sweep("scenario=cases", "heuristic.beta=0.5,7", "heuristic=util", "hydra/launcher=tsc_batched",
+                  f"hydra.sweep.dir={tmp_path}", *TINY_OVERRIDES)
+    assert proc.returncode != 0 and "heuristic.beta=7.0 is outside [0, 1]" in proc.stderr
+    jobs = _jobs(tmp_path)
+    assert len(jobs) == 1 and next(iter(jobs.values()))["config"]["beta"] == 0.5
+
+
+def test_resume_after_a_kill_skips_complete_jobs(tmp_path):
+    args = ["scenario=cases", "heuristic=none", "schedule.epochs=1,25", f"hydra.sweep.dir={tmp_path}",
+            "schedule.max_length=19", "schedule.test_executions=3", "schedule.test_steps=10"]
+    proc = subprocess.Popen([sys.executable, "-m", "tsc.train", "-m", *args, "logger=none", "num_seeds=2"], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while not _jobs(tmp_path) and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)  # the second job is now training
+    proc.kill()
+    proc.wait()
+    first = _jobs(tmp_path)
+    assert len(first) == 1, "expected the short job finished and the long one killed halfway"
+    (name,) = first
+    stamp = (tmp_path / name / "metrics.json").stat().st_mtime_ns
+    again = _sweep(*args, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "skipping" in again.stdout
+    assert (tmp_path / name / "metrics.json").stat().st_mtime_ns == stamp
+    assert len(_jobs(tmp_path)) == 2
+
+
+def test_report_on_a_tiny_sweep(tmp_path):
+    proc = _sweep("scenario=cases,combination_lock", "oracle=teacher,expert", "heuristic=none,util,rl",
+                  "hydra/launcher=tsc_batched", f"hydra.sweep.dir={tmp_path}", *TINY_OVERRIDES)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    written = report(tmp_path)
+    names = {p.name for p in written}
+    assert {"table1.md", "table1.csv", "table1.tex", "figure3.png", "ours_vs_paper.md"} <= names
+    md = (tmp_path / "table1.md").read_text()
+    for row in ("cases/teacher", "cases/expert", "combination_lock/teacher", "combination_lock/expert"):
+        assert row in md
+    assert "No Oracle" in md and "Util" in md and "RL Train" in md
+    assert "/ 98.3" in (tmp_path / "ours_vs_paper.md").read_text()  # the paper's value beside ours
+    assert (tmp_path / "figure3.png").stat().st_size > 10_000
+
+
+def test_report_errors(tmp_path):
+    with pytest.raises(ReportError, match="no runs"):
+        report(tmp_path)
+    for i, epochs in enumerate((2, 3)):
+        job = tmp_path / f"job{i}"
+        job.mkdir()
+        metrics = {"test/failure_pct": 1.0, "test/failure_pct_std": 0.0, "test/failure_pct_per_seed": [1.0],
+                   "test/queries_per_execution": 0.0, "train/queries_per_epoch_per_seed": [[0.0]],
+                   "config": {"scenario": "cases", "oracle": "teacher", "heuristic": "none", "at_test": False,
+                              "num_seeds": 1, "schedule": {"epochs": epochs}}}
+        (job / "metrics.json").write_text(json.dumps(metrics))
+    with pytest.raises(ReportError, match="different schedules"):
+        report(tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "tsc.report", str(tmp_path / "nowhere")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "is not a folder" in proc.stderr
