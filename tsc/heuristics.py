@@ -64,6 +64,9 @@ class QueryGate(TensorDictModuleBase):
         self.copies = copies
         self.testing = testing
         self.used = torch.zeros(len(self.kind) * copies, dtype=torch.long)
+        self.kind_copy = self.per_copy(self.kind)
+        self.allowed_copy = self.per_copy(self.at_test) | (not testing)
+        self.budget_copy = self.per_copy(self.budget)
         for module in self.heuristics.values():
             if hasattr(module, "begin"):
                 module.begin(copies, testing)
@@ -72,15 +75,12 @@ class QueryGate(TensorDictModuleBase):
         return values.repeat_interleave(self.copies)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
-        kind = self.per_copy(self.kind)
         wants = torch.zeros(td.batch_size, dtype=torch.bool)
         for name, module in self.heuristics.items():
             module(td)
-            wants = torch.where(kind == HEURISTICS.index(name), td["gate", "wants"], wants)
-        allowed = ~torch.tensor(self.testing) | self.per_copy(self.at_test)
-        budget = self.per_copy(self.budget)
-        within = (budget < 0) | (self.used < budget)
-        query = wants & allowed & within
+            wants = torch.where(self.kind_copy == HEURISTICS.index(name), td["gate", "wants"], wants)
+        within = (self.budget_copy < 0) | (self.used < self.budget_copy)
+        query = wants & self.allowed_copy & within
         self.used = self.used + query.long()
         td.set(("gate", "wants"), wants)
         td.set(("gate", "query"), query)
@@ -98,12 +98,15 @@ class ActionSelector(TensorDictModuleBase):
         super().__init__()
         self.uniform = uniform.bool()
         self.rng = rng
-        self.copies = 1
+        self.set_copies(1)
+
+    def set_copies(self, copies: int) -> None:
+        self.uniform_copy = self.uniform.repeat_interleave(copies)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         action = torch.where(td["gate", "query"], td["oracle", "action"], td["learner", "action"])
         uniform = self.rng.choice(td["action_mask"])
-        action = torch.where(self.uniform.repeat_interleave(self.copies), uniform, action)
+        action = torch.where(self.uniform_copy, uniform, action)
         td.set("action", action)
         return td
 
@@ -127,10 +130,10 @@ class EntropyGate(TensorDictModuleBase):
     def __init__(self, beta: torch.Tensor):
         super().__init__()
         self.beta = beta.float()
-        self.copies = 1
+        self.begin(1, False)
 
     def begin(self, copies: int, testing: bool) -> None:
-        self.copies = copies
+        self.beta_copy = self.beta.repeat_interleave(copies)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         mask = td["action_mask"]
@@ -139,7 +142,7 @@ class EntropyGate(TensorDictModuleBase):
         h_query = (td["learner", "output"] * (~mask)).sum(-1) * h_unexecutable
         gain = h_now - h_query
         td.set(("gate", "info_gain"), gain)
-        td.set(("gate", "wants"), gain > self.beta.repeat_interleave(self.copies))
+        td.set(("gate", "wants"), gain > self.beta_copy)
         return td
 
 
@@ -152,13 +155,13 @@ class UtilityGate(TensorDictModuleBase):
     def __init__(self, beta: torch.Tensor):
         super().__init__()
         self.beta = beta.float()
-        self.copies = 1
+        self.begin(1, False)
 
     def begin(self, copies: int, testing: bool) -> None:
-        self.copies = copies
+        self.beta_copy = self.beta.repeat_interleave(copies)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         confidence = td["learner", "probs"].gather(-1, td["learner", "action"].unsqueeze(-1)).squeeze(-1)
         td.set(("gate", "confidence"), confidence)
-        td.set(("gate", "wants"), confidence <= self.beta.repeat_interleave(self.copies))
+        td.set(("gate", "wants"), confidence <= self.beta_copy)
         return td

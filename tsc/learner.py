@@ -241,13 +241,13 @@ class ForwardAccumulationLearner(RNNLearner):
         w = self.params
         h_prev, c_prev = self.h, self.c
         w_in = w["w_input"].gather(1, index.unsqueeze(-1).expand(-1, -1, w["w_input"].shape[-1]))  # [R, C, 4H]
-        z = sign.unsqueeze(-1) * w_in + torch.einsum("rch,rgh->rcg", h_prev, w["w_hidden"]) + w["bias"].unsqueeze(1)
+        z = sign.unsqueeze(-1) * w_in + torch.bmm(h_prev, w["w_hidden"].transpose(1, 2)) + w["bias"].unsqueeze(1)
         zi, zf, zo, zg = z.chunk(4, dim=-1)
         i, f, o, g = torch.sigmoid(zi), torch.sigmoid(zf + self.cfg.forget_bias), torch.sigmoid(zo), torch.tanh(zg)
         c = f * c_prev + i * g
         tc = torch.tanh(c)
         h = o * tc
-        logits = torch.einsum("rch,rah->rca", h, w["w_out"]) + w["b_out"].unsqueeze(1)
+        logits = torch.bmm(h, w["w_out"].transpose(1, 2)) + w["b_out"].unsqueeze(1)
         output = torch.softmax(logits, dim=-1)
         self.h, self.c = h, c
         if self.train_mode:
@@ -269,23 +269,25 @@ class ForwardAccumulationLearner(RNNLearner):
         # d(h_t, c_t)/d z_t: unit j depends on the four gates of unit j only.
         direct = torch.cat([dh, dc], dim=-1)  # [R,C,4,2H]: gate block, output unit
         direct = (direct.unsqueeze(-1) * torch.cat([eye, eye], dim=0).unsqueeze(0)).permute(0, 1, 3, 2, 4).reshape(
-            *dh.shape[:2], 2 * hs, 4 * hs
+            self.num_runs, self.copies * 2 * hs, 4 * hs
         )
+        n = self.num_runs * self.copies
         if self.sens is not None and self.cfg.grad_mode == "history":
             # d(h_t, c_t)/d(h_{t-1}, c_{t-1}) = [direct · W_h | diag(k f); diag(f)]
-            jac_h = torch.einsum("rcog,rgh->rcoh", direct, self.params["w_hidden"])
-            jac_c = torch.cat([torch.diag_embed(k * f), torch.diag_embed(f)], dim=-2)
-            jac = torch.cat([jac_h, jac_c], dim=-1)  # [R,C,2H,2H]
-            self.sens = torch.cat([torch.einsum("rcop,rcspg->rcsog", jac, self.sens), direct.unsqueeze(2)], dim=2)
+            jac_h = torch.bmm(direct, self.params["w_hidden"]).view(n, 2 * hs, hs)
+            jac_c = torch.cat([torch.diag_embed(k * f), torch.diag_embed(f)], dim=-2).view(n, 2 * hs, hs)
+            jac = torch.cat([jac_h, jac_c], dim=-1)  # [R*C, 2H, 2H]
+            # M[s] for every past step s side by side: one matrix product per step
+            self.sens = torch.cat([torch.bmm(jac, self.sens), direct.view(n, 2 * hs, 4 * hs)], dim=-1)
         else:
-            self.sens = direct.unsqueeze(2)
+            self.sens = direct.view(n, 2 * hs, 4 * hs)  # [R*C, 2H, S*4H]
             self.trace = []
         self.trace.append({"index": index, "sign": sign, "h_prev": h_prev})
 
     def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
         output, logits, h = self.step_out
         self.pending.append((output, logits, h, {k: v for k, v in self.params.items() if k in ("w_out",)},
-                             self.sens[..., : self.cfg.hidden_size, :], list(self.trace),
+                             self.sens[:, : self.cfg.hidden_size, :], list(self.trace),
                              chosen, action_mask, failure.float()))
         window = self.cfg.lookahead + 1
         if len(self.pending) < window:
@@ -300,8 +302,9 @@ class ForwardAccumulationLearner(RNNLearner):
             g_y = output * (g_p - (g_p * output).sum(-1, keepdim=True))
         else:
             g_y = -weights + total * torch.softmax(logits, dim=-1)
-        g_h = torch.einsum("rca,rah->rch", g_y, head["w_out"])
-        delta = torch.einsum("rch,rcshg->rcsg", g_h, sens_h)  # dl/dz_s for each past step s
+        g_h = torch.bmm(g_y, head["w_out"])
+        delta = torch.bmm(g_h.view(-1, 1, g_h.shape[-1]), sens_h)  # dl/dz_s for each past step s
+        delta = delta.view(self.num_runs, self.copies, -1, 4 * self.cfg.hidden_size)
         index = torch.stack([s["index"] for s in trace], dim=2)  # [R,C,S]
         sign = torch.stack([s["sign"] for s in trace], dim=2)
         h_prev = torch.stack([s["h_prev"] for s in trace], dim=2)
@@ -313,9 +316,9 @@ class ForwardAccumulationLearner(RNNLearner):
         same_row = rows.unsqueeze(2) == rows.unsqueeze(1)
         input_norm2 = (same_row * torch.bmm(row_grad, row_grad.transpose(1, 2))).sum((1, 2))
         grads = {
-            "w_hidden": torch.einsum("rcsg,rcsh->rgh", delta, h_prev),
+            "w_hidden": torch.bmm(delta.flatten(1, 2).transpose(1, 2), h_prev.flatten(1, 2)),
             "bias": delta.sum((1, 2)),
-            "w_out": torch.einsum("rca,rch->rah", g_y, h),
+            "w_out": torch.bmm(g_y.transpose(1, 2), h),
             "b_out": g_y.sum(1),
         }
         norm = torch.sqrt(input_norm2 + sum(g.pow(2).flatten(1).sum(1) for g in grads.values()))

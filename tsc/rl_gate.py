@@ -52,11 +52,13 @@ class RunLinear(nn.Module):
     def __init__(self, runs: int, num_inputs: int, num_outputs: int):
         super().__init__()
         self.weight = nn.Parameter(torch.zeros(runs, num_outputs, num_inputs))
-        self.copies = 1
+        self.set_copies(1)
+
+    def set_copies(self, copies: int) -> None:
+        self.run = torch.arange(self.weight.shape[0]).repeat_interleave(copies)
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
-        run = torch.arange(self.weight.shape[0]).repeat_interleave(self.copies)
-        return self.weight[run, :, state]
+        return self.weight[self.run, :, state]
 
 
 class SeededEGreedyModule(EGreedyModule):
@@ -67,13 +69,16 @@ class SeededEGreedyModule(EGreedyModule):
         super().__init__(spec, eps_init=1.0, eps_end=0.0, action_key=action_key)
         self.run_eps = eps.float()
         self.rng = rng
-        self.copies = 1
+        self.set_copies(1)
+
+    def set_copies(self, copies: int) -> None:
+        self.eps_copy = self.run_eps.repeat_interleave(copies)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if exploration_type() not in (ExplorationType.RANDOM, None):
             return tensordict
         action = tensordict.get(self.action_key)
-        explore = self.rng.uniform() < self.run_eps.repeat_interleave(self.copies)
+        explore = self.rng.uniform() < self.eps_copy
         random_action = self.rng.choice(torch.ones(action.shape + (self.spec[self.action_key].n,), dtype=torch.bool))
         tensordict.set(self.action_key, torch.where(explore, random_action, action))
         return tensordict
@@ -102,13 +107,15 @@ class RLGate(TensorDictModuleBase):
             self.explore,
         )
         self.runs = runs
-        self.copies = 1
         self.testing = False
 
     def begin(self, copies: int, testing: bool) -> None:
-        self.copies = self.q_net.copies = self.explore.copies = copies
+        self.q_net.set_copies(copies)
+        self.explore.set_copies(copies)
         self.testing = testing
         self.streak = torch.zeros(self.runs * copies, dtype=torch.long)
+        self.run = torch.arange(self.runs).repeat_interleave(copies)
+        self.cost_copy = self.query_cost.repeat_interleave(copies)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         with torch.no_grad():
@@ -122,7 +129,7 @@ class RLGate(TensorDictModuleBase):
         self.streak = torch.where(failure, 0, self.streak + 1)
         r = torch.where(failure, cfg.reward_failure, cfg.reward_success)
         r = r + torch.where(self.streak >= cfg.streak_length, cfg.reward_streak, 0.0)
-        return r - queried.float() * self.query_cost.repeat_interleave(self.copies)
+        return r - queried.float() * self.cost_copy
 
     @torch.no_grad()
     def learn(self, td: TensorDictBase, active: torch.Tensor) -> None:
@@ -132,11 +139,10 @@ class RLGate(TensorDictModuleBase):
         choice = td["gate", "rl_choice"]
         r = self.reward(td["next", "failure"], td["gate", "query"])
         state, next_state = td["control_state"], td["next", "control_state"]
-        weight = self.q_net.weight
-        run = torch.arange(weight.shape[0]).repeat_interleave(self.copies)
+        weight, run = self.q_net.weight, self.run
         target = r + self.cfg.gamma * weight[run, :, next_state].max(-1).values
         error = target - weight[run, choice, state]
-        step = self.cfg.alpha * error * active.repeat_interleave(self.copies).float()
+        step = self.cfg.alpha * error * active.float()  # training: one copy per run
         weight.index_put_((run, choice, state), step, accumulate=True)
 
 
@@ -152,7 +158,9 @@ class RunMLP(nn.Module):
         self.b1 = nn.Parameter(torch.zeros(runs, hidden))
         self.w2 = nn.Parameter((torch.rand(runs, 2, hidden, generator=generator) * 2 - 1) * bound2)
         self.b2 = nn.Parameter(torch.zeros(runs, 2))
-        self.copies = 1
+
+    def set_copies(self, copies: int) -> None:
+        pass  # the MLP reads the copies off its input's shape
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         runs = self.w1.shape[0]

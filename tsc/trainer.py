@@ -162,7 +162,7 @@ class Trainer:
         env.base_env.set_stream_keys(stream(self.seeds, f"{phase}/env", copies))
         env.transform[-1].set_stream_keys(stream(self.seeds, f"{phase}/oracle", copies))
         self.selector.rng.reseed(stream(self.seeds, f"{phase}/random", copies))
-        self.selector.copies = copies
+        self.selector.set_copies(copies)
         if "rl" in self.gate.heuristics:
             self.gate.heuristics["rl"].explore.rng.reseed(stream(self.seeds, f"{phase}/rl", copies))
 

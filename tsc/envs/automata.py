@@ -44,7 +44,6 @@ class SharedAutomataEnv(EnvBase):
         self.black_box_initial = scenario.black_box.states.index(scenario.black_box.initial)
         self.rng = CounterRNG(derive_keys(0, torch.arange(batch_size)))
         self._make_spec()
-        self._state: TensorDict | None = None
 
     @property
     def num_actions(self) -> int:
@@ -89,15 +88,11 @@ class SharedAutomataEnv(EnvBase):
         n = self.batch_size[0]
         control = torch.full((n,), self.control_initial, dtype=torch.long, device=self.device)
         black_box = torch.full((n,), self.black_box_initial, dtype=torch.long, device=self.device)
-        if tensordict is not None and "_reset" in tensordict.keys() and self._state is not None:
-            reset = tensordict["_reset"].reshape(n)
-            control = torch.where(reset, control, self._state["control_state"])
-            black_box = torch.where(reset, black_box, self._state["black_box", "state"])
         zeros = torch.zeros(n, dtype=torch.long, device=self.device)
+        # every reset restarts all copies from the initial joint state (executions run in lock-step)
         out = self._observation(control, black_box, zeros, torch.zeros(n, dtype=torch.bool, device=self.device))
         out.set("done", torch.zeros(n, 1, dtype=torch.bool, device=self.device))
         out.set("terminated", torch.zeros(n, 1, dtype=torch.bool, device=self.device))
-        self._state = out.select("control_state", ("black_box", "state"))
         return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -123,5 +118,4 @@ class SharedAutomataEnv(EnvBase):
         out.set("reward", success.to(torch.float32).unsqueeze(-1))
         out.set("done", torch.zeros_like(success).unsqueeze(-1))
         out.set("terminated", torch.zeros_like(success).unsqueeze(-1))
-        self._state = out.select("control_state", ("black_box", "state"))
         return out
