@@ -124,3 +124,12 @@ def test_bad_learner_config_rejected():
     with pytest.raises(ValueError, match="recompute"):
         LearnerConfig(grad_mode="recompute")
     LearnerConfig(grad_mode="recompute", engine="autograd")
+
+
+def test_sparse_input_gradient_norm_counts_repeated_rows_once():
+    from tsc.learner import _row_sum_norm2
+
+    rows = torch.tensor([[3, 1, 3, 0, 1], [2, 2, 2, 2, 2]])
+    values = torch.randn(2, 5, 4)
+    dense = torch.zeros(2, 5, 4).index_put_((torch.arange(2).unsqueeze(1).expand(2, 5), rows), values, accumulate=True)
+    assert torch.allclose(_row_sum_norm2(rows, values), dense.pow(2).sum((1, 2)), atol=1e-5)

@@ -231,7 +231,7 @@ class ForwardAccumulationLearner(RNNLearner):
     def begin(self, copies: int, keys: torch.Tensor | None = None, train: bool = True) -> None:
         super().begin(copies, keys, train)
         self.delta = None
-        self.trace: list[dict[str, torch.Tensor]] = []  # per step: inputs and M
+        self.trace: tuple[torch.Tensor, ...] | None = None  # per past step: input index, sign, h_{s-1}
         self.sens = None  # [R, C, t, 2H, 4H]
 
     def forward(self, control_state, last_action, failure, action_mask, is_init):
@@ -281,13 +281,14 @@ class ForwardAccumulationLearner(RNNLearner):
             self.sens = torch.cat([torch.bmm(jac, self.sens), direct.view(n, 2 * hs, 4 * hs)], dim=-1)
         else:
             self.sens = direct.view(n, 2 * hs, 4 * hs)  # [R*C, 2H, S*4H]
-            self.trace = []
-        self.trace.append({"index": index, "sign": sign, "h_prev": h_prev})
+            self.trace = None
+        step = (index.unsqueeze(2), sign.unsqueeze(2), h_prev.unsqueeze(2))
+        self.trace = step if self.trace is None else tuple(torch.cat(pair, dim=2) for pair in zip(self.trace, step))
 
     def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
         output, logits, h = self.step_out
         self.pending.append((output, logits, h, {k: v for k, v in self.params.items() if k in ("w_out",)},
-                             self.sens[:, : self.cfg.hidden_size, :], list(self.trace),
+                             self.sens[:, : self.cfg.hidden_size, :], self.trace,
                              chosen, action_mask, failure.float()))
         window = self.cfg.lookahead + 1
         if len(self.pending) < window:
@@ -305,16 +306,13 @@ class ForwardAccumulationLearner(RNNLearner):
         g_h = torch.bmm(g_y, head["w_out"])
         delta = torch.bmm(g_h.view(-1, 1, g_h.shape[-1]), sens_h)  # dl/dz_s for each past step s
         delta = delta.view(self.num_runs, self.copies, -1, 4 * self.cfg.hidden_size)
-        index = torch.stack([s["index"] for s in trace], dim=2)  # [R,C,S]
-        sign = torch.stack([s["sign"] for s in trace], dim=2)
-        h_prev = torch.stack([s["h_prev"] for s in trace], dim=2)
+        index, sign, h_prev = trace  # [R,C,S], [R,C,S], [R,C,S,H]
         # The input weights are an embedding: only the rows of the inputs seen in this
         # execution get a gradient, so they are updated sparsely (Lunar Lander has
         # 31,250 inputs). Their squared norm counts repeated rows once: a Gram sum.
         rows = index.flatten(1)  # [R, T]
         row_grad = (delta * sign.unsqueeze(-1)).flatten(1, 2)  # [R, T, 4H]
-        same_row = rows.unsqueeze(2) == rows.unsqueeze(1)
-        input_norm2 = (same_row * torch.bmm(row_grad, row_grad.transpose(1, 2))).sum((1, 2))
+        input_norm2 = _row_sum_norm2(rows, row_grad)
         grads = {
             "w_hidden": torch.bmm(delta.flatten(1, 2).transpose(1, 2), h_prev.flatten(1, 2)),
             "bias": delta.sum((1, 2)),
@@ -328,6 +326,24 @@ class ForwardAccumulationLearner(RNNLearner):
         run = torch.arange(self.num_runs).unsqueeze(1).expand_as(rows)
         self.params["w_input"].index_put_((run, rows), -scale.view(-1, 1, 1) * row_grad, accumulate=True)
         self.pending = self.pending[-(window - 1):] if window > 1 else []
+
+
+def _row_sum_norm2(rows: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    """``|| sum_t e_{rows[t]} ⊗ values[t] ||^2`` per run: values sharing a row are
+    summed first (sorted by row, segment sums from a cumulative sum)."""
+    order = rows.argsort(dim=1, stable=True)
+    rows = rows.gather(1, order)
+    values = values.gather(1, order.unsqueeze(-1).expand_as(values))
+    total = values.cumsum(1)
+    steps = rows.shape[1]
+    last = torch.ones_like(rows, dtype=torch.bool)
+    last[:, :-1] = rows[:, 1:] != rows[:, :-1]  # the last position of each row's segment
+    position = torch.arange(steps).expand_as(rows)
+    ends = torch.where(last, position, -1)
+    previous = torch.cat([torch.full_like(ends[:, :1], -1), ends[:, :-1]], 1).cummax(1).values
+    before = total.gather(1, previous.clamp(min=0).unsqueeze(-1).expand_as(total)) * (previous >= 0).unsqueeze(-1)
+    segment = (total - before) * last.unsqueeze(-1)
+    return segment.pow(2).sum((1, 2))
 
 
 def make_learner(num_states: int, num_actions: int, seeds: list[int], cfg: LearnerConfig | None = None) -> RNNLearner:

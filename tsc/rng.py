@@ -54,12 +54,14 @@ class CounterRNG:
     at a time (one vectorised call instead of one per step).
     """
 
-    def __init__(self, keys: torch.Tensor, block: int = 64):
-        self.block = block
+    def __init__(self, keys: torch.Tensor, block: int | None = None):
+        self.fixed_block = block
         self.reseed(keys)
 
     def reseed(self, keys: torch.Tensor) -> None:
         self.keys = keys.to(torch.int64)
+        # small batches amortise the hash over many draws; large ones stay in cache
+        self.block = self.fixed_block or int(max(1, min(64, (1 << 16) // max(1, self.keys.numel()))))
         self.counter = 0
         self._cache = None
 
@@ -68,10 +70,17 @@ class CounterRNG:
         pos = self.counter % self.block
         if pos == 0 or self._cache is None:
             counters = torch.arange(self.counter + 1, self.counter + 1 + self.block, dtype=torch.int64)
-            z = mix64(self.keys.unsqueeze(-1) + counters * _GOLDEN)
-            self._cache = ((_shr(z, 40) + 1).to(torch.float32) * (1.0 / (1 << 24))).movedim(-1, 0).contiguous()
+            z = self.keys.unsqueeze(0) + (counters * _GOLDEN).unsqueeze(-1)  # [block, *keys.shape]
+            # one xorshift-multiply round: the keys are already SplitMix64 hashes
+            z = (z ^ _shr(z, 31)) * _MIX2
+            self._cache = (_shr(z, 40) + 1).to(torch.float32) * (1.0 / (1 << 24))
         self.counter += 1
         return self._cache[pos]
+
+    def choice_from(self, enabled: torch.Tensor, counts: torch.Tensor) -> torch.Tensor:
+        """A uniform pick from per-element lists: ``enabled[i, :counts[i]]``."""
+        k = ((self.uniform() * counts).ceil().to(torch.long) - 1).clamp(min=0)  # u in (0, 1]: k in [0, count)
+        return enabled.gather(-1, k.unsqueeze(-1)).squeeze(-1)
 
     def choice(self, mask: torch.Tensor) -> torch.Tensor:
         """A uniformly drawn index among the True entries of ``mask`` (last dim)."""

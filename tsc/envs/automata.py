@@ -13,6 +13,13 @@ from tsc.scenarios import SharedAutomata
 BLACK_BOX_STATE = ("black_box", "state")
 
 
+def _enabled_lists(table: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per state, its enabled actions first (in alphabet order) and how many there are."""
+    enabled = table >= 0
+    order = torch.argsort((~enabled).to(torch.int8), dim=-1, stable=True)
+    return order, enabled.sum(-1).to(torch.float32)
+
+
 class SharedAutomataEnv(EnvBase):
     """``N`` independent copies of a shared control system, stepped as one tensor op.
 
@@ -40,6 +47,9 @@ class SharedAutomataEnv(EnvBase):
         self.scenario = scenario
         self.control_next = scenario.control_next.to(self.device)
         self.black_box_next = scenario.black_box_next.to(self.device)
+        self.control_mask = self.control_next >= 0
+        self.control_enabled, self.control_count = _enabled_lists(self.control_next)
+        self.black_box_enabled, self.black_box_count = _enabled_lists(self.black_box_next)
         self.control_initial = scenario.control.states.index(scenario.control.initial)
         self.black_box_initial = scenario.black_box.states.index(scenario.black_box.initial)
         self.rng = CounterRNG(derive_keys(0, torch.arange(batch_size)))
@@ -77,7 +87,7 @@ class SharedAutomataEnv(EnvBase):
                 "control_state": control,
                 "last_action": last,
                 "failure": failure,
-                "action_mask": self.control_next[control] >= 0,
+                "action_mask": self.control_mask.index_select(0, control),
                 "black_box": {"state": black_box},
             },
             batch_size=self.batch_size,
@@ -99,15 +109,18 @@ class SharedAutomataEnv(EnvBase):
         action = tensordict["action"].reshape(-1)
         control = tensordict["control_state"]
         black_box = tensordict["black_box", "state"]
-        control_target = self.control_next[control, action]
-        black_box_target = self.black_box_next[black_box, action]
+        n_actions = self.num_actions
+        control_target = self.control_next.view(-1).take(control * n_actions + action)
+        black_box_target = self.black_box_next.view(-1).take(black_box * n_actions + action)
         control_ok = control_target >= 0
         black_box_ok = black_box_target >= 0
         success = control_ok & black_box_ok
 
         # The black box's own uniform move, used whenever the control's action is refused.
-        black_box_own = self.black_box_next[black_box, self.rng.choice(self.black_box_next[black_box] >= 0)]
-        own_control_action = self.rng.choice(self.control_next[control] >= 0)
+        own = self.rng.choice_from(self.black_box_enabled.index_select(0, black_box), self.black_box_count.take(black_box))
+        black_box_own = self.black_box_next.view(-1).take(black_box * n_actions + own)
+        own_control_action = self.rng.choice_from(self.control_enabled.index_select(0, control),
+                                                  self.control_count.take(control))
 
         next_control = torch.where(success, control_target, control)
         black_box_moves_by_action = success | (~control_ok & black_box_ok)
