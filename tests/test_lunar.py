@@ -82,3 +82,20 @@ def test_smoke_run_per_heuristic(heuristic):
         assert result.test_failure_pct == 0.0 and result.test_queries_per_200_steps == 200.0
     if heuristic in ("none", "random"):
         assert result.train_queries_per_epoch == [0.0, 0.0]
+
+
+def test_lunar_run_in_a_batch_equals_run_alone():
+    """Episodes end at different steps; a run's draws must not depend on its neighbours'."""
+    scenario = LunarScenario(episode_steps=200, test_episodes=2)  # long enough for episodes of different lengths
+    runs = [RunSpec(seed=s, heuristic=h, beta=0.9) for s, h in ((0, "util"), (1, "none"), (0, "rl"), (2, "random"))]
+
+    def numbers(batch):
+        trainer = LunarTrainer(scenario, batch, Schedule(epochs=2))
+        trainer.train()
+        return [(r.train_failure_pct_per_epoch, r.train_steps_per_epoch, r.train_queries_per_epoch,
+                 r.test_failure_pct, r.test_total_reward) for r in trainer.test()]
+
+    batch = numbers(runs)
+    assert len({tuple(r[1]) for r in batch}) > 1, "the episodes should end at different steps"
+    for i, run in enumerate(runs):
+        assert numbers([run])[0] == batch[i], run

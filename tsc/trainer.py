@@ -159,6 +159,12 @@ class Trainer:
 
     # -- the loop ---------------------------------------------------------------
     def reseed(self, env: TransformedEnv, phase: str, copies: int) -> None:
+        """Restart every random stream from keys of (run seed, ``phase``, copy).
+
+        Called before every execution with the execution's index in ``phase``, so a
+        run's draws never depend on how many steps other runs of its batch took
+        (Lunar Lander episodes end at different steps)."""
+        self.learner.rng.reseed(stream(self.seeds, f"{phase}/learner", copies))
         env.base_env.set_stream_keys(stream(self.seeds, f"{phase}/env", copies))
         env.transform[-1].set_stream_keys(stream(self.seeds, f"{phase}/oracle", copies))
         self.selector.rng.reseed(stream(self.seeds, f"{phase}/random", copies))
@@ -202,8 +208,6 @@ class Trainer:
 
     def train(self, progress: Callable[[int], None] | None = None, on_step: Callable | None = None) -> list[RunResult]:
         env = self.make_env(1, "train")
-        self.reseed(env, "train", 1)
-        self.learner.rng.reseed(stream(self.seeds, "train/learner"))
         results = self.train_results = [RunResult() for _ in self.runs]
         index = 0
         for epoch in range(self.schedule.epochs):
@@ -212,6 +216,7 @@ class Trainer:
             steps = torch.zeros(len(self.runs))
             for length in self.train_lengths():
                 self.begin_execution(env, "train", index)
+                self.reseed(env, f"train/{index}", 1)
                 index += 1
                 self.learner.begin(1, train=True)
                 self.gate.begin(1, testing=False)
@@ -239,9 +244,9 @@ class Trainer:
     def test(self, on_step: Callable | None = None) -> list[RunResult]:
         copies, steps = self.test_size()
         env = self.make_env(copies, "test")
-        self.reseed(env, "test", copies)
         self.begin_execution(env, "test", 0)
-        self.learner.begin(copies, keys=stream(self.seeds, "test/learner", copies), train=False)
+        self.learner.begin(copies, train=False)
+        self.reseed(env, "test", copies)
         self.gate.begin(copies, testing=True)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             out = self.execute(env, steps, train=False, on_step=on_step)
