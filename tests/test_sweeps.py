@@ -34,6 +34,10 @@ def test_presets_compose():
                 count *= len(str(value).split(","))
             assert count == n_jobs, name
             assert cfg.hydra.launcher._target_.endswith("BatchedLauncher")
+        for launcher in ("joblib", "submitit_local", "slurm"):  # a preset's launcher is a command-line switch
+            cfg = compose(config_name="config", overrides=["+experiment=table1", f"hydra/launcher={launcher}"],
+                          return_hydra_config=True)
+            assert "BatchedLauncher" not in cfg.hydra.launcher._target_
         cfg = compose(config_name="config", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
         assert cfg.hydra.launcher._target_.endswith("SlurmLauncher")
         assert {"partition", "timeout_min", "cpus_per_task"} <= set(cfg.hydra.launcher)

@@ -11,8 +11,6 @@ progress: false
 
 hydra:
   mode: MULTIRUN
-  launcher:
-    n_jobs: 3          # three use cases, three processes (even on 2 cores: no core idles at the end)
   sweep:
     dir: outputs/table1/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.override_dirname}

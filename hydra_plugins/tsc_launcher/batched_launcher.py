@@ -10,6 +10,7 @@ that fails (bad config) fails alone.
 
 
 import logging
+import os
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +29,9 @@ log = logging.getLogger(__name__)
 @dataclass
 class BatchedLauncherConf:
     _target_: str = "hydra_plugins.tsc_launcher.batched_launcher.BatchedLauncher"
-    n_jobs: int = 1  # processes running groups in parallel
+    # processes running groups in parallel; -1: one per group (at most 2 per core). Each
+    # process uses one thread, so three groups on two cores finish sooner in three.
+    n_jobs: int = -1
 
 
 ConfigStore.instance().store(group="hydra/launcher", name="tsc_batched", node=BatchedLauncherConf, provider="tsc")
@@ -44,7 +47,7 @@ def _run_group(cfgs: list, progress: bool) -> Any:
 
 
 class BatchedLauncher(Launcher):
-    def __init__(self, n_jobs: int = 1) -> None:
+    def __init__(self, n_jobs: int = -1) -> None:
         super().__init__()
         self.n_jobs = n_jobs
 
@@ -94,10 +97,11 @@ class BatchedLauncher(Launcher):
 
         group_list = list(groups.values())
         tasks = [[cfg for _, cfg in group] for group in group_list]
-        if self.n_jobs > 1 and len(tasks) > 1:
+        n_jobs = self.n_jobs if self.n_jobs > 0 else min(len(tasks), 2 * (os.cpu_count() or 1))
+        if n_jobs > 1 and len(tasks) > 1:
             from joblib import Parallel, delayed
 
-            results = Parallel(n_jobs=min(self.n_jobs, len(tasks)))(delayed(_run_group)(t, False) for t in tasks)
+            results = Parallel(n_jobs=min(n_jobs, len(tasks)))(delayed(_run_group)(t, False) for t in tasks)
         else:
             results = [_run_group(t, True) for t in tasks]
         for group, result in zip(group_list, results):
