@@ -16,6 +16,7 @@ from omegaconf import MISSING
 
 from tsc.envs.lunar import DEFAULT_EDGES
 from tsc.learner import LearnerConfig
+from tsc.rl_gate import RLGateConfig
 from tsc.trainer import Schedule
 
 
@@ -58,26 +59,18 @@ class OracleConfig:
 
 
 @dataclass
-class HeuristicConfig:
+class HeuristicConfig(RLGateConfig):
     """When to query. ``beta``: the threshold of entropy (IG > beta) or util
     (keep the learned action iff its probability > beta); ``at_test``: query during
     test too; ``budget``: max queries per execution (-1: unlimited); ``query_cost``:
-    subtracted from the RL gate's reward for each query."""
+    subtracted from the RL gate's reward for each query. The RL gate's fields
+    (epsilon, alpha, gamma, rewards, variant) come from :class:`RLGateConfig`."""
 
     name: str = "none"
     at_test: bool = False
     beta: float = 0.0
     budget: int = -1
     query_cost: float = 0.0
-    # the RL gate (heuristic=rl): ε-greedy Q-learning over control states
-    epsilon: float = 0.05
-    alpha: float = 0.5
-    gamma: float = 0.9
-    reward_success: float = 50.0
-    reward_failure: float = -0.3
-    reward_streak: float = 50.0
-    streak_length: int = 5
-    variant: str = "tabular"  # tabular: the paper's Q-table; dqn: MLP + replay buffer + target network
 
 
 @dataclass

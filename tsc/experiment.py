@@ -90,9 +90,7 @@ def run_specs(cfg: TrainConfig) -> list[RunSpec]:
 
 
 def rl_config(h: HeuristicConfig) -> RLGateConfig:
-    return RLGateConfig(epsilon=h.epsilon, alpha=h.alpha, gamma=h.gamma, reward_success=h.reward_success,
-                        reward_failure=h.reward_failure, reward_streak=h.reward_streak, streak_length=h.streak_length,
-                        variant=h.variant)
+    return RLGateConfig(**{f.name: getattr(h, f.name) for f in dataclasses.fields(RLGateConfig)})
 
 
 def _std(values: list[float]) -> float:

@@ -115,7 +115,19 @@ def entropy_bits(p: torch.Tensor) -> torch.Tensor:
     return -(p * torch.log2(p.clamp_min(1e-30))).sum(-1)
 
 
-class EntropyGate(TensorDictModuleBase):
+class ThresholdGate(TensorDictModuleBase):
+    """A gate deciding on a per-run threshold ``beta`` (entropy, util)."""
+
+    def __init__(self, beta: torch.Tensor):
+        super().__init__()
+        self.beta = beta.float()
+        self.begin(1, False)
+
+    def begin(self, copies: int, testing: bool) -> None:
+        self.beta_copy = self.beta.repeat_interleave(copies)
+
+
+class EntropyGate(ThresholdGate):
     """``entropy``: query iff IG(s) = H(s) - H(s|q) > beta (paper §IV-A, log base 2).
 
     H(s) is the entropy of the learner's action distribution. H(s|q) = Σ_o p(s,o)
@@ -126,14 +138,6 @@ class EntropyGate(TensorDictModuleBase):
 
     in_keys = [("learner", "probs"), ("learner", "output"), "action_mask"]
     out_keys = [("gate", "wants"), ("gate", "info_gain")]
-
-    def __init__(self, beta: torch.Tensor):
-        super().__init__()
-        self.beta = beta.float()
-        self.begin(1, False)
-
-    def begin(self, copies: int, testing: bool) -> None:
-        self.beta_copy = self.beta.repeat_interleave(copies)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         mask = td["action_mask"]
@@ -146,19 +150,11 @@ class EntropyGate(TensorDictModuleBase):
         return td
 
 
-class UtilityGate(TensorDictModuleBase):
+class UtilityGate(ThresholdGate):
     """``util``: keep the learned action iff its probability > beta, else query."""
 
     in_keys = [("learner", "probs"), ("learner", "action")]
     out_keys = [("gate", "wants"), ("gate", "confidence")]
-
-    def __init__(self, beta: torch.Tensor):
-        super().__init__()
-        self.beta = beta.float()
-        self.begin(1, False)
-
-    def begin(self, copies: int, testing: bool) -> None:
-        self.beta_copy = self.beta.repeat_interleave(copies)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         confidence = td["learner", "probs"].gather(-1, td["learner", "action"].unsqueeze(-1)).squeeze(-1)
