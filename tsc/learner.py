@@ -190,7 +190,8 @@ class RNNLearner(nn.Module):
         answered); ``failure``: whether the step failed; ``active`` (per run): runs
         that learn (not the random baseline). With lookahead ``L`` the loss of the
         step ``L`` back weighs its chosen action by the successes and the other
-        enabled actions by the failures among the last ``L+1`` steps.
+        enabled actions by the failures among the last ``L+1`` steps; the last ``L``
+        steps of an execution, whose windows never fill, are not trained on.
         """
         self.pending.append((self.last_output, chosen, action_mask, failure.float()))
         window = self.cfg.lookahead + 1
