@@ -133,3 +133,9 @@ def test_sparse_input_gradient_norm_counts_repeated_rows_once():
     values = torch.randn(2, 5, 4)
     dense = torch.zeros(2, 5, 4).index_put_((torch.arange(2).unsqueeze(1).expand(2, 5), rows), values, accumulate=True)
     assert torch.allclose(_row_sum_norm2(rows, values), dense.pow(2).sum((1, 2)), atol=1e-5)
+
+
+def test_failure_sign_option():
+    learner = RNNLearner(num_states=2, num_actions=3, seeds=[0], cfg=LearnerConfig(failure_sign=False))
+    x = learner.encode(torch.tensor([0]), torch.tensor([2]), torch.tensor([True]), torch.tensor([False]))
+    assert x.flatten().tolist() == [0, 0, 0, 0, 1, 0]

@@ -46,6 +46,7 @@ class LearnerConfig:
     grad_mode: str = "history"
     loss_input: str = "probs"
     engine: str = "forward"
+    failure_sign: bool = True  # the input entry is -1 after a failed step (Iosti et al.); false: always +1
 
     def __post_init__(self):
         if self.engine not in ENGINES:
@@ -146,7 +147,7 @@ class RNNLearner(nn.Module):
     def encode(self, control_state: torch.Tensor, last_action: torch.Tensor, failure: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
         """The ±1 one-hot input, shape ``[R, C, |A|·|S_C|]``."""
         index = last_action * self.num_states + control_state
-        sign = torch.where(failure, -1.0, 1.0).masked_fill(is_init, 0.0)
+        sign = torch.where(failure & self.cfg.failure_sign, -1.0, 1.0).masked_fill(is_init, 0.0)
         x = torch.zeros(index.shape + (self.num_states * self.num_actions,))
         x.scatter_(-1, index.unsqueeze(-1), sign.unsqueeze(-1))
         return x.reshape(self.num_runs, self.copies, -1)
@@ -238,7 +239,8 @@ class ForwardAccumulationLearner(RNNLearner):
     def forward(self, control_state, last_action, failure, action_mask, is_init):
         shape = (self.num_runs, self.copies)
         index = (last_action * self.num_states + control_state).reshape(shape)
-        sign = torch.where(failure, -1.0, 1.0).masked_fill(is_init.reshape(failure.shape), 0.0).reshape(shape)
+        sign = torch.where(failure & self.cfg.failure_sign, -1.0, 1.0)
+        sign = sign.masked_fill(is_init.reshape(failure.shape), 0.0).reshape(shape)
         w = self.params
         h_prev, c_prev = self.h, self.c
         w_in = w["w_input"].gather(1, index.unsqueeze(-1).expand(-1, -1, w["w_input"].shape[-1]))  # [R, C, 4H]

@@ -9,7 +9,7 @@ from typing import Any
 import torch
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
-from tsc.envs.lunar import DEFAULT_EDGES, INJECT, DiscretizeTransform, LunarSharedEnv, Operator
+from tsc.envs.lunar import DEFAULT_EDGES, DiscretizeTransform, LunarSharedEnv, Operator
 from tsc.learner import LearnerConfig
 from tsc.oracles import ORACLES, OracleTransform
 from tsc.rl_gate import RLGateConfig
@@ -108,5 +108,3 @@ def lunar_scenario_from(raw: dict[str, Any]) -> LunarScenario:
         raise ValueError("scenario.episode_steps must be >= 1 and scenario.test_episodes >= 0")
     return scenario
 
-
-__all__ = ["LunarScenario", "LunarTrainer", "lunar_scenario_from", "restriction_oracle_tables", "INJECT"]

@@ -63,7 +63,6 @@ class RunResult:
     train_steps_per_epoch: list[float] = field(default_factory=list)
     test_failure_pct: float = 0.0
     test_queries_per_execution: float = 0.0
-    test_failure_pct_per_execution: list[float] = field(default_factory=list)
     test_queries_per_200_steps: float = 0.0
     test_total_reward: float = 0.0
     test_outcomes: dict[str, int] = field(default_factory=dict)
@@ -263,7 +262,6 @@ class Trainer:
             result.test_failure_pct = float(per_exec[r].mean())
             result.test_queries_per_execution = float(queries[r].mean())
             result.test_queries_per_200_steps = float((queries[r] / taken[r] * 200).mean())
-            result.test_failure_pct_per_execution = per_exec[r].tolist()
             result.test_total_reward = float(out.reward.view(shape)[r].double().mean())
 
 
