@@ -41,3 +41,19 @@ def test_run_in_a_batch_equals_run_alone(scenario):
         assert alone[0] == batch[i], run
         for k in palone:
             assert torch.allclose(palone[k][0], pbatch[k][i], atol=1e-6), (run, k)
+
+
+def test_runs_of_different_scenarios_in_one_batch_equal_runs_alone():
+    """The disjoint union of the three use cases: each run computes what it does alone."""
+    names = ("cases", "strategy", "combination_lock")
+    scenarios = {n: load_scenario(n) for n in names}
+    runs = [RunSpec(seed=3, heuristic="util", beta=0.95), RunSpec(seed=4, heuristic="rl", at_test=True),
+            RunSpec(seed=5, heuristic="entropy", beta=0.25, oracle="expert"), RunSpec(seed=6, heuristic="always")]
+    per_run = [scenarios[names[i % 3]] for i in range(len(runs))]
+    trainer = AutomataTrainer(per_run, runs, SCHEDULE)
+    trainer.train()
+    batch = [(r.test_failure_pct, r.train_queries_per_epoch, r.train_failure_pct_per_epoch, r.test_queries_per_execution)
+             for r in trainer.test()]
+    for i, run in enumerate(runs):
+        alone, _ = _numbers(per_run[i], [run])
+        assert alone[0] == batch[i], (names[i % 3], run)

@@ -54,15 +54,15 @@ def test_tiny_sweep_with_each_launcher(tmp_path, launcher):
 
 
 def test_batched_jobs_equal_jobs_alone(tmp_path):
-    args = ["scenario=strategy", "heuristic=none,util,rl_test", "oracle=teacher,expert", *TINY_OVERRIDES]
-    assert _sweep(*args, "hydra/launcher=tsc_batched", f"hydra.sweep.dir={tmp_path}/b").returncode == 0
+    args = ["scenario=strategy,cases", "heuristic=none,util,rl_test", "oracle=teacher,expert", *TINY_OVERRIDES]
+    assert _sweep(*args, "hydra/launcher=tsc_batched", "hydra.launcher.n_jobs=1", f"hydra.sweep.dir={tmp_path}/b").returncode == 0
     assert _sweep(*args, f"hydra.sweep.dir={tmp_path}/a").returncode == 0
     batched, alone = _jobs(tmp_path / "b"), _jobs(tmp_path / "a")
-    assert len(batched) == 6
+    assert len(batched) == 12
     assert sorted(batched) == sorted(alone)  # same job folders
     for name, metrics in batched.items():
         twin = alone[name]
-        assert metrics["time/batched_runs"] == 12 and twin["time/batched_runs"] == 2
+        assert metrics["time/batched_runs"] == 24 and twin["time/batched_runs"] == 2  # both use cases in one batch
         for key in ("test/failure_pct_per_seed", "train/queries_per_epoch_per_seed", "train/failure_pct_per_epoch"):
             assert metrics[key] == twin[key], (name, key)
 

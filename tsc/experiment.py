@@ -225,8 +225,11 @@ def scenario_of(cfg: TrainConfig):
 def batch_key(cfg: TrainConfig) -> str:
     """Configs with the same key can train side by side in one batch: everything but
     the per-run settings (seeds, oracle, error rate, heuristic and its thresholds)."""
+    raw = _raw_scenario(cfg)
+    # automata of one alphabet batch together (a disjoint union); Lunar Lander alone
+    scenario = {"kind": "automata", "actions": list(raw.get("actions") or [])} if raw.get("kind") != "lunar" else raw
     shared = {
-        "scenario": _raw_scenario(cfg),
+        "scenario": scenario,
         "learner": dataclasses.asdict(cfg.learner),
         "schedule": dataclasses.asdict(cfg.schedule),
         "teacher_gamma": cfg.oracle.gamma,
@@ -247,15 +250,19 @@ def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, 
         raise ConfigError("run_batch needs configs that differ only in seeds, oracle and heuristic settings")
     first = cfgs[0]
     torch.set_num_threads(first.num_threads)
-    scenario = scenario_of(first)
+    scenarios = [scenario_of(c) for c in cfgs]
+    scenario = scenarios[0]
     specs = [run_specs(c) for c in cfgs]
     runs = [s for group in specs for s in group]
     if isinstance(scenario, LunarScenario):
         trainer = LunarTrainer(scenario, runs, first.schedule, first.learner, rl=rl_config(first.heuristic))
     else:
-        trainer = AutomataTrainer(scenario, runs, first.schedule, first.learner, teacher_gamma=first.oracle.gamma,
+        distinct = {repr(s) for s in scenarios}
+        per_run = scenario if len(distinct) == 1 else [s for s, group in zip(scenarios, specs) for _ in group]
+        trainer = AutomataTrainer(per_run, runs, first.schedule, first.learner, teacher_gamma=first.oracle.gamma,
                                   rl=rl_config(first.heuristic))
-    label = scenario.name if len(cfgs) > 1 else f"{scenario.name}/{first.oracle.name}/{first.heuristic.name}"
+    names = sorted({s.name for s in scenarios})
+    label = "+".join(names) if len(cfgs) > 1 else f"{scenario.name}/{first.oracle.name}/{first.heuristic.name}"
     bar = tqdm(total=first.schedule.epochs, desc=f"{label} ({len(trainer.runs)} runs)", disable=not progress)
     modes = {c.rollouts for c in cfgs}
     train_rec = RolloutRecorder() if "all" in modes else None
@@ -268,7 +275,7 @@ def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, 
     rollouts = {phase: rec.stacked(len(runs)) for phase, rec in (("train", train_rec), ("test", test_rec)) if rec}
     total_seconds = time.perf_counter() - start
     out, offset = [], 0
-    for cfg, group in zip(cfgs, specs):
+    for cfg, scenario, group in zip(cfgs, scenarios, specs):
         metrics = summarise(results[offset: offset + len(group)], cfg)
         offset += len(group)
         metrics["time/train_seconds"] = train_seconds
@@ -277,7 +284,8 @@ def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, 
         metrics["config"] = describe(cfg, scenario.name)
         if cfg.rollouts != "none":
             phases = ("train", "test") if cfg.rollouts == "all" else ("test",)
-            metrics["_rollouts"] = ({p: rollouts[p][offset - len(group): offset] for p in phases}, names_of(scenario))
+            metrics["_rollouts"] = ({p: rollouts[p][offset - len(group): offset] for p in phases},
+                                    names_of(getattr(trainer, "scenario", scenario)))
         if isinstance(scenario, LunarScenario):
             metrics.update(lunar_metrics(results[offset - len(group): offset]))
             metrics["config"]["operator"] = scenario.operator

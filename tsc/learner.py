@@ -84,14 +84,19 @@ def glorot(shape: tuple[int, int], generator: torch.Generator) -> torch.Tensor:
     return (torch.rand(shape, generator=generator, dtype=torch.float32) * 2 - 1) * bound
 
 
-def init_params(num_inputs: int, num_actions: int, hidden: int, seeds: list[int]) -> dict[str, torch.Tensor]:
-    """Glorot-uniform weights and zero biases, one independent draw per run seed."""
+def init_params(num_inputs: list[int], num_actions: int, hidden: int, seeds: list[int]) -> dict[str, torch.Tensor]:
+    """Glorot-uniform weights and zero biases, one independent draw per run seed.
+
+    ``num_inputs[r]`` is run r's own input size (its scenario's); runs of a batch
+    with smaller inputs get zero rows below theirs, which their inputs never reach."""
     per_run = []
-    for seed in seeds:
+    width = max(num_inputs)
+    for seed, inputs in zip(seeds, num_inputs):
         g = torch.Generator().manual_seed(int(seed))
+        w_input = glorot((4 * hidden, inputs), g).T  # [input, gate]: rows are embeddings
         per_run.append(
             {
-                "w_input": glorot((4 * hidden, num_inputs), g).T.contiguous(),  # [input, gate]: rows are embeddings
+                "w_input": torch.cat([w_input, torch.zeros(width - inputs, 4 * hidden)]),
                 "w_hidden": glorot((4 * hidden, hidden), g),
                 "bias": torch.zeros(4 * hidden),
                 "w_out": glorot((num_actions, hidden), g),
@@ -107,15 +112,23 @@ class RNNLearner(nn.Module):
     Input encoding: a vector of length ``|A|·|S_C|``, zero but for the entry of
     (last action, current control state), +1 if the last step succeeded and -1 if it
     failed; all zeros at an execution's first step (``is_init``).
+
+    ``num_states`` may be one number or one per run, with ``state_offset`` per run:
+    runs of different scenarios then share a batch, each seeing its own control
+    states ``offset .. offset + num_states - 1`` of a disjoint union of automata.
     """
 
-    def __init__(self, num_states: int, num_actions: int, seeds: list[int], cfg: LearnerConfig | None = None):
+    def __init__(self, num_states: int | list[int], num_actions: int, seeds: list[int],
+                 cfg: LearnerConfig | None = None, state_offset: list[int] | None = None):
         super().__init__()
         self.cfg = cfg or LearnerConfig()
-        self.num_states = num_states
-        self.num_actions = num_actions
         self.num_runs = len(seeds)
-        self.params = init_params(num_states * num_actions, num_actions, self.cfg.hidden_size, seeds)
+        run_states = [num_states] * self.num_runs if isinstance(num_states, int) else list(num_states)
+        self.run_states = torch.tensor(run_states)
+        self.run_offset = torch.tensor(state_offset or [0] * self.num_runs)
+        self.num_states = max(run_states)
+        self.num_actions = num_actions
+        self.params = init_params([n * num_actions for n in run_states], num_actions, self.cfg.hidden_size, seeds)
         self.seeds = list(seeds)
         self.copies = 1
         self.rng = CounterRNG(derive_keys(0, torch.arange(self.num_runs)))
@@ -125,6 +138,8 @@ class RNNLearner(nn.Module):
     def begin(self, copies: int, keys: torch.Tensor | None = None, train: bool = True) -> None:
         """Start ``copies`` fresh executions per run: zero recurrent state, new graph."""
         self.copies = copies
+        self.copy_states = self.run_states.repeat_interleave(copies)
+        self.copy_offset = self.run_offset.repeat_interleave(copies)
         self.train_mode = train
         shape = (self.num_runs, copies, self.cfg.hidden_size)
         self.h = torch.zeros(shape)
@@ -146,11 +161,15 @@ class RNNLearner(nn.Module):
 
     def encode(self, control_state: torch.Tensor, last_action: torch.Tensor, failure: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
         """The ±1 one-hot input, shape ``[R, C, |A|·|S_C|]``."""
-        index = last_action * self.num_states + control_state
+        index = self.input_index(control_state, last_action)
         sign = torch.where(failure & self.cfg.failure_sign, -1.0, 1.0).masked_fill(is_init, 0.0)
         x = torch.zeros(index.shape + (self.num_states * self.num_actions,))
         x.scatter_(-1, index.unsqueeze(-1), sign.unsqueeze(-1))
         return x.reshape(self.num_runs, self.copies, -1)
+
+    def input_index(self, control_state: torch.Tensor, last_action: torch.Tensor) -> torch.Tensor:
+        """The input entry of (last action, control state), in each run's own layout."""
+        return last_action * self.copy_states + (control_state - self.copy_offset)
 
     def cell(self, w: dict[str, torch.Tensor], x: torch.Tensor, h: torch.Tensor, c: torch.Tensor):
         z = torch.einsum("rci,rig->rcg", x, w["w_input"]) + torch.einsum("rch,rgh->rcg", h, w["w_hidden"]) + w["bias"].unsqueeze(1)
@@ -238,7 +257,7 @@ class ForwardAccumulationLearner(RNNLearner):
 
     def forward(self, control_state, last_action, failure, action_mask, is_init):
         shape = (self.num_runs, self.copies)
-        index = (last_action * self.num_states + control_state).reshape(shape)
+        index = self.input_index(control_state, last_action).reshape(shape)
         sign = torch.where(failure & self.cfg.failure_sign, -1.0, 1.0)
         sign = sign.masked_fill(is_init.reshape(failure.shape), 0.0).reshape(shape)
         w = self.params
@@ -349,8 +368,9 @@ def _row_sum_norm2(rows: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
     return segment.pow(2).sum((1, 2))
 
 
-def make_learner(num_states: int, num_actions: int, seeds: list[int], cfg: LearnerConfig | None = None) -> RNNLearner:
+def make_learner(num_states: int | list[int], num_actions: int, seeds: list[int], cfg: LearnerConfig | None = None,
+                 state_offset: list[int] | None = None) -> RNNLearner:
     """The learner for ``cfg.engine``: ``forward`` (fast) or ``autograd`` (reference)."""
     cfg = cfg or LearnerConfig()
     cls = ForwardAccumulationLearner if cfg.engine == "forward" else RNNLearner
-    return cls(num_states, num_actions, seeds, cfg)
+    return cls(num_states, num_actions, seeds, cfg, state_offset)

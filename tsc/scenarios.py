@@ -101,3 +101,45 @@ def parse_scenario(raw: Mapping[str, Any], name: str = "scenario", where: str | 
     control = _parse_automaton(raw["control"], "control", actions, where)
     black_box = _parse_automaton(raw["black_box"], "black_box", actions, where)
     return SharedAutomata(name=name, actions=actions, control=control, black_box=black_box)
+
+
+@dataclass(frozen=True)
+class ScenarioUnion:
+    """Several scenarios over one action alphabet as one disjoint union, so runs of
+    different use cases can share a batch: scenario ``k``'s states are renamed
+    ``<name>:<state>`` and start at ``control_offset[k]`` / ``black_box_offset[k]``."""
+
+    union: SharedAutomata
+    parts: tuple[SharedAutomata, ...]
+    control_offset: tuple[int, ...]
+    black_box_offset: tuple[int, ...]
+
+    @classmethod
+    def of(cls, parts: list[SharedAutomata]) -> "ScenarioUnion":
+        actions = parts[0].actions
+        if any(p.actions != actions for p in parts):
+            raise ScenarioError("scenarios batched together must share one action alphabet")
+        names = [p.name for p in parts]
+        if len(set(names)) != len(names):
+            raise ScenarioError(f"scenarios batched together need distinct names, got {names}")
+
+        def join(role: str) -> tuple[Automaton, tuple[int, ...]]:
+            states, transitions, offsets = [], {}, []
+            for p in parts:
+                automaton = getattr(p, role)
+                offsets.append(len(states))
+                states += [f"{p.name}:{s}" for s in automaton.states]
+                for s, moves in automaton.transitions.items():
+                    transitions[f"{p.name}:{s}"] = {a: f"{p.name}:{t}" for a, t in moves.items()}
+            return Automaton(tuple(states), states[0], transitions), tuple(offsets)
+
+        control, control_offset = join("control")
+        black_box, black_box_offset = join("black_box")
+        union = SharedAutomata("+".join(names), actions, control, black_box)
+        return cls(union, tuple(parts), control_offset, black_box_offset)
+
+    def initial_states(self) -> tuple[list[int], list[int]]:
+        """Each part's initial control and black-box state in the union's numbering."""
+        control = [o + p.control.states.index(p.control.initial) for p, o in zip(self.parts, self.control_offset)]
+        black_box = [o + p.black_box.states.index(p.black_box.initial) for p, o in zip(self.parts, self.black_box_offset)]
+        return control, black_box

@@ -22,7 +22,7 @@ from tsc.learner import LearnerConfig, make_learner
 from tsc.oracles import ORACLES, OracleTransform
 from tsc.rl_gate import DQNGate, RLGate, RLGateConfig
 from tsc.rng import CounterRNG, derive_keys, stream_id
-from tsc.scenarios import SharedAutomata
+from tsc.scenarios import ScenarioUnion, SharedAutomata
 
 
 @dataclass
@@ -103,7 +103,8 @@ class Trainer:
         self.schedule = schedule or Schedule()
         self.seeds = torch.tensor([r.seed for r in runs], dtype=torch.int64)
         self.rl_config = rl or RLGateConfig()
-        self.learner = make_learner(self.num_states, self.num_actions, [r.seed for r in runs], learner)
+        self.learner = make_learner(getattr(self, "run_states", self.num_states), self.num_actions,
+                                    [r.seed for r in runs], learner, getattr(self, "run_offsets", None))
         kinds = torch.tensor([HEURISTICS.index(r.heuristic) for r in runs])
         present = {r.heuristic for r in runs}
         modules = {name: self._heuristic_module(name) for name in HEURISTICS if name in present}
@@ -266,10 +267,26 @@ class Trainer:
 
 
 class AutomataTrainer(Trainer):
-    """The automata domain (agreement protocol): SPEC §2.1–2.4."""
+    """The automata domain (agreement protocol): SPEC §2.1–2.4.
 
-    def __init__(self, scenario: SharedAutomata, runs: list[RunSpec], schedule: Schedule | None = None,
-                 learner: LearnerConfig | None = None, teacher_gamma: float = 0.9, rl: RLGateConfig | None = None):
+    ``scenario`` is one scenario for every run, or a list with one per run: runs of
+    different use cases (same action alphabet) then train in one batch over the
+    disjoint union of their automata, each run in its own part, with its own input
+    layout, so it computes what it computes alone."""
+
+    def __init__(self, scenario: SharedAutomata | list[SharedAutomata], runs: list[RunSpec],
+                 schedule: Schedule | None = None, learner: LearnerConfig | None = None, teacher_gamma: float = 0.9,
+                 rl: RLGateConfig | None = None):
+        self.initial = None
+        if isinstance(scenario, list):
+            parts = list({repr(s): s for s in scenario}.values())  # distinct scenarios, in order
+            union = ScenarioUnion.of(parts)
+            part = [[repr(p) for p in parts].index(repr(s)) for s in scenario]
+            self.run_states = [len(parts[k].control.states) for k in part]
+            self.run_offsets = [union.control_offset[k] for k in part]
+            control, black_box = union.initial_states()
+            self.initial = ([control[k] for k in part], [black_box[k] for k in part])
+            scenario = union.union
         self.scenario = scenario
         self.teacher_gamma = teacher_gamma
         self.num_states = len(scenario.control.states)
@@ -277,7 +294,11 @@ class AutomataTrainer(Trainer):
         super().__init__(runs, schedule, learner, rl)
 
     def make_env(self, copies: int, phase: str = "train") -> TransformedEnv:
-        base = SharedAutomataEnv(self.scenario, batch_size=len(self.runs) * copies)
+        initial = {}
+        if self.initial is not None:
+            initial = {"initial_control": self.per_copy(self.initial[0], copies),
+                       "initial_black_box": self.per_copy(self.initial[1], copies)}
+        base = SharedAutomataEnv(self.scenario, batch_size=len(self.runs) * copies, **initial)
         oracle = OracleTransform.for_scenario(
             self.scenario,
             kind=self.per_copy([ORACLES.index(r.oracle) for r in self.runs], copies),

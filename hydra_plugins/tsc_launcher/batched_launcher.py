@@ -1,9 +1,9 @@
 """``hydra/launcher=tsc_batched``: a sweep's jobs trained side by side in one batch.
 
-Jobs that share a scenario, learner and schedule (and differ only in seeds,
-oracle and heuristic settings) become one batched computation; the groups run in
-parallel over ``n_jobs`` processes. Every job still gets its own Hydra folder and
-``metrics.json``, identical to what the job computes alone. Jobs whose
+Jobs that share a learner and schedule, and differ only in use case (automata over
+one action alphabet), seeds, oracle and heuristic settings, become one batched
+computation, split into one batch per process (``n_jobs``, default: one per core).
+Every job still gets its own Hydra folder and ``metrics.json``, identical to what the job computes alone. Jobs whose
 ``metrics.json`` is already complete are skipped (unless ``force=true``), and a job
 that fails (bad config) fails alone.
 """
@@ -29,8 +29,8 @@ log = logging.getLogger(__name__)
 @dataclass
 class BatchedLauncherConf:
     _target_: str = "hydra_plugins.tsc_launcher.batched_launcher.BatchedLauncher"
-    # processes running groups in parallel; -1: one per group (at most 2 per core). Each
-    # process uses one thread, so three groups on two cores finish sooner in three.
+    # processes running batches in parallel; -1: one per core. Groups of compatible
+    # jobs are split until every process has a batch.
     n_jobs: int = -1
 
 
@@ -44,6 +44,17 @@ def _run_group(cfgs: list, progress: bool) -> Any:
         return run_batch(cfgs, progress=progress)
     except Exception as err:  # noqa: BLE001 - reported per job below
         return err
+
+
+def _split(groups: list[list], workers: int) -> list[list]:
+    """Split the largest groups (by jobs) until there is a batch for every worker:
+    fewer, larger batches amortise the per-step cost; one per worker keeps all busy."""
+    groups = sorted(groups, key=len, reverse=True)
+    while len(groups) < workers and len(groups[0]) > 1:
+        largest = groups.pop(0)
+        half = (len(largest) + 1) // 2
+        groups = sorted(groups + [largest[:half], largest[half:]], key=len, reverse=True)
+    return groups
 
 
 class BatchedLauncher(Launcher):
@@ -95,9 +106,10 @@ class BatchedLauncher(Launcher):
                 continue
             groups[batch_key(cfg)].append((i, cfg))
 
-        group_list = list(groups.values())
+        workers = self.n_jobs if self.n_jobs > 0 else (os.cpu_count() or 1)
+        group_list = _split(list(groups.values()), workers)
         tasks = [[cfg for _, cfg in group] for group in group_list]
-        n_jobs = self.n_jobs if self.n_jobs > 0 else min(len(tasks), 2 * (os.cpu_count() or 1))
+        n_jobs = min(len(tasks), workers)
         if n_jobs > 1 and len(tasks) > 1:
             from joblib import Parallel, delayed
 

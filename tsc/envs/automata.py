@@ -42,7 +42,8 @@ class SharedAutomataEnv(EnvBase):
     one seed, and :meth:`set_stream_keys` lets a trainer give each run its own.
     """
 
-    def __init__(self, scenario: SharedAutomata, batch_size: int = 1, device: str | torch.device = "cpu"):
+    def __init__(self, scenario: SharedAutomata, batch_size: int = 1, device: str | torch.device = "cpu",
+                 initial_control: torch.Tensor | None = None, initial_black_box: torch.Tensor | None = None):
         super().__init__(device=device, batch_size=torch.Size([batch_size]))
         self.scenario = scenario
         self.control_next = scenario.control_next.to(self.device)
@@ -50,8 +51,12 @@ class SharedAutomataEnv(EnvBase):
         self.control_mask = self.control_next >= 0
         self.control_enabled, self.control_count = _enabled_lists(self.control_next)
         self.black_box_enabled, self.black_box_count = _enabled_lists(self.black_box_next)
-        self.control_initial = scenario.control.states.index(scenario.control.initial)
-        self.black_box_initial = scenario.black_box.states.index(scenario.black_box.initial)
+        # per copy, so the copies of a disjoint union of scenarios start in their own part
+        full = torch.full((batch_size,), 0, dtype=torch.long)
+        self.control_initial = (full + scenario.control.states.index(scenario.control.initial)
+                                if initial_control is None else initial_control.long())
+        self.black_box_initial = (full + scenario.black_box.states.index(scenario.black_box.initial)
+                                  if initial_black_box is None else initial_black_box.long())
         self.rng = CounterRNG(derive_keys(0, torch.arange(batch_size)))
         self._make_spec()
 
@@ -96,8 +101,8 @@ class SharedAutomataEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         n = self.batch_size[0]
-        control = torch.full((n,), self.control_initial, dtype=torch.long, device=self.device)
-        black_box = torch.full((n,), self.black_box_initial, dtype=torch.long, device=self.device)
+        control = self.control_initial.clone()
+        black_box = self.black_box_initial.clone()
         zeros = torch.zeros(n, dtype=torch.long, device=self.device)
         # every reset restarts all copies from the initial joint state (executions run in lock-step)
         out = self._observation(control, black_box, zeros, torch.zeros(n, dtype=torch.bool, device=self.device))
