@@ -1,7 +1,7 @@
 # @package _global_
 # Table I of the paper: 3 use cases x 2 oracles x 8 columns, 5 seeds each.
 #   python -m tsc.train -m +experiment=table1
-# Jobs sharing a use case train side by side in one batch (hydra/launcher=tsc_batched);
+# All jobs train side by side, one batch per core (hydra/launcher=tsc_batched);
 # choose another launcher on the command line to run them one by one.
 defaults:
   - override /hydra/launcher: tsc_batched
