@@ -21,16 +21,15 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
-from tsc.config import HeuristicConfig, OracleConfig, TrainConfig
+from tsc.config import HeuristicConfig, TrainConfig
 from tsc.heuristics import HEURISTICS
-from tsc.learner import LearnerConfig
 from tsc.oracles import ORACLES
 from tsc.rl_gate import RLGateConfig
 from tsc.envs.lunar import DiscretizeTransform, Operator
 from tsc.lunar import LunarScenario, LunarTrainer, lunar_scenario_from
 from tsc.rollouts import ROLLOUT_MODES, RolloutRecorder, save_rollouts
 from tsc.scenarios import parse_scenario
-from tsc.trainer import AutomataTrainer, RunSpec, Schedule
+from tsc.trainer import AutomataTrainer, RunSpec
 
 LOGGERS = ("csv", "tensorboard", "wandb", "none")
 
@@ -238,32 +237,36 @@ def batch_key(cfg: TrainConfig) -> str:
     return json.dumps(shared, sort_keys=True, default=str)
 
 
+def make_trainer(cfgs: list[TrainConfig], scenarios: list, runs: list[RunSpec]):
+    """One trainer for the runs of compatible configs (see :func:`batch_key`)."""
+    first = cfgs[0]
+    if isinstance(scenarios[0], LunarScenario):
+        return LunarTrainer(scenarios[0], runs, first.schedule, first.learner, rl=rl_config(first.heuristic))
+    if len({repr(s) for s in scenarios}) == 1:
+        per_run = scenarios[0]
+    else:  # several use cases: one scenario per run, trained over their disjoint union
+        per_run = [s for cfg, s in zip(cfgs, scenarios) for _ in range(cfg.num_seeds)]
+    return AutomataTrainer(per_run, runs, first.schedule, first.learner, teacher_gamma=first.oracle.gamma,
+                           rl=rl_config(first.heuristic))
+
+
 def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, Any]]:
     """Train and test several configs sharing a :func:`batch_key` as one batch.
 
     Returns one metrics dict per config, the same as each gives alone."""
     for cfg in cfgs:
         validate(cfg)
-        scenario_of(cfg)
-    keys = {batch_key(c) for c in cfgs}
-    if len(keys) != 1:
-        raise ConfigError("run_batch needs configs that differ only in seeds, oracle and heuristic settings")
+    if len({batch_key(c) for c in cfgs}) != 1:
+        raise ConfigError("run_batch needs configs that differ only in use case, seeds, oracle and heuristic settings")
     first = cfgs[0]
     torch.set_num_threads(first.num_threads)
     scenarios = [scenario_of(c) for c in cfgs]
-    scenario = scenarios[0]
     specs = [run_specs(c) for c in cfgs]
     runs = [s for group in specs for s in group]
-    if isinstance(scenario, LunarScenario):
-        trainer = LunarTrainer(scenario, runs, first.schedule, first.learner, rl=rl_config(first.heuristic))
-    else:
-        distinct = {repr(s) for s in scenarios}
-        per_run = scenario if len(distinct) == 1 else [s for s, group in zip(scenarios, specs) for _ in group]
-        trainer = AutomataTrainer(per_run, runs, first.schedule, first.learner, teacher_gamma=first.oracle.gamma,
-                                  rl=rl_config(first.heuristic))
-    names = sorted({s.name for s in scenarios})
-    label = "+".join(names) if len(cfgs) > 1 else f"{scenario.name}/{first.oracle.name}/{first.heuristic.name}"
-    bar = tqdm(total=first.schedule.epochs, desc=f"{label} ({len(trainer.runs)} runs)", disable=not progress)
+    trainer = make_trainer(cfgs, scenarios, runs)
+    label = ("+".join(sorted({s.name for s in scenarios})) if len(cfgs) > 1
+             else f"{scenarios[0].name}/{first.oracle.name}/{first.heuristic.name}")
+    bar = tqdm(total=first.schedule.epochs, desc=f"{label} ({len(runs)} runs)", disable=not progress)
     modes = {c.rollouts for c in cfgs}
     train_rec = RolloutRecorder() if "all" in modes else None
     test_rec = RolloutRecorder() if modes & {"test", "all"} else None
@@ -273,23 +276,20 @@ def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, 
     bar.close()
     results = trainer.test(on_step=test_rec)
     rollouts = {phase: rec.stacked(len(runs)) for phase, rec in (("train", train_rec), ("test", test_rec)) if rec}
-    total_seconds = time.perf_counter() - start
+    timing = {"time/train_seconds": train_seconds, "time/total_seconds": time.perf_counter() - start,
+              "time/batched_runs": len(runs)}
     out, offset = [], 0
     for cfg, scenario, group in zip(cfgs, scenarios, specs):
-        metrics = summarise(results[offset: offset + len(group)], cfg)
+        mine = slice(offset, offset + len(group))
         offset += len(group)
-        metrics["time/train_seconds"] = train_seconds
-        metrics["time/total_seconds"] = total_seconds
-        metrics["time/batched_runs"] = len(trainer.runs)
-        metrics["config"] = describe(cfg, scenario.name)
+        metrics = {**summarise(results[mine], cfg), **timing, "config": describe(cfg, scenario.name)}
         if cfg.rollouts != "none":
             phases = ("train", "test") if cfg.rollouts == "all" else ("test",)
-            metrics["_rollouts"] = ({p: rollouts[p][offset - len(group): offset] for p in phases},
-                                    names_of(getattr(trainer, "scenario", scenario)))
+            metrics["_rollouts"] = ({p: rollouts[p][mine] for p in phases}, names_of(trainer.scenario))
         if isinstance(scenario, LunarScenario):
-            metrics.update(lunar_metrics(results[offset - len(group): offset]))
+            metrics.update(lunar_metrics(results[mine]))
             metrics["config"]["operator"] = scenario.operator
-            if scenario.render and offset == len(group):
+            if scenario.render and mine.start == 0:  # the first lander of the batch was filmed
                 metrics["_frames"] = trainer.frames
         out.append(metrics)
     return out

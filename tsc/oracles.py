@@ -34,7 +34,6 @@ def teacher_answers(scenario: SharedAutomata, gamma: float = 0.9, tol: float = 1
     black_box_ok = (black_box_next >= 0)[None, :, :].expand(n_c, n_e, n_a)
     success = control_ok & black_box_ok
     c_idx = torch.arange(n_c)[:, None, None].expand(n_c, n_e, n_a)
-    e_idx = torch.arange(n_e)[None, :, None].expand(n_c, n_e, n_a)
     c_after = torch.where(success, control_next.clamp(min=0)[:, None, :].expand(n_c, n_e, n_a), c_idx)
     e_after = black_box_next.clamp(min=0)[None, :, :].expand(n_c, n_e, n_a)
     own = (black_box_next >= 0).double()
