@@ -250,10 +250,12 @@ def make_trainer(cfgs: list[TrainConfig], scenarios: list, runs: list[RunSpec]):
                            rl=rl_config(first.heuristic))
 
 
-def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, Any]]:
+def run_batch(cfgs: list[TrainConfig], progress: bool | str = True) -> list[dict[str, Any]]:
     """Train and test several configs sharing a :func:`batch_key` as one batch.
 
-    Returns one metrics dict per config, the same as each gives alone."""
+    ``progress``: a progress bar, ``"lines"`` (a line every few epochs, for batches
+    running in parallel processes) or False. Returns one metrics dict per config,
+    the same as each gives alone."""
     for cfg in cfgs:
         validate(cfg)
     if len({batch_key(c) for c in cfgs}) != 1:
@@ -266,12 +268,20 @@ def run_batch(cfgs: list[TrainConfig], progress: bool = True) -> list[dict[str, 
     trainer = make_trainer(cfgs, scenarios, runs)
     label = ("+".join(sorted({s.name for s in scenarios})) if len(cfgs) > 1
              else f"{scenarios[0].name}/{first.oracle.name}/{first.heuristic.name}")
-    bar = tqdm(total=first.schedule.epochs, desc=f"{label} ({len(runs)} runs)", disable=not progress)
+    epochs = first.schedule.epochs
+    bar = tqdm(total=epochs, desc=f"{label} ({len(runs)} runs)", disable=progress is not True)
+
+    def on_epoch(epoch: int) -> None:
+        bar.update(1)
+        if progress == "lines" and ((epoch + 1) % max(1, epochs // 8) == 0 or epoch + 1 == epochs):
+            print(f"[tsc] {label} ({len(runs)} runs): epoch {epoch + 1}/{epochs}, "
+                  f"{time.perf_counter() - start:.0f} s", flush=True)
+
     modes = {c.rollouts for c in cfgs}
     train_rec = RolloutRecorder() if "all" in modes else None
     test_rec = RolloutRecorder() if modes & {"test", "all"} else None
     start = time.perf_counter()
-    trainer.train(progress=lambda epoch: bar.update(1), on_step=train_rec)
+    trainer.train(progress=on_epoch, on_step=train_rec)
     train_seconds = time.perf_counter() - start
     bar.close()
     results = trainer.test(on_step=test_rec)

@@ -113,7 +113,7 @@ class BatchedLauncher(Launcher):
         if n_jobs > 1 and len(tasks) > 1:
             from joblib import Parallel, delayed
 
-            results = Parallel(n_jobs=min(n_jobs, len(tasks)))(delayed(_run_group)(t, False) for t in tasks)
+            results = Parallel(n_jobs=min(n_jobs, len(tasks)))(delayed(_run_group)(t, "lines") for t in tasks)
         else:
             results = [_run_group(t, True) for t in tasks]
         for group, result in zip(group_list, results):
