@@ -30,17 +30,20 @@ def load(name="strategy"):
 
 def python_steps(scenario, n: int, seconds: float) -> float:
     ctl, bb = scenario.control.transitions, scenario.black_box.transitions
-    states = [[scenario.control.initial, scenario.black_box.initial] for _ in range(n)]
+    states = [[scenario.control.initial, scenario.black_box.initial, None] for _ in range(n)]
     rng = random.Random(0)
     steps, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         for state in states:
-            c, e = state
+            c, e, _ = state
             a = "a"  # the same fixed policy in both: exercises all three step cases
-            if a in bb[e]:
-                state[0], state[1] = ctl[c][a], bb[e][a]
-            else:
-                state[1] = bb[e][rng.choice(list(bb[e]))]
+            if a in ctl[c] and a in bb[e]:  # 1: both move
+                state[0], state[1], state[2] = ctl[c][a], bb[e][a], a
+            elif a in ctl[c]:  # 2: the black box moves by its own uniform choice
+                state[1], state[2] = bb[e][rng.choice(list(bb[e]))], a
+            else:  # 3: the control records one of its own actions; the black box executes a if it can
+                state[2] = rng.choice(list(ctl[c]))
+                state[1] = bb[e][a] if a in bb[e] else bb[e][rng.choice(list(bb[e]))]
         steps += n
     return steps / (time.perf_counter() - start)
 
