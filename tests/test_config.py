@@ -103,3 +103,19 @@ def test_run_without_hydra_and_resume_skip(tmp_path):
     cfg.force = True
     assert "marker" not in run_experiment(cfg, tmp_path)  # force re-runs
     assert first["test/failure_pct"] == stored["test/failure_pct"]
+
+
+def test_rollouts_all_and_lunar_render(tmp_path):
+    from tsc.rollouts import load_rollouts
+
+    cfg = _compose(["scenario=cases", "heuristic=util", "num_seeds=2", "logger=none", "rollouts=all"] + TINY_OVERRIDES)
+    run_experiment(cfg, tmp_path / "auto")
+    rollouts, names = load_rollouts(tmp_path / "auto")
+    assert rollouts["train"].shape[0] == 2 and {"epoch", "execution"} <= set(rollouts["train"].keys())
+    assert rollouts["test"].shape == (2, 3, 10) and names["control_states"] == ["g1", "g2"]
+
+    cfg = _compose(["scenario=lunar", "heuristic=always_test", "num_seeds=1", "logger=none", "scenario.render=true",
+                    "scenario.episode_steps=15", "scenario.test_episodes=1", "schedule.epochs=1"])
+    metrics = run_experiment(cfg, tmp_path / "lunar")
+    assert (tmp_path / "lunar" / "test_episode.gif").stat().st_size > 1000
+    assert metrics["test/failure_pct"] == 0.0 and sum(metrics["test/outcomes"].values()) == 1

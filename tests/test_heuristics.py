@@ -123,3 +123,20 @@ def test_heuristics_write_their_reasons(heuristic):
     trainer.execute(env, 3, train=True, on_step=seen.append)
     reason = {"entropy": "info_gain", "util": "confidence", "rl": "q_values"}[heuristic]
     assert all(("gate", reason) in td.keys(True) and ("gate", "query") in td.keys(True) for td in seen)
+
+
+def test_dqn_variant_learns_and_writes_q_values():
+    from tsc.rl_gate import DQNGate, RLGateConfig
+
+    s = load_scenario("strategy")
+    trainer = AutomataTrainer(s, [RunSpec(seed=1, heuristic="rl", at_test=True), RunSpec(seed=2, heuristic="rl")],
+                              Schedule(epochs=1, max_length=8, repeats=2, test_executions=2, test_steps=10),
+                              rl=RLGateConfig(variant="dqn"))
+    gate = trainer.gate.heuristics["rl"]
+    assert isinstance(gate, DQNGate)
+    before = gate.q_net.w2.detach().clone()
+    trainer.train()
+    assert not torch.equal(before, gate.q_net.w2.detach())  # the DQN loss updated the Q-network
+    assert len(gate.buffer) > 0
+    (first, second) = trainer.test()
+    assert second.test_queries_per_execution == 0.0  # RL Train: no queries at test

@@ -139,3 +139,15 @@ def test_failure_sign_option():
     learner = RNNLearner(num_states=2, num_actions=3, seeds=[0], cfg=LearnerConfig(failure_sign=False))
     x = learner.encode(torch.tensor([0]), torch.tensor([2]), torch.tensor([True]), torch.tensor([False]))
     assert x.flatten().tolist() == [0, 0, 0, 0, 1, 0]
+
+
+def test_recompute_mode_is_exact_backprop_with_current_parameters():
+    """One-step executions have no history: recompute equals history there, and
+    differs once the prefix is recomputed with parameters that moved since."""
+    def run(mode, steps):
+        return _drive(RNNLearner(4, 3, [1, 2], LearnerConfig(engine="autograd", grad_mode=mode)), steps=steps,
+                      executions=3)
+
+    for k in ("w_input", "w_hidden", "w_out"):
+        assert torch.allclose(run("recompute", 1).params[k], run("history", 1).params[k], atol=1e-6)
+    assert not torch.allclose(run("recompute", 6).params["w_hidden"], run("history", 6).params["w_hidden"], atol=1e-6)

@@ -318,6 +318,7 @@ def completed_metrics(output_dir: Path) -> dict[str, Any] | None:
 def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathLike) -> dict[str, Any]:
     """Log through the TorchRL logger, write ``metrics.json`` atomically, print a line."""
     output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
     frames = metrics.pop("_frames", None)
     rollouts = metrics.pop("_rollouts", None)
     if rollouts is not None:
