@@ -1,3 +1,4 @@
+import importlib.util
 import json
 import textwrap
 
@@ -48,6 +49,9 @@ def test_wrong_type_and_unknown_field_fail_at_composition():
     ("oracle.error_rate=2", r"oracle.error_rate=2.0 is outside \[0, 1\]"),
     ("heuristic.name=psychic", "heuristic.name='psychic' is unknown"),
     ("learner.grad_mode=bptt", "learner.grad_mode must be one of"),
+    ("rollouts=some", "rollouts='some' is unknown"),
+    pytest.param("logger=wandb", "logger=wandb needs the wandb package",
+                 marks=pytest.mark.skipif(importlib.util.find_spec("wandb") is not None, reason="wandb is installed")),
 ])
 def test_out_of_range_values_fail_before_work(tmp_path, override, message):
     cfg = _compose([override] + TINY_OVERRIDES)

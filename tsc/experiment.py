@@ -9,6 +9,7 @@ composes the config and passes the run folder down.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
 import math
 import os
@@ -63,6 +64,9 @@ def validate(cfg: TrainConfig) -> None:
            "schedule fields must be >= 0")
     _check(cfg.rollouts in ROLLOUT_MODES, f"rollouts='{cfg.rollouts}' is unknown; choose one of {list(ROLLOUT_MODES)}")
     _check(cfg.logger in LOGGERS, f"logger='{cfg.logger}' is unknown; choose one of {list(LOGGERS)}")
+    if cfg.logger in ("tensorboard", "wandb"):  # fail before training, not when logging after it
+        _check(importlib.util.find_spec(cfg.logger) is not None,
+               f"logger={cfg.logger} needs the {cfg.logger} package: pip install {cfg.logger}")
 
 
 def to_config(cfg: DictConfig | TrainConfig) -> TrainConfig:
