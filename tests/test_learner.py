@@ -126,26 +126,13 @@ def test_bad_learner_config_rejected():
     LearnerConfig(grad_mode="recompute", engine="autograd")
 
 
-def test_repeated_input_rows_share_one_sensitivity_block():
-    """An execution that revisits the same (last action, state) inputs, as Lunar
-    Lander episodes do: the per-row sensitivities give autograd's numbers."""
-    def drive(learner):
-        for _ in range(3):
-            learner.begin(1)
-            init = torch.tensor([True, True])
-            for t in range(12):
-                state = torch.tensor([t % 2, (t // 3) % 2])
-                mask = torch.tensor([[True, True, False], [True, True, True]])
-                probs, _, action = learner(state, torch.tensor([t % 3 % 2, 1]), torch.tensor([t % 4 == 1, t % 5 == 0]),
-                                           mask, init)
-                learner.learn(action, mask, torch.tensor([t % 3 == 0, t % 2 == 0]), torch.tensor([True, True]))
-                init = torch.tensor([False, False])
-        return learner
+def test_sparse_input_gradient_norm_counts_repeated_rows_once():
+    from tsc.learner import _row_sum_norm2
 
-    a = drive(RNNLearner(2, 3, [11, 12], LearnerConfig(engine="autograd")))
-    b = drive(ForwardAccumulationLearner(2, 3, [11, 12], LearnerConfig()))
-    for k in a.params:
-        assert torch.allclose(a.params[k], b.params[k], atol=2e-6), k
+    rows = torch.tensor([[3, 1, 3, 0, 1], [2, 2, 2, 2, 2]])
+    values = torch.randn(2, 5, 4)
+    dense = torch.zeros(2, 5, 4).index_put_((torch.arange(2).unsqueeze(1).expand(2, 5), rows), values, accumulate=True)
+    assert torch.allclose(_row_sum_norm2(rows, values), dense.pow(2).sum((1, 2)), atol=1e-5)
 
 
 def test_failure_sign_option():

@@ -64,7 +64,6 @@ class LearnerConfig:
 
 
 PARAM_NAMES = ("w_input", "w_hidden", "bias", "w_out", "b_out")
-STATIC_ROWS = 64  # inputs up to this size keep a sensitivity block for every row
 
 
 def loss_weights(chosen: torch.Tensor, mask: torch.Tensor, failures: torch.Tensor, window: int) -> torch.Tensor:
@@ -238,30 +237,23 @@ class RNNLearner(nn.Module):
 
 class ForwardAccumulationLearner(RNNLearner):
     """The same learner and the same ``history``/``truncated`` gradients, computed
-    without autograd by real-time recurrent learning: O(1) tensor operations a step.
+    without autograd in O(1) tensor operations per step.
 
     Because activations are never recomputed, the gradient through the execution so
-    far can be carried forward. The learner keeps the sensitivity of the cell state
-    ``(h_t, c_t)`` to the parameters, summed over every step's use of them:
-
-    - to ``W_h`` and the bias, ``sum_s M[s] ⊗ (h_{s-1}, 1)``, where ``M[s] = d(h_t, c_t)/d z_s``
-      (``2H x 4H(H+1)`` numbers per run);
-    - to the input weights, one ``2H x 4H`` block per input row seen in the execution
-      (the input is one-hot), ``sum_{s: row_s = i} sign_s M[s]``: a few dozen rows in a
-      200-step Lunar Lander episode, at most ``|A||S_C|`` in the automata.
-
-    Each step multiplies them by ``d(h_t, c_t)/d(h_{t-1}, c_{t-1})`` and adds the step's
-    own term; the gradient is ``dl/dh_t`` times them. That is exactly what
-    back-propagation through the kept graph gives (the tests compare it with the
-    autograd engine and with literal per-step leaf copies).
+    far can be carried forward: for every past step ``s`` the learner keeps
+    ``M[s] = d(h_t, c_t)/d z_s`` (the sensitivity of today's cell state to that
+    step's gate pre-activations, ``2H x 4H`` numbers), updated by one batched matrix
+    product per step. Step ``s``'s parameter gradient is then ``delta_s ⊗ (x_s,
+    h_{s-1}, 1)`` with ``delta_s = dl/dh_t · M_h[s]``, summed over ``s``: exactly the
+    sum over every step's use of the parameters that back-propagation through the
+    kept graph gives (the tests check it against the autograd engine).
     """
 
     def begin(self, copies: int, keys: torch.Tensor | None = None, train: bool = True) -> None:
         super().begin(copies, keys, train)
         self.delta = None
-        self.sens_dense = None  # [R*C, 2H, 4H*(H+1)]: to W_h and the bias
-        self.sens_rows = None  # [R*C, 2H, K*4H]: to the K input rows seen so far
-        self.rows = None  # [R*C, K]: those rows (-1: a slot this copy has not used)
+        self.trace: tuple[torch.Tensor, ...] | None = None  # per past step: input index, sign, h_{s-1}
+        self.sens = None  # [R, C, t, 2H, 4H]
 
     def forward(self, control_state, last_action, failure, action_mask, is_init):
         shape = (self.num_runs, self.copies)
@@ -289,9 +281,8 @@ class ForwardAccumulationLearner(RNNLearner):
         return probs, flat, self.rng.categorical(probs)
 
     def _accumulate(self, index, sign, h_prev, c_prev, i, f, o, g, tc) -> None:
-        """Carry the parameter sensitivities one step forward (SPEC §2.4)."""
+        """Extend the sensitivities ``M`` by this step (SPEC §2.4, forward form)."""
         hs = self.cfg.hidden_size
-        n = self.num_runs * self.copies
         k = o * (1 - tc * tc)  # dh/dc
         dc = torch.stack([g * i * (1 - i), c_prev * f * (1 - f), torch.zeros_like(o), i * (1 - g * g)], dim=-2)  # [R,C,4,H]
         dh = k.unsqueeze(-2) * dc
@@ -302,50 +293,29 @@ class ForwardAccumulationLearner(RNNLearner):
         direct = (direct.unsqueeze(-1) * torch.cat([eye, eye], dim=0).unsqueeze(0)).permute(0, 1, 3, 2, 4).reshape(
             self.num_runs, self.copies * 2 * hs, 4 * hs
         )
-        u = torch.cat([h_prev, torch.ones_like(h_prev[..., :1])], dim=-1).view(n, 1, 1, hs + 1)
-        dense = (direct.view(n, 2 * hs, 4 * hs, 1) * u).view(n, 2 * hs, -1)
-        index, sign, row_term = index.view(n), sign.view(n), direct.view(n, 2 * hs, 4 * hs) * sign.view(n, 1, 1)
-        inputs = self.params["w_input"].shape[1]
-        static = inputs <= STATIC_ROWS  # small inputs: a fixed slot per row, no bookkeeping
-        if self.sens_dense is None or self.cfg.grad_mode == "truncated":
-            self.sens_dense = dense
-            self.rows = (torch.arange(inputs).expand(n, inputs) if static else torch.full((n, 0), -1, dtype=torch.long))
-            self.sens_rows = torch.zeros(n, 2 * hs, self.rows.shape[1] * 4 * hs)
-        else:
+        n = self.num_runs * self.copies
+        if self.sens is not None and self.cfg.grad_mode == "history":
             # d(h_t, c_t)/d(h_{t-1}, c_{t-1}) = [direct · W_h | diag(k f); diag(f)]
             jac_h = torch.bmm(direct, self.params["w_hidden"]).view(n, 2 * hs, hs)
             jac_c = torch.cat([torch.diag_embed(k * f), torch.diag_embed(f)], dim=-2).view(n, 2 * hs, hs)
             jac = torch.cat([jac_h, jac_c], dim=-1)  # [R*C, 2H, 2H]
-            self.sens_dense = torch.bmm(jac, self.sens_dense) + dense
-            self.sens_rows = torch.bmm(jac, self.sens_rows)
-        if static:
-            blocks = self.sens_rows.view(n, 2 * hs, -1, 4 * hs).permute(0, 2, 1, 3)  # a view: [n, K, 2H, 4H]
-            blocks[torch.arange(n), index] += row_term
-            return
-        seen = self.rows == index.unsqueeze(1)
-        new = ~seen.any(1) & (sign != 0)  # the first step's input is all zeros
-        if new.any():  # a copy's k-th distinct row takes its k-th slot
-            slot = (self.rows >= 0).sum(1)
-            if int(slot[new].max()) == self.rows.shape[1]:
-                self.rows = torch.cat([self.rows, torch.full((n, 1), -1, dtype=torch.long)], dim=1)
-                self.sens_rows = torch.cat([self.sens_rows, torch.zeros(n, 2 * hs, 4 * hs)], dim=2)
-            copies = new.nonzero().squeeze(1)
-            self.rows[copies, slot[copies]] = index[copies]
-            seen = self.rows == index.unsqueeze(1)
-        if seen.shape[1]:
-            slot = seen.long().argmax(1)
-            blocks = self.sens_rows.view(n, 2 * hs, -1, 4 * hs).permute(0, 2, 1, 3)  # a view: [n, K, 2H, 4H]
-            blocks[torch.arange(n), slot] += row_term * seen.any(1).view(n, 1, 1)
+            # M[s] for every past step s side by side: one matrix product per step
+            self.sens = torch.cat([torch.bmm(jac, self.sens), direct.view(n, 2 * hs, 4 * hs)], dim=-1)
+        else:
+            self.sens = direct.view(n, 2 * hs, 4 * hs)  # [R*C, 2H, S*4H]
+            self.trace = None
+        step = (index.unsqueeze(2), sign.unsqueeze(2), h_prev.unsqueeze(2))
+        self.trace = step if self.trace is None else tuple(torch.cat(pair, dim=2) for pair in zip(self.trace, step))
 
     def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
         output, logits, h = self.step_out
-        hs = self.cfg.hidden_size
-        self.pending.append((output, logits, h, self.params["w_out"], self.sens_dense[:, :hs], self.sens_rows[:, :hs],
-                             self.rows.clone(), chosen, action_mask, failure.float()))
+        self.pending.append((output, logits, h, {k: v for k, v in self.params.items() if k in ("w_out",)},
+                             self.sens[:, : self.cfg.hidden_size, :], self.trace,
+                             chosen, action_mask, failure.float()))
         window = self.cfg.lookahead + 1
         if len(self.pending) < window:
             return
-        output, logits, h, w_out, sens_dense, sens_rows, rows, chosen, mask, _ = self.pending[-window]
+        output, logits, h, head, sens_h, trace, chosen, mask, _ = self.pending[-window]
         k_fail = torch.stack([p[-1] for p in self.pending[-window:]]).sum(0).view(self.num_runs, self.copies)
         shape = (self.num_runs, self.copies, self.num_actions)
         weights = loss_weights(chosen, mask, k_fail.flatten(), window).view(shape) * active.float().view(-1, 1, 1)
@@ -355,26 +325,47 @@ class ForwardAccumulationLearner(RNNLearner):
             g_y = output * (g_p - (g_p * output).sum(-1, keepdim=True))
         else:
             g_y = -weights + total * torch.softmax(logits, dim=-1)
-        g_h = torch.bmm(g_y, w_out).view(-1, 1, hs)  # [R*C, 1, H]
-        dense = torch.bmm(g_h, sens_dense).view(self.num_runs, self.copies, 4 * hs, hs + 1).sum(1)
-        # The input weights are an embedding: only the rows seen in this execution get
-        # a gradient (one per distinct row), so they are updated sparsely.
-        row_grad = torch.bmm(g_h, sens_rows).view(self.num_runs, -1, 4 * hs)  # [R, C*K, 4H]
+        g_h = torch.bmm(g_y, head["w_out"])
+        delta = torch.bmm(g_h.view(-1, 1, g_h.shape[-1]), sens_h)  # dl/dz_s for each past step s
+        delta = delta.view(self.num_runs, self.copies, -1, 4 * self.cfg.hidden_size)
+        index, sign, h_prev = trace  # [R,C,S], [R,C,S], [R,C,S,H]
+        # The input weights are an embedding: only the rows of the inputs seen in this
+        # execution get a gradient, so they are updated sparsely (Lunar Lander has
+        # 31,250 inputs). Their squared norm counts repeated rows once: a Gram sum.
+        rows = index.flatten(1)  # [R, T]
+        row_grad = (delta * sign.unsqueeze(-1)).flatten(1, 2)  # [R, T, 4H]
+        input_norm2 = _row_sum_norm2(rows, row_grad)
         grads = {
-            "w_hidden": dense[..., :hs],
-            "bias": dense[..., hs],
+            "w_hidden": torch.bmm(delta.flatten(1, 2).transpose(1, 2), h_prev.flatten(1, 2)),
+            "bias": delta.sum((1, 2)),
             "w_out": torch.bmm(g_y.transpose(1, 2), h),
             "b_out": g_y.sum(1),
         }
-        norm = torch.sqrt(row_grad.pow(2).sum((1, 2)) + sum(g.pow(2).flatten(1).sum(1) for g in grads.values()))
+        norm = torch.sqrt(input_norm2 + sum(g.pow(2).flatten(1).sum(1) for g in grads.values()))
         scale = torch.clamp(self.cfg.clip_norm / (norm + 1e-12), max=1.0) * self.cfg.lr
         self.params = {k: (v - scale.view(-1, *([1] * (v.dim() - 1))) * grads[k]) if k in grads else v
                        for k, v in self.params.items()}
-        rows = rows.view(self.num_runs, -1)
         run = torch.arange(self.num_runs).unsqueeze(1).expand_as(rows)
-        # unused slots (-1) carry zero gradient: send them to row 0 harmlessly
-        self.params["w_input"].index_put_((run, rows.clamp(min=0)), -scale.view(-1, 1, 1) * row_grad, accumulate=True)
+        self.params["w_input"].index_put_((run, rows), -scale.view(-1, 1, 1) * row_grad, accumulate=True)
         self.pending = self.pending[-(window - 1):] if window > 1 else []
+
+
+def _row_sum_norm2(rows: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    """``|| sum_t e_{rows[t]} ⊗ values[t] ||^2`` per run: values sharing a row are
+    summed first (sorted by row, segment sums from a cumulative sum)."""
+    order = rows.argsort(dim=1, stable=True)
+    rows = rows.gather(1, order)
+    values = values.gather(1, order.unsqueeze(-1).expand_as(values))
+    total = values.cumsum(1)
+    steps = rows.shape[1]
+    last = torch.ones_like(rows, dtype=torch.bool)
+    last[:, :-1] = rows[:, 1:] != rows[:, :-1]  # the last position of each row's segment
+    position = torch.arange(steps).expand_as(rows)
+    ends = torch.where(last, position, -1)
+    previous = torch.cat([torch.full_like(ends[:, :1], -1), ends[:, :-1]], 1).cummax(1).values
+    before = total.gather(1, previous.clamp(min=0).unsqueeze(-1).expand_as(total)) * (previous >= 0).unsqueeze(-1)
+    segment = (total - before) * last.unsqueeze(-1)
+    return segment.pow(2).sum((1, 2))
 
 
 def make_learner(num_states: int | list[int], num_actions: int, seeds: list[int], cfg: LearnerConfig | None = None,
