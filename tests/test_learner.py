@@ -151,3 +151,25 @@ def test_recompute_mode_is_exact_backprop_with_current_parameters():
     for k in ("w_input", "w_hidden", "w_out"):
         assert torch.allclose(run("recompute", 1).params[k], run("history", 1).params[k], atol=1e-6)
     assert not torch.allclose(run("recompute", 6).params["w_hidden"], run("history", 6).params["w_hidden"], atol=1e-6)
+
+
+def test_repeated_input_rows_match_autograd():
+    """An execution that revisits the same (last action, state) inputs, as Lunar
+    Lander episodes do: the sparse input-row update gives autograd's numbers."""
+    def drive(learner):
+        for _ in range(3):
+            learner.begin(1)
+            init = torch.tensor([True, True])
+            for t in range(12):
+                state = torch.tensor([t % 2, (t // 3) % 2])
+                mask = torch.tensor([[True, True, False], [True, True, True]])
+                probs, _, action = learner(state, torch.tensor([t % 3 % 2, 1]), torch.tensor([t % 4 == 1, t % 5 == 0]),
+                                           mask, init)
+                learner.learn(action, mask, torch.tensor([t % 3 == 0, t % 2 == 0]), torch.tensor([True, True]))
+                init = torch.tensor([False, False])
+        return learner
+
+    a = drive(RNNLearner(2, 3, [11, 12], LearnerConfig(engine="autograd")))
+    b = drive(ForwardAccumulationLearner(2, 3, [11, 12], LearnerConfig()))
+    for k in a.params:
+        assert torch.allclose(a.params[k], b.params[k], atol=2e-6), k
