@@ -76,7 +76,7 @@ def test_a_failing_job_fails_alone(tmp_path):
 
 
 def test_resume_after_a_kill_skips_complete_jobs(tmp_path):
-    args = ["scenario=cases", "heuristic=none", "schedule.epochs=1,25", f"hydra.sweep.dir={tmp_path}",
+    args = ["scenario=cases", "heuristic=none", "schedule.epochs=1,8", f"hydra.sweep.dir={tmp_path}",
             "schedule.max_length=19", "schedule.test_executions=3", "schedule.test_steps=10"]
     proc = subprocess.Popen([sys.executable, "-m", "tsc.train", "-m", *args, "logger=none", "num_seeds=2"], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
