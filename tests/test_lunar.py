@@ -99,3 +99,12 @@ def test_lunar_run_in_a_batch_equals_run_alone():
     assert len({tuple(r[1]) for r in batch}) > 1, "the episodes should end at different steps"
     for i, run in enumerate(runs):
         assert numbers([run])[0] == batch[i], run
+
+
+def test_outcomes_count_landings():
+    """The operator alone (always queried) lands when given long enough episodes."""
+    trainer = LunarTrainer(LunarScenario(episode_steps=400, test_episodes=5),
+                           [RunSpec(seed=1, heuristic="always", at_test=True)], Schedule(epochs=1))
+    trainer.train()
+    (result,) = trainer.test()
+    assert result.test_outcomes["landed"] >= 3 and sum(result.test_outcomes.values()) == 5

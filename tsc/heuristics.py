@@ -56,23 +56,17 @@ class QueryGate(TensorDictModuleBase):
         self.kind = kind.long()
         self.at_test = at_test.bool()
         self.budget = budget.long()
-        self.copies = 1
-        self.testing = False
-        self.used = torch.zeros(len(kind), dtype=torch.long)
+        self.begin(1, testing=False)
 
     def begin(self, copies: int, testing: bool) -> None:
-        self.copies = copies
-        self.testing = testing
+        """A new execution of ``copies`` copies per run: budgets restart."""
         self.used = torch.zeros(len(self.kind) * copies, dtype=torch.long)
-        self.kind_copy = self.per_copy(self.kind)
-        self.allowed_copy = self.per_copy(self.at_test) | (not testing)
-        self.budget_copy = self.per_copy(self.budget)
+        self.kind_copy = self.kind.repeat_interleave(copies)
+        self.allowed_copy = self.at_test.repeat_interleave(copies) | (not testing)
+        self.budget_copy = self.budget.repeat_interleave(copies)
         for module in self.heuristics.values():
             if hasattr(module, "begin"):
                 module.begin(copies, testing)
-
-    def per_copy(self, values: torch.Tensor) -> torch.Tensor:
-        return values.repeat_interleave(self.copies)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         wants = torch.zeros(td.batch_size, dtype=torch.bool)

@@ -129,7 +129,6 @@ class RNNLearner(nn.Module):
         self.num_states = max(run_states)
         self.num_actions = num_actions
         self.params = init_params([n * num_actions for n in run_states], num_actions, self.cfg.hidden_size, seeds)
-        self.seeds = list(seeds)
         self.copies = 1
         self.rng = CounterRNG(derive_keys(0, torch.arange(self.num_runs)))
         self.begin(1)
@@ -196,11 +195,16 @@ class RNNLearner(nn.Module):
             logits, h, c = self.cell(w, x, h, c)
         self.h, self.c, self.w_used = h, c, w
         output = torch.softmax(logits, dim=-1).reshape(-1, self.num_actions)
-        mask = action_mask.reshape(-1, self.num_actions)
-        probs = (output.detach() * mask) / (output.detach() * mask).sum(-1, keepdim=True)
-        action = self.rng.categorical(probs)
         self.last_output = output if self.cfg.loss_input == "probs" else logits.reshape(-1, self.num_actions)
-        return probs, output.detach(), action
+        return self.act(output.detach(), action_mask)
+
+    def act(self, output: torch.Tensor, action_mask: torch.Tensor):
+        """Renormalise the softmax output over the enabled actions and sample one:
+        (sampling probabilities, the output, the action), flat ``[R·C, ...]``."""
+        flat = output.reshape(-1, self.num_actions)
+        masked = flat * action_mask.reshape(-1, self.num_actions)
+        probs = masked / masked.sum(-1, keepdim=True)
+        return probs, flat, self.rng.categorical(probs)
 
     # -- online SGD -----------------------------------------------------------
     def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
@@ -275,10 +279,7 @@ class ForwardAccumulationLearner(RNNLearner):
         if self.train_mode:
             self._accumulate(index, sign, h_prev, c_prev, i, f, o, g, tc)
             self.step_out = (output, logits, h)
-        flat = output.reshape(-1, self.num_actions)
-        mask = action_mask.reshape(-1, self.num_actions)
-        probs = flat * mask / (flat * mask).sum(-1, keepdim=True)
-        return probs, flat, self.rng.categorical(probs)
+        return self.act(output, action_mask)
 
     def _accumulate(self, index, sign, h_prev, c_prev, i, f, o, g, tc) -> None:
         """Extend the sensitivities ``M`` by this step (SPEC §2.4, forward form)."""

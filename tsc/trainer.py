@@ -184,6 +184,7 @@ class Trainer:
         terminated = torch.zeros(n, dtype=torch.bool)
         landed = torch.zeros(n, dtype=torch.bool)
         rl = self.gate.heuristics["rl"] if "rl" in self.gate.heuristics else None
+        reports_landing = "landed" in env.observation_spec.keys()
         for _ in range(steps):
             td = self.policy(td)
             td = env.step(td)
@@ -198,7 +199,7 @@ class Trainer:
             if on_step is not None:
                 on_step(td)
             terminated |= alive & td["next", "terminated"].squeeze(-1)
-            if "landed" in td["next"].keys():
+            if reports_landing:
                 landed |= alive & td["next", "landed"]
             alive = alive & ~td["next", "done"].squeeze(-1)
             if not alive.any():
