@@ -1,9 +1,17 @@
+import math
+from pathlib import Path
+
+import numpy as np
 import pytest
 import torch
+import yaml
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from tsc.envs.lunar import INJECT, WITHHOLD, DiscretizeTransform, LunarSharedEnv, Operator
+from tsc.envs.lunar import (
+    DEFAULT_EDGES, DIMENSIONS, INJECT, WITHHOLD, DiscretizeTransform, LunarSharedEnv, Operator, observation_bounds,
+    uniform_edges,
+)
 from tsc.lunar import LunarScenario, LunarTrainer, restriction_oracle_tables
 from tsc.trainer import RunSpec, Schedule
 
@@ -33,7 +41,7 @@ def test_restriction_protocol_and_success_rule(wanted, control, executed, failur
 def test_discretisation_edges():
     d = DiscretizeTransform({"x": [-1.0, 0.0, 1.0, 2.0]})
     assert d.num_states == 5 ** 6
-    obs = torch.tensor([[-5.0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.5, 0.0, 0.0, 0.0, 0.0, 0.0], [9.0, 2.0, 1.0, 1.0, 1.0, 1.0]])
+    obs = torch.tensor([[-5.0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.5, 0.0, 0.0, 0.0, 0.0, 0.0], [9.0, 2.0, 7.0, 7.0, 4.0, 7.0]])
     bins = d.bin_indices(obs)
     assert bins[:, 0].tolist() == [0, 2, 4]
     assert bins[2].tolist() == [4] * 6
@@ -42,6 +50,18 @@ def test_discretisation_edges():
         DiscretizeTransform({"y": [1.0, 0.0]})
     with pytest.raises(ValueError, match="unknown discretisation dimension"):
         DiscretizeTransform({"z": [0.0]})
+
+
+def test_default_edges_are_equal_width_over_the_observation_space():
+    low, high = observation_bounds()
+    assert low[0] == -2.5 and high[4] == pytest.approx(2 * math.pi)
+    for d, lo, hi in zip(DIMENSIONS, low, high):
+        widths = np.diff([lo, *DEFAULT_EDGES[d], hi])
+        assert np.allclose(widths, (hi - lo) / 5, atol=1e-5), d
+    conf = yaml.safe_load((Path(__file__).parents[1] / "conf/scenario/lunar.yaml").read_text())
+    assert conf["edges"] == uniform_edges() == DEFAULT_EDGES  # the config shows the code's default
+    # a coordinate the lander never leaves falls in one bin: the centre one
+    assert DiscretizeTransform().bin_indices(torch.zeros(6)).tolist() == [2] * 6
 
 
 def test_operators():

@@ -9,10 +9,12 @@ operator_p: null         # null: the operator's default probability
 episode_steps: 200
 test_episodes: 5
 render: false            # true: save one test episode as test_episode.gif in the run folder
-edges:                   # 4 edges per coordinate: 5 bins each, 5^6 control states
-  x: [-0.5, -0.15, 0.15, 0.5]
-  y: [0.2, 0.5, 0.9, 1.3]
-  vx: [-0.5, -0.15, 0.15, 0.5]
-  vy: [-0.8, -0.4, -0.15, 0.1]
-  angle: [-0.3, -0.1, 0.1, 0.3]
-  angular_velocity: [-0.3, -0.1, 0.1, 0.3]
+edges:                   # 4 edges per coordinate: 5 bins each, 5^6 control states. These are
+                         # 5 equal-width bins between the bounds of gymnasium's observation space
+                         # (x, y in [-2.5, 2.5]; velocities in [-10, 10]; angle in [-2pi, 2pi])
+  x: [-1.5, -0.5, 0.5, 1.5]
+  y: [-1.5, -0.5, 0.5, 1.5]
+  vx: [-6.0, -2.0, 2.0, 6.0]
+  vy: [-6.0, -2.0, 2.0, 6.0]
+  angle: [-3.769911, -1.256637, 1.256637, 3.769911]
+  angular_velocity: [-6.0, -2.0, 2.0, 6.0]

@@ -20,7 +20,7 @@ import os
 import gymnasium as gym
 import numpy as np
 import torch
-from gymnasium.envs.box2d.lunar_lander import heuristic
+from gymnasium.envs.box2d.lunar_lander import LunarLander, heuristic
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase, Transform
@@ -33,14 +33,24 @@ WITHHOLD, INJECT = 0, 1
 NOOP = 0
 OPERATORS = ("heuristic", "laggy", "noisy")
 DIMENSIONS = ("x", "y", "vx", "vy", "angle", "angular_velocity")
-DEFAULT_EDGES = {
-    "x": [-0.5, -0.15, 0.15, 0.5],
-    "y": [0.2, 0.5, 0.9, 1.3],
-    "vx": [-0.5, -0.15, 0.15, 0.5],
-    "vy": [-0.8, -0.4, -0.15, 0.1],
-    "angle": [-0.3, -0.1, 0.1, 0.3],
-    "angular_velocity": [-0.3, -0.1, 0.1, 0.3],
-}
+
+
+def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
+    """The bounds of x, y, vx, vy, angle and angular velocity in gymnasium's
+    ``LunarLander`` observation space."""
+    space = LunarLander().observation_space
+    return space.low[:6], space.high[:6]
+
+
+def uniform_edges(bins: int = 5) -> dict[str, list[float]]:
+    """The interior edges of ``bins`` equal-width bins between each coordinate's
+    observation-space bounds (the default discretisation)."""
+    low, high = observation_bounds()
+    return {d: [round(float(lo + (hi - lo) * k / bins), 6) for k in range(1, bins)]
+            for d, lo, hi in zip(DIMENSIONS, low, high)}
+
+
+DEFAULT_EDGES = uniform_edges()
 
 
 class Operator:
@@ -181,8 +191,10 @@ class LunarSharedEnv(EnvBase):
 
 class DiscretizeTransform(Transform):
     """``observation`` (x, y, vx, vy, angle, angular velocity) -> ``control_state``:
-    each coordinate into ``len(edges)+1`` bins (5 by default: 5^6 states), the bin
-    indices combined in mixed radix (x most significant)."""
+    each coordinate into ``len(edges)+1`` bins, the bin indices combined in mixed
+    radix (x most significant). By default 5 equal-width bins between the
+    coordinate's bounds in gymnasium's observation space (5^6 states); ``edges``
+    replaces the edges of the coordinates it names."""
 
     def __init__(self, edges: dict[str, list[float]] | None = None):
         super().__init__(in_keys=["observation"], out_keys=["control_state"])
