@@ -18,10 +18,10 @@ rollouts: none       # none | test | all: save rollouts (memory-mapped TensorDic
 
 hydra:
   run:
-    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${hydra.job.override_dirname}
+    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${tsc_dirname:${hydra.job.override_dirname}}
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}_${tsc_dirname:${hydra.job.override_dirname}}
   job:
     chdir: false
     config:

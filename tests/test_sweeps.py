@@ -9,7 +9,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from tests.conftest import ROOT, TINY_OVERRIDES
-from tsc.config import register_configs
+from tsc.config import register_configs, short_dirname
 from tsc.report import ReportError, report
 
 register_configs()
@@ -73,6 +73,19 @@ def test_a_failing_job_fails_alone(tmp_path):
     assert proc.returncode != 0 and "heuristic.beta=7.0 is outside [0, 1]" in proc.stderr
     jobs = _jobs(tmp_path)
     assert len(jobs) == 1 and next(iter(jobs.values()))["config"]["beta"] == 0.5
+
+
+def test_long_overrides_get_short_distinct_job_folders(tmp_path):
+    """Bin edges on the command line make override names longer than a file name may be."""
+    edges = "{x:[-0.4,-0.1,0.1,0.4],y:[0.2,0.5,0.9,1.3],vx:[-0.5,-0.15,0.15,0.5],vy:[-0.8,-0.4,-0.15,0.1],angle:[-0.3,-0.1,0.1,0.3]}"
+    proc = _sweep("scenario=lunar", "heuristic=none,always_test", f"scenario.edges={edges}", "scenario.episode_steps=5",
+                  "scenario.test_episodes=1", "schedule.epochs=1", f"hydra.sweep.dir={tmp_path}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    jobs = _jobs(tmp_path)
+    assert len(jobs) == 2 and all(len(name) <= 130 for name in jobs)
+    assert {m["config"]["heuristic"] for m in jobs.values()} == {"none", "always"}
+    assert all(m["config"]["edges"]["x"] == [-0.4, -0.1, 0.1, 0.4] for m in jobs.values())
+    assert short_dirname("a" * 300) != short_dirname("a" * 299 + "b") and short_dirname("short") == "short"
 
 
 def test_resume_after_a_kill_skips_complete_jobs(tmp_path):

@@ -8,11 +8,12 @@ Hydra's own message, before any work starts. Values are checked once more by
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, OmegaConf
 
 from tsc.envs.lunar import DEFAULT_EDGES
 from tsc.learner import LearnerConfig
@@ -90,7 +91,22 @@ class TrainConfig:
     rollouts: str = "none"  # none | test | all: save rollouts as memory-mapped TensorDicts
 
 
+MAX_DIRNAME = 120
+
+
+def short_dirname(name: str) -> str:
+    """A job folder name from Hydra's ``override_dirname`` that the file system takes:
+    names over 120 characters (a list of bin edges, say) keep their first 100
+    characters and gain a hash of the whole, so distinct jobs keep distinct folders
+    and a re-run finds the same one."""
+    if len(name) <= MAX_DIRNAME:
+        return name
+    digest = hashlib.sha1(name.encode()).hexdigest()[:12]
+    return f"{name[:100]}~{digest}"
+
+
 def register_configs() -> None:
+    OmegaConf.register_new_resolver("tsc_dirname", short_dirname, replace=True)
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(group="scenario", name="automata_schema", node=AutomataScenarioConfig)

@@ -302,7 +302,9 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True) -> list[dict
             metrics["_rollouts"] = ({p: rollouts[p][mine] for p in phases}, names_of(trainer.scenario))
         if isinstance(scenario, LunarScenario):
             metrics.update(lunar_metrics(results[mine]))
-            metrics["config"]["operator"] = scenario.operator
+            metrics["config"].update(operator=scenario.operator, operator_p=scenario.operator_p,
+                                     episode_steps=scenario.episode_steps, test_episodes=scenario.test_episodes,
+                                     edges={k: list(v) for k, v in scenario.edges.items()})
             if scenario.render and mine.start == 0:  # the first lander of the batch was filmed
                 metrics["_frames"] = trainer.frames
         out.append(metrics)

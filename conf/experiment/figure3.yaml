@@ -12,7 +12,7 @@ hydra:
   mode: MULTIRUN
   sweep:
     dir: outputs/figure3/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.override_dirname}
+    subdir: ${tsc_dirname:${hydra.job.override_dirname}}
   sweeper:
     params:
       scenario: combination_lock

@@ -13,7 +13,7 @@ hydra:
   mode: MULTIRUN
   sweep:
     dir: outputs/table1/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.override_dirname}
+    subdir: ${tsc_dirname:${hydra.job.override_dirname}}
   sweeper:
     params:
       scenario: cases,strategy,combination_lock

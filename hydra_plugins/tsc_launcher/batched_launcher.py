@@ -120,7 +120,7 @@ class BatchedLauncher(Launcher):
             for k, (i, cfg) in enumerate(group):
                 outcomes[i] = result if isinstance(result, BaseException) else ("computed", cfg, result[k])
 
-        returns = []
+        returns, errors = [], []
         for i, sweep_config in enumerate(sweep_configs):
             outcome = outcomes[i]
 
@@ -133,7 +133,13 @@ class BatchedLauncher(Launcher):
                 _, cfg, metrics = outcome
                 return finish(cfg, metrics, HydraConfig.get().runtime.output_dir)["test/failure_pct"]
 
-            returns.append(run_job(hydra_context=self.hydra_context, task_function=task, config=sweep_config,
-                                   job_dir_key="hydra.sweep.dir", job_subdir_key="hydra.sweep.subdir"))
+            try:
+                returns.append(run_job(hydra_context=self.hydra_context, task_function=task, config=sweep_config,
+                                       job_dir_key="hydra.sweep.dir", job_subdir_key="hydra.sweep.subdir"))
+            except OSError as err:  # its folder cannot be made: the other jobs still write theirs
+                log.error(f"job #{initial_job_idx + i} could not write its results: {err}")
+                errors.append(err)
             configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
+        if errors:
+            raise errors[0]
         return returns
