@@ -1,7 +1,7 @@
 # @package _global_
 # Table II of the paper: Lunar Lander with the teacher, the 7 columns, 5 seeds each.
 #   python -m tsc.train -m +experiment=table2
-# All 35 trainings run side by side in one batch (hydra/launcher=tsc_batched).
+# The 35 trainings run side by side, one batch per core (hydra/launcher=tsc_batched).
 defaults:
   - override /hydra/launcher: tsc_batched
 
