@@ -86,6 +86,11 @@ def test_long_overrides_get_short_distinct_job_folders(tmp_path):
     assert {m["config"]["heuristic"] for m in jobs.values()} == {"none", "always"}
     assert all(m["config"]["edges"]["x"] == [-0.4, -0.1, 0.1, 0.4] for m in jobs.values())
     assert short_dirname("a" * 300) != short_dirname("a" * 299 + "b") and short_dirname("short") == "short"
+    names = {p.name for p in report(tmp_path)}  # the Lunar report: Table II as tables and as a plot
+    assert {"table2.md", "table2.png"} <= names and "table1.md" not in names
+    md = (tmp_path / "table2.md").read_text()
+    assert "No Oracle" in md and "Always Train+Test" in md and "Total reward" in md
+    assert (tmp_path / "table2.png").stat().st_size > 10_000
 
 
 def test_resume_after_a_kill_skips_complete_jobs(tmp_path):

@@ -2,7 +2,7 @@
 
 Collects every job's ``metrics.json`` below the folder and writes, into it (or
 ``--out``): Table I and/or Table II in the paper's layout (mean ± std over seeds)
-as Markdown, CSV and LaTeX, Figure 3 as PNG, and ``ours_vs_paper.md`` beside the
+as Markdown, CSV and LaTeX, Figure 3 and Table II as PNG, and ``ours_vs_paper.md`` beside the
 published values shipped in ``tsc/data/paper_results.json``.
 """
 
@@ -61,6 +61,7 @@ def collect(folder: Path) -> pd.DataFrame:
             "queries_std": m.get("test/queries_per_execution_std", 0.0),
             "train_queries_per_seed": m["train/queries_per_epoch_per_seed"],
             "reward": m.get("test/total_reward"), "reward_std": m.get("test/total_reward_std"),
+            "reward_per_seed": m.get("test/total_reward_per_seed"),
             "train_uses": m.get("train/queries_per_200_steps"), "train_uses_std": m.get("train/queries_per_200_steps_std"),
             "test_uses": m.get("test/queries_per_200_steps"), "test_uses_std": m.get("test/queries_per_200_steps_std"),
         })
@@ -159,6 +160,42 @@ def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", ep
     return True
 
 
+def table2_figure(df: pd.DataFrame, path: Path) -> bool:
+    """Table II as bars (mean ± std over seeds, seeds as dots) beside the paper's values."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lunar = df[df.scenario == "lunar"].set_index("column")
+    if lunar.empty:
+        return False
+    columns = [c for c in LUNAR_COLUMNS if c in lunar.index]
+    published = paper_results()["table2"]
+    panels = [("failure", "failure_std", "failure_per_seed", "failure rate (%)", "failure_pct"),
+              ("train_uses", "train_uses_std", None, "oracle use per 200 training steps", "oracle_uses_per_200"),
+              ("reward", "reward_std", "reward_per_seed", "total reward", "total_reward")]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
+    x = range(len(columns))
+    for ax, (mean, std, seeds, title, key) in zip(axes, panels):
+        ax.bar(x, [lunar.loc[c, mean] for c in columns], yerr=[lunar.loc[c, std] for c in columns],
+               color="tab:blue", alpha=0.7, capsize=3, label="ours")
+        if seeds:
+            for i, c in enumerate(columns):
+                ax.scatter([i] * len(lunar.loc[c, seeds]), lunar.loc[c, seeds], s=8, color="navy", zorder=3)
+        paper = [published["rows"][key][published["columns"].index(c)] for c in columns]
+        ax.scatter(x, paper, marker="_", s=400, color="black", zorder=4, label="paper")
+        ax.set_xticks(list(x), columns, rotation=35, ha="right")
+        ax.set_title(title)
+        ax.axhline(0, color="grey", lw=0.5)
+    axes[0].legend()
+    fig.suptitle("Table II, Lunar Lander (teacher): ours, mean ± std over seeds (dots: seeds), and the paper's")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
 def write_table(table: pd.DataFrame, stem: Path) -> None:
     table.to_csv(stem.with_suffix(".csv"))
     stem.with_suffix(".md").write_text(table.to_markdown() + "\n")
@@ -180,11 +217,13 @@ def report(folder: Path, out: Path | None = None) -> list[Path]:
     if not t2.empty:
         write_table(t2, out / "table2")
         written += [out / f"table2.{e}" for e in ("md", "csv", "tex")]
+    if table2_figure(df, out / "table2.png"):
+        written.append(out / "table2.png")
     if figure3(df, out / "figure3.png"):
         written.append(out / "figure3.png")
     (out / "ours_vs_paper.md").write_text(versus_paper(t1, t2))
     written.append(out / "ours_vs_paper.md")
-    per_seed = df[["job", "failure", "failure_std", "failure_per_seed", "queries"]]
+    per_seed = df[["job", "failure", "failure_std", "failure_per_seed", "queries", "reward", "reward_per_seed"]]
     per_seed.to_csv(out / "jobs.csv", index=False)
     written.append(out / "jobs.csv")
     return written
