@@ -9,14 +9,7 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from tsc.envs.lunar import (
-    DEFAULT_EDGES,
-    DIMENSIONS,
-    INJECT,
-    WITHHOLD,
-    DiscretizeTransform,
-    LunarSharedEnv,
-    Operator,
-    observation_bounds,
+    DEFAULT_EDGES, DIMENSIONS, INJECT, WITHHOLD, DiscretizeTransform, LunarSharedEnv, Operator, observation_bounds,
     uniform_edges,
 )
 from tsc.lunar import LunarScenario, LunarTrainer, restriction_oracle_tables

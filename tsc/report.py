@@ -131,13 +131,19 @@ def versus_paper(t1: pd.DataFrame, t2: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", epochs: int = 15) -> bool:
-    """Queries per training epoch, one panel per heuristic, one line per seed."""
+def _pyplot():
+    """matplotlib's pyplot on the file-only Agg backend (no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", epochs: int = 15) -> bool:
+    """Queries per training epoch, one panel per heuristic, one line per seed."""
+    plt = _pyplot()
     sub = df[(df.scenario == scenario) & df.heuristic.isin(["entropy", "util", "rl"]) & ~df.at_test]
     if sub.empty:
         return False
@@ -162,11 +168,7 @@ def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", ep
 
 def table2_figure(df: pd.DataFrame, path: Path) -> bool:
     """Table II as bars (mean ± std over seeds, seeds as dots) beside the paper's values."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     lunar = df[df.scenario == "lunar"].set_index("column")
     if lunar.empty:
         return False

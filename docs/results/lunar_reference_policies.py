@@ -21,15 +21,17 @@ from gymnasium.envs.box2d.lunar_lander import heuristic
 
 from tsc.envs.lunar import DiscretizeTransform
 
+DISCRETIZE = DiscretizeTransform()  # the default bins
+OPERATOR = "operator alone (always inject)"
+
 
 def episode(policy, seed: int, rng: np.random.Generator, steps: int, visits: Counter | None = None):
     env = gym.make("LunarLander-v3")
     obs, _ = env.reset(seed=seed)
     total, failures, changes, last_need = 0.0, 0, 0, True
-    discretize = DiscretizeTransform()  # the default bins
     for t in range(steps):
         if visits is not None:
-            visits[int(discretize._apply_transform(torch.as_tensor(obs[:6])))] += 1
+            visits[int(DISCRETIZE._apply_transform(torch.as_tensor(obs[:6])))] += 1
         wanted = heuristic(env.unwrapped, obs)
         need = wanted != 0
         inject = policy(need, last_need, rng)
@@ -55,22 +57,22 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200)
     args = parser.parse_args()
     policies = {
-        "operator alone (always inject)": lambda need, last, rng: True,
+        OPERATOR: lambda need, last, rng: True,
         "copy the operator's last need": lambda need, last, rng: last,
         **{f"withhold a needed firing, p={p}": withholding(p) for p in (0.05, 0.1, 0.2, 0.5)},
         "uniform random": lambda need, last, rng: bool(rng.random() < 0.5),
     }
-    visits: Counter = Counter()
-    for k in range(args.episodes):
-        episode(policies["operator alone (always inject)"], 10_000 + k, np.random.default_rng(0), args.steps, visits)
-    top2 = sum(n for _, n in visits.most_common(2)) / sum(visits.values())
-    print(f"operator alone: {len(visits)} distinct control states at the default bins; the 2 most visited "
-          f"hold {100 * top2:.1f} % of steps\n")
+    visits: Counter = Counter()  # control states of the operator's own flights
     print(f"{'policy':36s} {'failure %':>10s} {'reward':>16s} {'need changes %':>15s}")
     for name, policy in policies.items():
         rng = np.random.default_rng(0)
-        fail, reward, change = np.array([episode(policy, 10_000 + k, rng, args.steps) for k in range(args.episodes)]).T
+        counted = visits if name == OPERATOR else None
+        fail, reward, change = np.array([episode(policy, 10_000 + k, rng, args.steps, counted)
+                                         for k in range(args.episodes)]).T
         print(f"{name:36s} {fail.mean():10.1f} {reward.mean():8.1f} ± {reward.std():5.1f} {change.mean():15.1f}")
+    top2 = sum(n for _, n in visits.most_common(2)) / sum(visits.values())
+    print(f"\noperator alone: {len(visits)} distinct control states at the default bins; the 2 most visited "
+          f"hold {100 * top2:.1f} % of steps")
 
 
 if __name__ == "__main__":
