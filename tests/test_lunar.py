@@ -87,7 +87,7 @@ def test_operators():
 
 def test_teacher_equals_expert_inject_iff_fires():
     teacher, expert = restriction_oracle_tables(7)
-    assert torch.equal(teacher[3], expert) and expert.tolist() == [[True, False], [False, True]]
+    assert torch.equal(teacher, expert) and teacher[3].tolist() == [[True, False], [False, True]]
 
 
 @pytest.mark.parametrize("heuristic", ["none", "random", "always", "entropy", "util", "rl"])

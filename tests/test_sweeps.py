@@ -94,8 +94,9 @@ def test_long_overrides_get_short_distinct_job_folders(tmp_path):
 
 
 def test_resume_after_a_kill_skips_complete_jobs(tmp_path):
+    # the Python engine, so that the long job is still training when the sweep is killed
     args = ["scenario=cases", "heuristic=none", "schedule.epochs=1,8", f"hydra.sweep.dir={tmp_path}",
-            "schedule.max_length=19", "schedule.test_executions=3", "schedule.test_steps=10"]
+            "schedule.max_length=19", "schedule.test_executions=3", "schedule.test_steps=10", "learner.engine=forward"]
     proc = subprocess.Popen([sys.executable, "-m", "tsc.train", "-m", *args, "logger=none", "num_seeds=2"], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240

@@ -30,7 +30,7 @@ from torch import nn
 from tsc.rng import CounterRNG, derive_keys
 
 GRAD_MODES = ("history", "truncated", "recompute")
-ENGINES = ("forward", "autograd")
+ENGINES = ("fused", "forward", "autograd")
 LOSS_INPUTS = ("probs", "logits")
 
 
@@ -45,13 +45,13 @@ class LearnerConfig:
     forget_bias: float = 1.0
     grad_mode: str = "history"
     loss_input: str = "probs"
-    engine: str = "forward"
+    engine: str = "fused"
     failure_sign: bool = True  # the input entry is -1 after a failed step (Iosti et al.); false: always +1
 
     def __post_init__(self):
         if self.engine not in ENGINES:
             raise ValueError(f"learner.engine must be one of {ENGINES}, got '{self.engine}'")
-        if self.engine == "forward" and self.grad_mode == "recompute":
+        if self.engine != "autograd" and self.grad_mode == "recompute":
             raise ValueError("learner.grad_mode=recompute needs learner.engine=autograd")
         if self.grad_mode not in GRAD_MODES:
             raise ValueError(f"learner.grad_mode must be one of {GRAD_MODES}, got '{self.grad_mode}'")
@@ -371,7 +371,14 @@ def _row_sum_norm2(rows: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
 
 def make_learner(num_states: int | list[int], num_actions: int, seeds: list[int], cfg: LearnerConfig | None = None,
                  state_offset: list[int] | None = None) -> RNNLearner:
-    """The learner for ``cfg.engine``: ``forward`` (fast) or ``autograd`` (reference)."""
+    """The learner for ``cfg.engine``: ``fused`` (native, the default; ``forward``
+    when the native module is missing), ``forward`` (forward sensitivities in
+    torch) or ``autograd`` (the literal reference)."""
+    from tsc import fused
+
     cfg = cfg or LearnerConfig()
-    cls = ForwardAccumulationLearner if cfg.engine == "forward" else RNNLearner
+    if cfg.engine == "fused" and fused.available():
+        cls = fused.FusedLearner
+    else:
+        cls = RNNLearner if cfg.engine == "autograd" else ForwardAccumulationLearner
     return cls(num_states, num_actions, seeds, cfg, state_offset)

@@ -30,11 +30,12 @@ class LunarScenario:
     render: bool = False
 
 
-def restriction_oracle_tables(num_states: int) -> tuple[torch.Tensor, torch.Tensor]:
+def restriction_oracle_tables(num_states: int) -> torch.Tensor:
     """Teacher = expert here (SPEC §2.6): inject iff the operator fires. The black
-    box's state is 1 when the operator fires an engine, 0 when it idles."""
+    box's state is 1 when the operator fires an engine, 0 when it idles. One
+    answer table per oracle of ``ORACLES``: ``[oracle, control_state, black_box_state, action]``."""
     fires = torch.eye(2, dtype=torch.bool)  # [black_box_state, control_action]: inject iff fires
-    return fires.unsqueeze(0).expand(num_states, 2, 2).contiguous(), fires
+    return fires.expand(len(ORACLES), num_states, 2, 2)
 
 
 class LunarTrainer(Trainer):
@@ -55,8 +56,7 @@ class LunarTrainer(Trainer):
                               max_steps=self.scenario.episode_steps, render_first=render)
         if render:
             self.render_env = base
-        teacher, expert = restriction_oracle_tables(self.num_states)
-        oracle = OracleTransform(teacher, expert, kind=self.per_copy([ORACLES.index(r.oracle) for r in self.runs], copies),
+        oracle = OracleTransform(restriction_oracle_tables(self.num_states), kind=self.per_copy([ORACLES.index(r.oracle) for r in self.runs], copies),
                                  error_rate=self.per_copy([r.error_rate for r in self.runs], copies))
         return TransformedEnv(base, Compose(InitTracker(), DiscretizeTransform(self.scenario.edges), oracle))
 

@@ -57,36 +57,43 @@ def expert_answers(scenario: SharedAutomata) -> torch.Tensor:
     return scenario.black_box_next >= 0
 
 
-class OracleTransform(Transform):
-    """Injects ``("oracle", "action")`` and ``("oracle", "available")`` into observations.
+def answer_tables(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:
+    """Every oracle of :data:`ORACLES` as an answer-set table of the joint state,
+    ``[oracle, control_state, black_box_state, action]``."""
+    teacher = teacher_answers(scenario, gamma)
+    expert = expert_answers(scenario).unsqueeze(0).expand_as(teacher)
+    return torch.stack([teacher, expert])
 
-    ``kind`` (per environment copy: 0 teacher, 1 expert) and ``error_rate`` (per copy)
-    make one transform serve a batch of runs with different oracles. With probability
+
+class OracleTransform(Transform):
+    """Injects ``("oracle", "action")``, ``("oracle", "available")`` and
+    ``("oracle", "erred")`` into observations.
+
+    ``tables[k]`` is oracle ``k``'s answer set for every joint state; ``kind`` (per
+    environment copy, an index into ``tables``) and ``error_rate`` (per copy) make
+    one transform serve a batch of runs with different oracles. With probability
     ``error_rate`` the answer is replaced by a uniformly drawn action outside the
     answer set (a misleading oracle, the paper's future work).
     """
 
-    def __init__(self, teacher: torch.Tensor, expert: torch.Tensor, kind: torch.Tensor, error_rate: torch.Tensor):
+    def __init__(self, tables: torch.Tensor, kind: torch.Tensor, error_rate: torch.Tensor):
         super().__init__(in_keys=[], out_keys=[("oracle", "action"), ("oracle", "available")])
-        self.register_buffer("teacher", teacher)  # [control_state, black_box_state, action]
-        self.register_buffer("expert", expert)  # [black_box_state, action]
+        self.register_buffer("tables", tables.bool().contiguous())  # [oracle, control_state, black_box_state, action]
         self.register_buffer("kind", kind.long())
         self.register_buffer("error_rate", error_rate.float())
-        self.num_actions = expert.shape[-1]
+        self.num_actions = tables.shape[-1]
         self.rng = CounterRNG(derive_keys(0, torch.arange(kind.numel())))
 
     @classmethod
     def for_scenario(cls, scenario: SharedAutomata, kind: torch.Tensor, error_rate: torch.Tensor, gamma: float = 0.9):
         """Teacher by value iteration, expert = the black box's enabled actions."""
-        return cls(teacher_answers(scenario, gamma), expert_answers(scenario), kind, error_rate)
+        return cls(answer_tables(scenario, gamma), kind, error_rate)
 
     def set_stream_keys(self, keys: torch.Tensor) -> None:
         self.rng.reseed(keys)
 
     def answer_set(self, control: torch.Tensor, black_box: torch.Tensor) -> torch.Tensor:
-        teacher = self.teacher[control, black_box]
-        expert = self.expert[black_box]
-        return torch.where((self.kind == 0).unsqueeze(-1), teacher, expert)
+        return self.tables[self.kind, control, black_box]
 
     def _inject(self, tensordict: TensorDictBase) -> TensorDictBase:
         available = self.answer_set(tensordict["control_state"], tensordict["black_box", "state"])

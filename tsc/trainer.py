@@ -157,6 +157,11 @@ class Trainer:
     def test_size(self) -> tuple[int, int]:
         return self.schedule.test_executions, self.schedule.test_steps
 
+    def fused_loop(self, on_step: Callable | None):
+        """The native loop for this batch (``learner.engine=fused``), or None: the
+        general loop below. Domains whose steps are all native override it."""
+        return None
+
     # -- the loop ---------------------------------------------------------------
     def reseed(self, env: TransformedEnv, phase: str, copies: int) -> None:
         """Restart every random stream from keys of (run seed, ``phase``, copy).
@@ -188,8 +193,9 @@ class Trainer:
         for _ in range(steps):
             td = self.policy(td)
             td = env.step(td)
-            if train:
-                self.learner.learn(td["action"], td["action_mask"], td["next", "failure"], self.learns & alive)
+            if train:  # on the recorded action: case 3 records one of the control's own (SPEC §2.1)
+                self.learner.learn(td["next", "last_action"], td["action_mask"], td["next", "failure"],
+                                   self.learns & alive)
                 if rl is not None:
                     rl.learn(td, (self.gate.kind == HEURISTICS.index("rl")) & alive)
             failures += (td["next", "failure"] & alive).long()
@@ -208,6 +214,9 @@ class Trainer:
         return Execution(failures, queries, taken, reward, terminated, landed)
 
     def train(self, progress: Callable[[int], None] | None = None, on_step: Callable | None = None) -> list[RunResult]:
+        loop = self.fused_loop(on_step)
+        if loop is not None:
+            return loop.train(progress)
         env = self.make_env(1, "train")
         results = self.train_results = [RunResult() for _ in self.runs]
         index = 0
@@ -243,6 +252,9 @@ class Trainer:
 
     @torch.no_grad()
     def test(self, on_step: Callable | None = None) -> list[RunResult]:
+        loop = self.fused_loop(on_step)
+        if loop is not None:
+            return loop.test()
         copies, steps = self.test_size()
         env = self.make_env(copies, "test")
         self.begin_execution(env, "test", 0)
@@ -307,3 +319,8 @@ class AutomataTrainer(Trainer):
             gamma=self.teacher_gamma,
         )
         return TransformedEnv(base, Compose(InitTracker(), oracle))
+
+    def fused_loop(self, on_step: Callable | None):
+        from tsc import fused
+
+        return fused.automata_loop(self, on_step)

@@ -1,0 +1,812 @@
+// The fused engine (learner.engine=fused): the learner of SPEC §2.4 in native
+// code and, for the automata domain, the whole training and test loop (learner
+// forward -> gate -> env step -> oracle -> learner update), one run per task.
+//
+// It computes what the Python engines compute: the same counter-based random
+// streams (tsc/rng.py), the agreement protocol's three step cases
+// (tsc/envs/automata.py), table oracles (tsc/oracles.py), the gates
+// (tsc/heuristics.py, tsc/rl_gate.py) and the learner with the reference
+// engine's gradient semantics (tsc/learner.py). The gradient is a backward sweep
+// through the execution so far, each step with the weights it used (the kept
+// graph), instead of forward sensitivities: O(t·4H·H) per step instead of
+// O(t·2H·2H·4H). Everything is float32, so the numbers equal the Python engines'
+// up to float rounding (tests/test_fused.py).
+//
+// No torch headers: tsc/fused.py passes every buffer as the address of a
+// contiguous tensor it owns, in a dict keyed by name, and this file never
+// allocates what Python reads back.
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace {
+
+constexpr int ABI_VERSION = 1;
+constexpr int MAX_HIDDEN = 64;
+constexpr int MAX_ACTIONS = 16;
+
+// ------------------------------------------------------------ random streams
+constexpr uint64_t GOLDEN = 0x9E3779B97F4A7C15ULL;
+constexpr uint64_t MIX1 = 0xBF58476D1CE4E5B9ULL;
+constexpr uint64_t MIX2 = 0x94D049BB133111EBULL;
+
+inline uint64_t mix64(uint64_t z) {
+  z = (z ^ (z >> 30)) * MIX1;
+  z = (z ^ (z >> 27)) * MIX2;
+  return z ^ (z >> 31);
+}
+
+// rng.derive_keys(seed, stream_id, copy)
+inline uint64_t derive_key(uint64_t seed, uint64_t sid, uint64_t copy) {
+  uint64_t z = mix64(seed * GOLDEN + 0x5DEECE66DULL);
+  z = mix64(z + sid * GOLDEN + 1);
+  return mix64(z + copy * GOLDEN + 1);
+}
+
+// rng.CounterRNG for one element: the n-th draw hashes (key, n).
+struct Stream {
+  uint64_t key = 0;
+  uint64_t counter = 0;
+
+  void reseed(uint64_t k) {
+    key = k;
+    counter = 0;
+  }
+
+  float uniform() {
+    ++counter;
+    uint64_t z = key + counter * GOLDEN;
+    z = (z ^ (z >> 31)) * MIX2;
+    return static_cast<float>((z >> 40) + 1) * (1.0f / 16777216.0f);
+  }
+
+  static int64_t pick(float u, float count) {
+    int64_t k = static_cast<int64_t>(std::ceil(u * count)) - 1;
+    return k < 0 ? 0 : k;
+  }
+
+  // CounterRNG.choice: a uniform index among the true entries of mask[0..n)
+  int choice(const uint8_t* mask, int n) {
+    int count = 0;
+    for (int j = 0; j < n; ++j) count += mask[j] != 0;
+    int64_t k = pick(uniform(), static_cast<float>(count));
+    int cum = 0, index = 0;
+    for (int j = 0; j < n; ++j) {
+      cum += mask[j] != 0;
+      index += cum <= k;
+    }
+    return std::min(index, n - 1);
+  }
+
+  // CounterRNG.choice_from: enabled[k], k uniform in [0, count)
+  int64_t choice_from(const int64_t* enabled, float count) { return enabled[pick(uniform(), count)]; }
+};
+
+// CounterRNG.categorical given its uniform draw (torch's cumsum of float32
+// accumulates in double)
+int categorical(const float* probs, int n, float u) {
+  float cdf[MAX_ACTIONS];
+  double acc = 0.0;
+  for (int j = 0; j < n; ++j) {
+    acc += probs[j];
+    cdf[j] = static_cast<float>(acc);
+  }
+  const float target = u * cdf[n - 1];
+  int index = 0;
+  for (int j = 0; j < n; ++j) index += cdf[j] < target;
+  return std::min(index, n - 1);
+}
+
+// The per-execution streams, in the order tsc/fused.py names them.
+enum StreamName { LEARNER = 0, ENV = 1, ORACLE = 2, RANDOM = 3, RL = 4, NUM_STREAMS = 5 };
+// tsc.heuristics.HEURISTICS
+enum Heuristic { NONE = 0, RANDOM_BASELINE = 1, ALWAYS = 2, ENTROPY = 3, UTIL = 4, RL_GATE = 5 };
+
+// ------------------------------------------------------------ the learner
+struct LearnerConfig {
+  int H = 5, A = 3;
+  int64_t n_in = 0;  // input rows per run
+  float lr = 0.1f, clip = 5.0f, forget_bias = 1.0f;
+  int lookahead = 0;
+  bool history = true, probs_loss = true, failure_sign = true;
+};
+
+// One run's parameters: views into the [R, ...] tensors of RNNLearner.params.
+struct Params {
+  float* w_in;   // [n_in, 4H]: rows are embeddings
+  float* w_h;    // [4H, H]
+  float* b;      // [4H]
+  float* w_out;  // [A, H]
+  float* b_out;  // [A]
+};
+
+// What a training step keeps for the backward sweeps of later steps (floats).
+struct Layout {
+  int hprev, cprev, gates, tc, wh, out, logits, wout, h, mask, sign, size;
+  Layout(int H, int A) {
+    const int G = 4 * H;
+    int o = 0;
+    hprev = o, o += H;
+    cprev = o, o += H;
+    gates = o, o += G;  // i, f, o, g after their nonlinearities
+    tc = o, o += H;     // tanh(c)
+    wh = o, o += G * H;  // the recurrent weights this step used
+    out = o, o += A;     // softmax output
+    logits = o, o += A;
+    wout = o, o += A * H;  // the head this step used
+    h = o, o += H;
+    mask = o, o += A;  // enabled actions, 0/1
+    sign = o, o += 1;  // the input's ±1 (0 at an execution's first step)
+    size = o;
+  }
+};
+// int fields per step: input row, action trained on, failure
+constexpr int IREC = 3;
+
+inline float sigmoid(float x) { return 1.0f / (1.0f + std::exp(-x)); }
+
+Params params_of(float* w_in, float* w_h, float* b, float* w_out, float* b_out, const LearnerConfig& cfg, int64_t r) {
+  const int H = cfg.H, A = cfg.A, G = 4 * H;
+  return {w_in + r * cfg.n_in * G, w_h + r * G * H, b + r * G, w_out + r * A * H, b_out + r * A};
+}
+
+// One LSTM step: z = sign·w_in[row] + W_h h + b; gates i, f (forget bias inside),
+// o, g; (h, c) updated in place; out = softmax(logits). With rec, the step is
+// recorded for the backward sweeps.
+void cell_forward(const LearnerConfig& cfg, const Layout& L, const Params& p, int64_t row, float sign, float* h,
+                  float* c, float* out, float* logits, float* rec) {
+  const int H = cfg.H, A = cfg.A, G = 4 * H;
+  float z[4 * MAX_HIDDEN];
+  const float* win = p.w_in + row * G;
+  for (int g = 0; g < G; ++g) {
+    const float* w = p.w_h + g * H;
+    float acc = 0.0f;
+    for (int k = 0; k < H; ++k) acc += h[k] * w[k];
+    z[g] = (sign * win[g] + acc) + p.b[g];
+  }
+  if (rec) {
+    std::memcpy(rec + L.hprev, h, sizeof(float) * H);
+    std::memcpy(rec + L.cprev, c, sizeof(float) * H);
+    std::memcpy(rec + L.wh, p.w_h, sizeof(float) * G * H);
+    std::memcpy(rec + L.wout, p.w_out, sizeof(float) * A * H);
+    rec[L.sign] = sign;
+  }
+  for (int j = 0; j < H; ++j) {
+    const float i = sigmoid(z[j]), f = sigmoid(z[H + j] + cfg.forget_bias), o = sigmoid(z[2 * H + j]);
+    const float g = std::tanh(z[3 * H + j]);
+    const float cn = f * c[j] + i * g;
+    const float t = std::tanh(cn);
+    c[j] = cn;
+    h[j] = o * t;
+    if (rec) {
+      float* gates = rec + L.gates;
+      gates[j] = i, gates[H + j] = f, gates[2 * H + j] = o, gates[3 * H + j] = g;
+      rec[L.tc + j] = t;
+    }
+  }
+  float mx = -INFINITY;
+  for (int a = 0; a < A; ++a) {
+    const float* w = p.w_out + a * H;
+    float acc = 0.0f;
+    for (int k = 0; k < H; ++k) acc += h[k] * w[k];
+    logits[a] = acc + p.b_out[a];
+    mx = std::max(mx, logits[a]);
+  }
+  float sum = 0.0f;
+  for (int a = 0; a < A; ++a) {
+    out[a] = std::exp(logits[a] - mx);
+    sum += out[a];
+  }
+  const float inv = 1.0f / sum;
+  for (int a = 0; a < A; ++a) out[a] *= inv;
+  if (rec) {
+    std::memcpy(rec + L.out, out, sizeof(float) * A);
+    std::memcpy(rec + L.logits, logits, sizeof(float) * A);
+    std::memcpy(rec + L.h, h, sizeof(float) * H);
+  }
+}
+
+// RNNLearner.act: renormalise the output over the enabled actions, sample.
+int act(const float* out, const uint8_t* mask, int A, float u, float* probs) {
+  float sum = 0.0f;
+  for (int a = 0; a < A; ++a) {
+    probs[a] = mask[a] ? out[a] : 0.0f;
+    sum += probs[a];
+  }
+  for (int a = 0; a < A; ++a) probs[a] = probs[a] / sum;
+  return categorical(probs, A, u);
+}
+
+// A worker's gradient buffers; input rows stay dense and are cleared row by
+// row after use (Lunar Lander has 31,250 of them, an execution touches few).
+struct Scratch {
+  std::vector<float> g_in, g_wh, g_b, g_wout, g_bout;
+  std::vector<uint8_t> seen;
+  std::vector<int64_t> rows;
+
+  explicit Scratch(const LearnerConfig& cfg) {
+    const int G = 4 * cfg.H;
+    g_in.assign(static_cast<size_t>(cfg.n_in) * G, 0.0f);
+    seen.assign(cfg.n_in, 0);
+    g_wh.assign(G * cfg.H, 0.0f);
+    g_b.assign(G, 0.0f);
+    g_wout.assign(cfg.A * cfg.H, 0.0f);
+    g_bout.assign(cfg.A, 0.0f);
+  }
+};
+
+// The SGD step after step t of an execution whose steps 0..t are recorded:
+// the lookahead loss of step p = t - L (k failures among steps p..t) is
+// back-propagated through steps p, p-1, .., 0 (history) or p alone (truncated),
+// each with the weights it used; the gradients of every step's use of the
+// parameters are summed, clipped to global norm `clip`, and the current
+// parameters take one SGD step. `active` 0: the run does not learn.
+void learn(const LearnerConfig& cfg, const Layout& L, const Params& p, const float* rec, const int32_t* irec, int t,
+           bool active, Scratch& s) {
+  const int H = cfg.H, A = cfg.A, G = 4 * H;
+  const int window = cfg.lookahead + 1;
+  const int step = t - cfg.lookahead;
+  if (step < 0 || !active) return;  // an inactive run's update adds exactly zero
+  float k = 0.0f;
+  for (int q = step; q <= t; ++q) k += static_cast<float>(irec[q * IREC + 2]);
+  const float* rp = rec + static_cast<size_t>(step) * L.size;
+  const int chosen = irec[step * IREC + 1];
+  // tsc.learner.loss_weights
+  float w[MAX_ACTIONS], total = 0.0f;
+  const float fw = static_cast<float>(window);
+  for (int a = 0; a < A; ++a) {
+    const float chosen_1h = a == chosen ? 1.0f : 0.0f;
+    const float others = rp[L.mask + a] * (1.0f - chosen_1h);
+    w[a] = (fw - k) / fw * chosen_1h + k / fw * others;
+    total += w[a];
+  }
+  // dl/dlogits
+  float gy[MAX_ACTIONS], sp[MAX_ACTIONS];
+  const float* y = cfg.probs_loss ? rp + L.out : rp + L.logits;
+  float mx = -INFINITY, sum = 0.0f;
+  for (int a = 0; a < A; ++a) mx = std::max(mx, y[a]);
+  for (int a = 0; a < A; ++a) sum += (sp[a] = std::exp(y[a] - mx));
+  const float inv = 1.0f / sum;
+  if (cfg.probs_loss) {  // the loss takes log-softmax of the softmax output
+    const float* out = rp + L.out;
+    float gp[MAX_ACTIONS], dot = 0.0f;
+    for (int a = 0; a < A; ++a) {
+      gp[a] = -w[a] + total * (sp[a] * inv);
+      dot += gp[a] * out[a];
+    }
+    for (int a = 0; a < A; ++a) gy[a] = out[a] * (gp[a] - dot);
+  } else {
+    for (int a = 0; a < A; ++a) gy[a] = -w[a] + total * (sp[a] * inv);
+  }
+  // the head's gradients, and dl/dh through the head that step used
+  const float* hp = rp + L.h;
+  const float* wout = rp + L.wout;
+  float gh[MAX_HIDDEN], gc[MAX_HIDDEN], dz[4 * MAX_HIDDEN];
+  for (int a = 0; a < A; ++a) {
+    s.g_bout[a] = gy[a];
+    for (int j = 0; j < H; ++j) s.g_wout[a * H + j] = gy[a] * hp[j];
+  }
+  for (int j = 0; j < H; ++j) {
+    float acc = 0.0f;
+    for (int a = 0; a < A; ++a) acc += gy[a] * wout[a * H + j];
+    gh[j] = acc;
+    gc[j] = 0.0f;
+  }
+  std::fill(s.g_wh.begin(), s.g_wh.end(), 0.0f);
+  std::fill(s.g_b.begin(), s.g_b.end(), 0.0f);
+  s.rows.clear();
+  const int first = cfg.history ? 0 : step;
+  for (int q = step; q >= first; --q) {
+    const float* r = rec + static_cast<size_t>(q) * L.size;
+    const float* gt = r + L.gates;
+    const float* cprev = r + L.cprev;
+    const float* tc = r + L.tc;
+    for (int j = 0; j < H; ++j) {
+      const float i = gt[j], f = gt[H + j], o = gt[2 * H + j], g = gt[3 * H + j], t2 = tc[j];
+      const float dc = gc[j] + gh[j] * (o * (1.0f - t2 * t2));
+      dz[j] = dc * (g * i * (1.0f - i));
+      dz[H + j] = dc * (cprev[j] * f * (1.0f - f));
+      dz[2 * H + j] = gh[j] * (t2 * o * (1.0f - o));
+      dz[3 * H + j] = dc * (i * (1.0f - g * g));
+      gc[j] = dc * f;
+    }
+    const float* hprev = r + L.hprev;
+    for (int g = 0; g < G; ++g) {
+      s.g_b[g] += dz[g];
+      float* row = s.g_wh.data() + g * H;
+      for (int j = 0; j < H; ++j) row[j] += dz[g] * hprev[j];
+    }
+    const int64_t row = irec[q * IREC + 0];
+    if (!s.seen[row]) {
+      s.seen[row] = 1;
+      s.rows.push_back(row);
+    }
+    float* gin = s.g_in.data() + row * G;
+    const float sign = r[L.sign];
+    for (int g = 0; g < G; ++g) gin[g] += sign * dz[g];
+    if (q > first) {  // into step q-1 through the recurrent weights step q used
+      const float* wh = r + L.wh;
+      for (int j = 0; j < H; ++j) {
+        float acc = 0.0f;
+        for (int g = 0; g < G; ++g) acc += wh[g * H + j] * dz[g];
+        gh[j] = acc;
+      }
+    }
+  }
+  // global norm (repeated input rows summed first), clip, SGD
+  float norm2 = 0.0f;
+  for (float v : s.g_wh) norm2 += v * v;
+  for (float v : s.g_b) norm2 += v * v;
+  for (float v : s.g_wout) norm2 += v * v;
+  for (float v : s.g_bout) norm2 += v * v;
+  for (int64_t row : s.rows)
+    for (int g = 0; g < G; ++g) norm2 += s.g_in[row * G + g] * s.g_in[row * G + g];
+  float scale = cfg.clip / (std::sqrt(norm2) + 1e-12f);
+  scale = std::min(scale, 1.0f) * cfg.lr;
+  for (int n = 0; n < G * H; ++n) p.w_h[n] -= scale * s.g_wh[n];
+  for (int n = 0; n < G; ++n) p.b[n] -= scale * s.g_b[n];
+  for (int n = 0; n < A * H; ++n) p.w_out[n] -= scale * s.g_wout[n];
+  for (int n = 0; n < A; ++n) p.b_out[n] -= scale * s.g_bout[n];
+  for (int64_t row : s.rows) {
+    float* gin = s.g_in.data() + row * G;
+    float* win = p.w_in + row * G;
+    for (int g = 0; g < G; ++g) {
+      win[g] -= scale * gin[g];
+      gin[g] = 0.0f;
+    }
+    s.seen[row] = 0;
+  }
+}
+
+// ------------------------------------------------------------ workers
+template <typename F>
+void parallel_for(int64_t n, int threads, const LearnerConfig& cfg, F fn) {
+  threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(threads, n)));
+  if (threads == 1) {
+    Scratch s(cfg);
+    for (int64_t i = 0; i < n; ++i) fn(i, s);
+    return;
+  }
+  std::atomic<int64_t> next{0};
+  std::vector<std::thread> pool;
+  for (int w = 0; w < threads; ++w)
+    pool.emplace_back([&] {
+      Scratch s(cfg);
+      for (int64_t i = next++; i < n; i = next++) fn(i, s);
+    });
+  for (auto& th : pool) th.join();
+}
+
+// ------------------------------------------------------------ the automata loop
+struct Automata {
+  LearnerConfig cfg;
+  int64_t R = 0, SC = 0, SE = 0, num_tables = 0;
+  int threads = 1;
+  // the scenario (a disjoint union in mixed batches)
+  const int64_t *control_next, *black_box_next;        // [SC, A], [SE, A]; -1: not enabled
+  const int64_t *control_enabled, *black_box_enabled;  // [S, A]: enabled actions first
+  const float *control_count, *black_box_count;        // [S]
+  const uint8_t* control_mask;                         // [SC, A]
+  const uint8_t* oracle;                               // [tables, SC, SE, A]: answer sets
+  // per run
+  const int64_t *seed, *heuristic, *oracle_table, *budget, *num_states, *offset, *initial_control, *initial_black_box;
+  const uint8_t *at_test, *learns, *uniform;
+  const float *beta, *error_rate, *epsilon, *query_cost;
+  // parameters, [R, ...]
+  float *w_in, *w_h, *b, *w_out, *b_out;
+  float* q;  // [R, 2, SC]: the RL gate's Q-table, or null
+  float rl_alpha = 0.5f, rl_gamma = 0.9f, reward_success = 50.0f, reward_failure = -0.3f, reward_streak = 50.0f;
+  int64_t streak_length = 5;
+};
+
+// OracleTransform._inject: one answer drawn from the oracle's set (3 draws).
+int64_t oracle_answer(const Automata& m, int64_t r, int64_t c, int64_t e, Stream& rng) {
+  const int A = m.cfg.A;
+  const uint8_t* available = m.oracle + ((m.oracle_table[r] * m.SC + c) * m.SE + e) * A;
+  uint8_t wrong[MAX_ACTIONS];
+  bool any_wrong = false;
+  for (int a = 0; a < A; ++a) any_wrong |= (wrong[a] = !available[a]) != 0;
+  const int64_t answer = rng.choice(available, A);
+  const bool errs = (rng.uniform() < m.error_rate[r]) && any_wrong;
+  const int64_t other = rng.choice(wrong, A);
+  return errs ? other : answer;
+}
+
+struct Counts {
+  int64_t failures = 0, queries = 0, steps = 0;
+};
+
+// One execution of one run: `train` records, learns, explores and updates Q.
+Counts execute(const Automata& m, int64_t r, int64_t length, const uint64_t* keys, bool train, std::vector<float>& rec,
+               std::vector<int32_t>& irec, Scratch& s) {
+  const LearnerConfig& cfg = m.cfg;
+  const int H = cfg.H, A = cfg.A;
+  const Layout L(H, A);
+  if (train && rec.size() < static_cast<size_t>(length) * L.size) {
+    rec.resize(static_cast<size_t>(length) * L.size);
+    irec.resize(static_cast<size_t>(length) * IREC);
+  }
+  Stream st[NUM_STREAMS];
+  for (int k = 0; k < NUM_STREAMS; ++k) st[k].reseed(keys[k]);
+  const Params p = params_of(m.w_in, m.w_h, m.b, m.w_out, m.b_out, cfg, r);
+  float* q = m.q ? m.q + r * 2 * m.SC : nullptr;
+  const int64_t kind = m.heuristic[r];
+  const bool allowed = train || m.at_test[r];
+  float h[MAX_HIDDEN] = {0}, c[MAX_HIDDEN] = {0}, out[MAX_ACTIONS], logits[MAX_ACTIONS], probs[MAX_ACTIONS];
+  int64_t control = m.initial_control[r], black_box = m.initial_black_box[r], last = 0;
+  bool failed = false;
+  int64_t used = 0, streak = 0;
+  int64_t answer = oracle_answer(m, r, control, black_box, st[ORACLE]);
+  Counts n;
+  for (int64_t t = 0; t < length; ++t) {
+    const uint8_t* mask = m.control_mask + control * A;
+    const int64_t row = last * m.num_states[r] + (control - m.offset[r]);
+    const float sign = t == 0 ? 0.0f : ((failed && cfg.failure_sign) ? -1.0f : 1.0f);
+    float* rt = train ? rec.data() + static_cast<size_t>(t) * L.size : nullptr;
+    cell_forward(cfg, L, p, row, sign, h, c, out, logits, rt);
+    const int64_t learned = act(out, mask, A, st[LEARNER].uniform(), probs);
+    // the gate
+    bool wants = false;
+    int64_t rl_choice = 0;
+    if (kind == ALWAYS) {
+      wants = true;
+    } else if (kind == ENTROPY) {
+      float h_now = 0.0f, unexecutable = 0.0f;
+      int enabled = 0;
+      for (int a = 0; a < A; ++a) {
+        h_now += probs[a] * std::log2(std::max(probs[a], 1e-30f));
+        enabled += mask[a] != 0;
+        unexecutable += mask[a] ? 0.0f : out[a];
+      }
+      const float gain = -h_now - unexecutable * std::log2(static_cast<float>(enabled));
+      wants = gain > m.beta[r];
+    } else if (kind == UTIL) {
+      wants = probs[learned] <= m.beta[r];
+    } else if (kind == RL_GATE) {
+      rl_choice = q[1 * m.SC + control] > q[0 * m.SC + control] ? 1 : 0;  // argmax: ties keep the learned action
+      if (train) {
+        const bool explore = st[RL].uniform() < m.epsilon[r];
+        static const uint8_t both[2] = {1, 1};
+        const int64_t random_choice = st[RL].choice(both, 2);
+        rl_choice = explore ? random_choice : rl_choice;
+      }
+      wants = rl_choice == 1;
+    }
+    const bool query = wants && allowed && (m.budget[r] < 0 || used < m.budget[r]);
+    used += query;
+    // the executed action
+    const int64_t uniform = st[RANDOM].choice(mask, A);
+    int64_t action = query ? answer : learned;
+    if (m.uniform[r]) action = uniform;
+    // the agreement protocol (SPEC §2.1)
+    const int64_t control_target = m.control_next[control * A + action];
+    const int64_t black_box_target = m.black_box_next[black_box * A + action];
+    const bool control_ok = control_target >= 0, black_box_ok = black_box_target >= 0;
+    const bool success = control_ok && black_box_ok;
+    const int64_t own = st[ENV].choice_from(m.black_box_enabled + black_box * A, m.black_box_count[black_box]);
+    const int64_t black_box_own = m.black_box_next[black_box * A + own];
+    const int64_t own_control =
+        st[ENV].choice_from(m.control_enabled + control * A, m.control_count[control]);
+    const int64_t next_control = success ? control_target : control;
+    const bool moves_by_action = success || (!control_ok && black_box_ok);
+    const int64_t next_black_box = moves_by_action ? black_box_target : black_box_own;
+    const int64_t recorded = control_ok ? action : own_control;  // case 3: a draw of the control's own
+    answer = oracle_answer(m, r, next_control, next_black_box, st[ORACLE]);
+    if (train) {
+      for (int a = 0; a < A; ++a) rt[L.mask + a] = mask[a] ? 1.0f : 0.0f;
+      int32_t* it = irec.data() + t * IREC;
+      it[0] = static_cast<int32_t>(row), it[1] = static_cast<int32_t>(recorded), it[2] = success ? 0 : 1;
+      learn(cfg, L, p, rec.data(), irec.data(), static_cast<int>(t), m.learns[r] != 0, s);
+      if (kind == RL_GATE) {  // RLGate.learn: tabular Q-learning
+        streak = success ? streak + 1 : 0;
+        float reward = success ? m.reward_success : m.reward_failure;
+        reward = reward + (streak >= m.streak_length ? m.reward_streak : 0.0f);
+        reward = reward - (query ? 1.0f : 0.0f) * m.query_cost[r];
+        const float best = std::max(q[next_control], q[m.SC + next_control]);
+        const float target = reward + m.rl_gamma * best;
+        float& value = q[rl_choice * m.SC + control];
+        value += m.rl_alpha * (target - value);
+      }
+    }
+    n.failures += !success;
+    n.queries += query;
+    n.steps += 1;
+    control = next_control, black_box = next_black_box, last = recorded, failed = !success;
+  }
+  return n;
+}
+
+// ------------------------------------------------------------ Python glue
+struct Args {
+  PyObject* dict;
+
+  PyObject* item(const char* name) const {
+    PyObject* v = PyDict_GetItemString(dict, name);
+    if (!v) throw std::invalid_argument(std::string("fused engine: missing argument '") + name + "'");
+    return v;
+  }
+  int64_t i(const char* name) const {
+    int64_t v = PyLong_AsLongLong(item(name));
+    if (PyErr_Occurred()) throw std::invalid_argument(std::string("fused engine: '") + name + "' is not an int");
+    return v;
+  }
+  float f(const char* name) const {
+    double v = PyFloat_AsDouble(item(name));
+    if (PyErr_Occurred()) throw std::invalid_argument(std::string("fused engine: '") + name + "' is not a float");
+    return static_cast<float>(v);
+  }
+  template <typename T>
+  T* ptr(const char* name, bool optional = false) const {
+    PyObject* v = PyDict_GetItemString(dict, name);
+    if (!v || v == Py_None) {
+      if (optional) return nullptr;
+      throw std::invalid_argument(std::string("fused engine: missing buffer '") + name + "'");
+    }
+    void* p = PyLong_AsVoidPtr(v);
+    if (PyErr_Occurred()) throw std::invalid_argument(std::string("fused engine: '") + name + "' is not an address");
+    return static_cast<T*>(p);
+  }
+};
+
+LearnerConfig learner_config(const Args& a) {
+  LearnerConfig cfg;
+  cfg.H = static_cast<int>(a.i("hidden_size"));
+  cfg.A = static_cast<int>(a.i("num_actions"));
+  cfg.n_in = a.i("num_inputs");
+  cfg.lr = a.f("lr");
+  cfg.clip = a.f("clip_norm");
+  cfg.forget_bias = a.f("forget_bias");
+  cfg.lookahead = static_cast<int>(a.i("lookahead"));
+  cfg.history = a.i("history") != 0;
+  cfg.probs_loss = a.i("probs_loss") != 0;
+  cfg.failure_sign = a.i("failure_sign") != 0;
+  if (cfg.H < 1 || cfg.H > MAX_HIDDEN) throw std::invalid_argument("fused engine: hidden_size must be in [1, 64]");
+  if (cfg.A < 1 || cfg.A > MAX_ACTIONS) throw std::invalid_argument("fused engine: at most 16 actions");
+  return cfg;
+}
+
+Automata automata_of(const Args& a) {
+  Automata m;
+  m.cfg = learner_config(a);
+  m.R = a.i("runs");
+  m.SC = a.i("control_states");
+  m.SE = a.i("black_box_states");
+  m.threads = static_cast<int>(a.i("threads"));
+  m.control_next = a.ptr<int64_t>("control_next");
+  m.black_box_next = a.ptr<int64_t>("black_box_next");
+  m.control_enabled = a.ptr<int64_t>("control_enabled");
+  m.black_box_enabled = a.ptr<int64_t>("black_box_enabled");
+  m.control_count = a.ptr<float>("control_count");
+  m.black_box_count = a.ptr<float>("black_box_count");
+  m.control_mask = a.ptr<uint8_t>("control_mask");
+  m.oracle = a.ptr<uint8_t>("oracle_tables");
+  m.seed = a.ptr<int64_t>("seed");
+  m.heuristic = a.ptr<int64_t>("heuristic");
+  m.oracle_table = a.ptr<int64_t>("oracle_table");
+  m.budget = a.ptr<int64_t>("budget");
+  m.num_states = a.ptr<int64_t>("num_states");
+  m.offset = a.ptr<int64_t>("offset");
+  m.initial_control = a.ptr<int64_t>("initial_control");
+  m.initial_black_box = a.ptr<int64_t>("initial_black_box");
+  m.at_test = a.ptr<uint8_t>("at_test");
+  m.learns = a.ptr<uint8_t>("learns");
+  m.uniform = a.ptr<uint8_t>("uniform");
+  m.beta = a.ptr<float>("beta");
+  m.error_rate = a.ptr<float>("error_rate");
+  m.epsilon = a.ptr<float>("epsilon");
+  m.query_cost = a.ptr<float>("query_cost");
+  m.w_in = a.ptr<float>("w_input");
+  m.w_h = a.ptr<float>("w_hidden");
+  m.b = a.ptr<float>("bias");
+  m.w_out = a.ptr<float>("w_out");
+  m.b_out = a.ptr<float>("b_out");
+  m.q = a.ptr<float>("q_table", true);
+  m.rl_alpha = a.f("rl_alpha");
+  m.rl_gamma = a.f("rl_gamma");
+  m.reward_success = a.f("reward_success");
+  m.reward_failure = a.f("reward_failure");
+  m.reward_streak = a.f("reward_streak");
+  m.streak_length = a.i("streak_length");
+  for (int64_t r = 0; r < m.R; ++r)
+    if (m.heuristic[r] == RL_GATE && !m.q) throw std::invalid_argument("fused engine: an rl run needs q_table");
+  return m;
+}
+
+template <typename F>
+PyObject* guarded(F fn) {
+  try {
+    fn();
+  } catch (const std::exception& err) {
+    if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, err.what());
+    return nullptr;
+  }
+  Py_RETURN_NONE;
+}
+
+PyObject* dict_arg(PyObject* args) {
+  PyObject* d = nullptr;
+  if (!PyArg_ParseTuple(args, "O!", &PyDict_Type, &d)) return nullptr;
+  return d;
+}
+
+// train_executions(args): executions `first .. first + count - 1` of the
+// schedule for every run. lengths [count]; stream_ids [count, 5];
+// counts_out [R, 3] (failures, queries, steps), added to.
+PyObject* train_executions(PyObject*, PyObject* args) {
+  PyObject* d = dict_arg(args);
+  if (!d) return nullptr;
+  return guarded([&] {
+    const Args a{d};
+    const Automata m = automata_of(a);
+    const int64_t count = a.i("count");
+    const int64_t* lengths = a.ptr<int64_t>("lengths");
+    const int64_t* sids = a.ptr<int64_t>("stream_ids");
+    int64_t* counts = a.ptr<int64_t>("counts_out");
+    Py_BEGIN_ALLOW_THREADS
+    parallel_for(m.R, m.threads, m.cfg, [&](int64_t r, Scratch& s) {
+      std::vector<float> rec;
+      std::vector<int32_t> irec;
+      for (int64_t e = 0; e < count; ++e) {
+        uint64_t keys[NUM_STREAMS];
+        for (int k = 0; k < NUM_STREAMS; ++k) keys[k] = derive_key(m.seed[r], sids[e * NUM_STREAMS + k], 0);
+        const Counts n = execute(m, r, lengths[e], keys, true, rec, irec, s);
+        counts[r * 3 + 0] += n.failures, counts[r * 3 + 1] += n.queries, counts[r * 3 + 2] += n.steps;
+      }
+    });
+    Py_END_ALLOW_THREADS
+  });
+}
+
+// test_executions(args): `copies` executions of `steps` steps per run with the
+// frozen learner. stream_ids [5]; counts_out [R, copies, 3].
+PyObject* test_executions(PyObject*, PyObject* args) {
+  PyObject* d = dict_arg(args);
+  if (!d) return nullptr;
+  return guarded([&] {
+    const Args a{d};
+    const Automata m = automata_of(a);
+    const int64_t copies = a.i("copies"), steps = a.i("steps");
+    const int64_t* sids = a.ptr<int64_t>("stream_ids");
+    int64_t* counts = a.ptr<int64_t>("counts_out");
+    Py_BEGIN_ALLOW_THREADS
+    parallel_for(m.R * copies, m.threads, m.cfg, [&](int64_t n, Scratch& s) {
+      const int64_t r = n / copies, j = n % copies;
+      std::vector<float> rec;
+      std::vector<int32_t> irec;
+      uint64_t keys[NUM_STREAMS];
+      for (int k = 0; k < NUM_STREAMS; ++k) keys[k] = derive_key(m.seed[r], sids[k], j);
+      const Counts out = execute(m, r, steps, keys, false, rec, irec, s);
+      counts[n * 3 + 0] = out.failures, counts[n * 3 + 1] = out.queries, counts[n * 3 + 2] = out.steps;
+    });
+    Py_END_ALLOW_THREADS
+  });
+}
+
+// The learner alone, for loops that stay in Python (Lunar Lander, gates or
+// oracles written in Python): N = R·C copies step in lock-step.
+struct Steps {
+  LearnerConfig cfg;
+  int64_t R, C, T;
+  float *w_in, *w_h, *b, *w_out, *b_out;
+  float *h, *c, *rec;  // [N, H], [N, H], [N, T, size]
+  int32_t* irec;        // [N, T, 3]
+};
+
+Steps steps_of(const Args& a) {
+  Steps m;
+  m.cfg = learner_config(a);
+  m.R = a.i("runs");
+  m.C = a.i("copies");
+  m.T = a.i("max_steps");
+  m.w_in = a.ptr<float>("w_input");
+  m.w_h = a.ptr<float>("w_hidden");
+  m.b = a.ptr<float>("bias");
+  m.w_out = a.ptr<float>("w_out");
+  m.b_out = a.ptr<float>("b_out");
+  m.h = a.ptr<float>("h");
+  m.c = a.ptr<float>("c");
+  m.rec = a.ptr<float>("records", true);
+  m.irec = a.ptr<int32_t>("int_records", true);
+  return m;
+}
+
+// learner_forward(args): step t for every copy. rows [N], sign [N], mask [N, A]
+// (uint8), u [N] (the learner stream's draws) -> probs_out, output_out [N, A],
+// action_out [N]; recorded at step t when `records` is given.
+PyObject* learner_forward(PyObject*, PyObject* args) {
+  PyObject* d = dict_arg(args);
+  if (!d) return nullptr;
+  return guarded([&] {
+    const Args a{d};
+    const Steps m = steps_of(a);
+    const Layout L(m.cfg.H, m.cfg.A);
+    const int64_t t = a.i("t");
+    const int64_t* rows = a.ptr<int64_t>("rows");
+    const float* sign = a.ptr<float>("sign");
+    const uint8_t* mask = a.ptr<uint8_t>("mask");
+    const float* u = a.ptr<float>("u");
+    float* probs = a.ptr<float>("probs_out");
+    float* output = a.ptr<float>("output_out");
+    int64_t* action = a.ptr<int64_t>("action_out");
+    if (m.rec && t >= m.T) throw std::invalid_argument("fused engine: execution longer than its record buffers");
+    const int H = m.cfg.H, A = m.cfg.A;
+    for (int64_t n = 0; n < m.R * m.C; ++n) {
+      const Params p = params_of(m.w_in, m.w_h, m.b, m.w_out, m.b_out, m.cfg, n / m.C);
+      float logits[MAX_ACTIONS];
+      float* rt = m.rec ? m.rec + (n * m.T + t) * L.size : nullptr;
+      cell_forward(m.cfg, L, p, rows[n], sign[n], m.h + n * H, m.c + n * H, output + n * A, logits, rt);
+      if (rt)
+        for (int k = 0; k < A; ++k) rt[L.mask + k] = mask[n * A + k] ? 1.0f : 0.0f;
+      action[n] = act(output + n * A, mask + n * A, A, u[n], probs + n * A);
+    }
+  });
+}
+
+// learner_learn(args): the SGD step after step t. rows [N] (step t's input
+// rows), chosen [N], failure [N] (uint8), active [N] (uint8). Training runs one
+// copy per run.
+PyObject* learner_learn(PyObject*, PyObject* args) {
+  PyObject* d = dict_arg(args);
+  if (!d) return nullptr;
+  return guarded([&] {
+    const Args a{d};
+    const Steps m = steps_of(a);
+    if (!m.rec || !m.irec || m.C != 1) throw std::invalid_argument("fused engine: learning needs records, one copy per run");
+    const Layout L(m.cfg.H, m.cfg.A);
+    const int64_t t = a.i("t");
+    const int64_t* rows = a.ptr<int64_t>("rows");
+    const int64_t* chosen = a.ptr<int64_t>("chosen");
+    const uint8_t* failure = a.ptr<uint8_t>("failure");
+    const uint8_t* active = a.ptr<uint8_t>("active");
+    Scratch s(m.cfg);
+    for (int64_t r = 0; r < m.R; ++r) {
+      int32_t* it = m.irec + (r * m.T + t) * IREC;
+      it[0] = static_cast<int32_t>(rows[r]), it[1] = static_cast<int32_t>(chosen[r]), it[2] = failure[r] ? 1 : 0;
+      const Params p = params_of(m.w_in, m.w_h, m.b, m.w_out, m.b_out, m.cfg, r);
+      learn(m.cfg, L, p, m.rec + r * m.T * L.size, m.irec + r * m.T * IREC, static_cast<int>(t), active[r] != 0, s);
+    }
+  });
+}
+
+PyObject* record_size(PyObject*, PyObject* args) {
+  int H = 0, A = 0;
+  if (!PyArg_ParseTuple(args, "ii", &H, &A)) return nullptr;
+  return PyLong_FromLong(Layout(H, A).size);
+}
+
+// derive_keys(seed, stream_id, copy), for the tests
+PyObject* derive(PyObject*, PyObject* args) {
+  long long seed = 0, sid = 0, copy = 0;
+  if (!PyArg_ParseTuple(args, "LLL", &seed, &sid, &copy)) return nullptr;
+  return PyLong_FromLongLong(static_cast<long long>(derive_key(seed, sid, copy)));
+}
+
+PyMethodDef methods[] = {
+    {"train_executions", train_executions, METH_VARARGS, "Train every run of a batch through some executions."},
+    {"test_executions", test_executions, METH_VARARGS, "Test every run of a batch."},
+    {"learner_forward", learner_forward, METH_VARARGS, "One learner step for every copy."},
+    {"learner_learn", learner_learn, METH_VARARGS, "One SGD step for every run."},
+    {"record_size", record_size, METH_VARARGS, "Floats a training step records, for (hidden_size, num_actions)."},
+    {"derive_key", derive, METH_VARARGS, "rng.derive_keys(seed, stream_id, copy) as an int64."},
+    {nullptr, nullptr, 0, nullptr},
+};
+
+PyModuleDef module = {PyModuleDef_HEAD_INIT, "tsc._fused", "The fused engine (tsc/csrc/fused.cpp).", -1, methods,
+                      nullptr, nullptr, nullptr, nullptr};
+
+}  // namespace
+
+PyMODINIT_FUNC PyInit__fused(void) {
+  PyObject* m = PyModule_Create(&module);
+  if (m) PyModule_AddIntConstant(m, "ABI_VERSION", ABI_VERSION);
+  return m;
+}
