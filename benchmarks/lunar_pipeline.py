@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from tsc.lunar import LunarScenario, LunarTrainer
+from tsc.domains.lunar import LunarScenario, LunarTrainer
 from tsc.trainer import RunSpec, Schedule
 
 COLUMNS = [("none", False), ("random", False), ("always", False), ("always", True), ("entropy", False),

@@ -25,7 +25,8 @@ def child(runs: int, epochs: int, offset: int = 0) -> None:
     import torch
 
     from tsc.scenarios import parse_scenario
-    from tsc.trainer import AutomataTrainer, RunSpec, Schedule
+    from tsc.domains.automata import AutomataTrainer
+    from tsc.trainer import RunSpec, Schedule
     import yaml
     from pathlib import Path
 

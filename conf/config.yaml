@@ -9,7 +9,7 @@ defaults:
 
 seed: 0
 num_seeds: 5
-logger: csv          # csv | tensorboard | wandb | none
+logger: none         # none | csv | tensorboard | wandb (a TorchRL logger; metrics.json holds every number)
 progress: true
 num_threads: 1       # the learner is tiny: one thread per process is fastest
 output_dir: null     # null: Hydra's run folder

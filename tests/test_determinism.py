@@ -1,7 +1,8 @@
 import torch
 
 from tests.conftest import load_scenario
-from tsc.trainer import AutomataTrainer, RunSpec, Schedule
+from tsc.domains.automata import AutomataTrainer
+from tsc.trainer import RunSpec, Schedule
 
 SCHEDULE = Schedule(epochs=2, max_length=5, repeats=2, test_executions=6, test_steps=30)
 MIXED = [

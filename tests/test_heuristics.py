@@ -10,7 +10,8 @@ from tests.conftest import load_scenario
 from tsc.heuristics import AlwaysQuery, EntropyGate, QueryGate, UtilityGate
 from tsc.rl_gate import RLGate, RLGateConfig
 from tsc.rng import CounterRNG
-from tsc.trainer import AutomataTrainer, RunSpec, Schedule
+from tsc.domains.automata import AutomataTrainer
+from tsc.trainer import RunSpec, Schedule
 
 
 def _td(probs, output, mask, action):
@@ -105,9 +106,11 @@ def test_rl_test_is_greedy_and_frozen():
     trainer = AutomataTrainer(s, [RunSpec(seed=3, heuristic="rl", at_test=True)], Schedule(epochs=1, max_length=4,
                               repeats=1, test_executions=4, test_steps=15))
     trainer.train()
-    q = trainer.gate.heuristics["rl"].q_net.weight.detach().clone()
+    q = trainer.q_table.clone()
+    assert q.abs().sum() > 0  # training updated the Q-table
     trainer.test()
-    assert torch.equal(q, trainer.gate.heuristics["rl"].q_net.weight)
+    assert torch.equal(q, trainer.q_table)
+    assert trainer.gate.heuristics["rl"].q_net.weight.data_ptr() == trainer.q_table.data_ptr()  # one table
 
 
 @pytest.mark.parametrize("heuristic", ["entropy", "util", "rl"])
@@ -117,10 +120,10 @@ def test_heuristics_write_their_reasons(heuristic):
                               repeats=1, test_executions=2, test_steps=5))
     seen = []
     env = trainer.make_env(1)
-    trainer.reseed(env, "train", 1)
+    trainer.general.reseed(env, "train", 1)
     trainer.learner.begin(1)
     trainer.gate.begin(1, testing=False)
-    trainer.execute(env, 3, train=True, on_step=seen.append)
+    trainer.general.execute(env, 3, train=True, on_step=seen.append)
     reason = {"entropy": "info_gain", "util": "confidence", "rl": "q_values"}[heuristic]
     assert all(("gate", reason) in td.keys(True) and ("gate", "query") in td.keys(True) for td in seen)
 

@@ -12,7 +12,7 @@ from tsc.envs.lunar import (
     DEFAULT_EDGES, DIMENSIONS, INJECT, WITHHOLD, DiscretizeTransform, LunarSharedEnv, Operator, observation_bounds,
     uniform_edges,
 )
-from tsc.lunar import LunarScenario, LunarTrainer, restriction_oracle_tables
+from tsc.domains.lunar import LunarScenario, LunarTrainer, restriction_oracle_tables
 from tsc.trainer import RunSpec, Schedule
 
 

@@ -4,7 +4,8 @@ from torchrl.envs.utils import check_env_specs
 
 from tests.conftest import load_scenario
 from tsc.envs import SharedAutomataEnv
-from tsc.oracles import OracleTransform, expert_answers, teacher_answers
+from tsc.envs.oracle import OracleTransform
+from tsc.oracles import expert_answers, teacher_answers
 
 
 def answers(name, table, control, black_box):

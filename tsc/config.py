@@ -9,44 +9,46 @@ Hydra's own message, before any work starts. Values are checked once more by
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional
+from dataclasses import dataclass, field, fields
+from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from tsc.envs.lunar import DEFAULT_EDGES
 from tsc.learner import LearnerConfig
-from tsc.rl_gate import RLGateConfig
-from tsc.trainer import Schedule
+
+# The query heuristics (SPEC §2.5), in the order of their per-run index.
+HEURISTICS = ("none", "random", "always", "entropy", "util", "rl")
 
 
 @dataclass
-class AutomataScenarioConfig:
-    """A shared automata scenario (schema in the README): actions and two automata."""
+class Schedule:
+    """The paper's schedule: epochs of executions of length 1..max_length, each
+    ``repeats`` times; test: ``test_executions`` executions of ``test_steps`` steps.
+    (Lunar Lander: one episode per epoch; its scenario sets episode and test sizes.)"""
 
-    kind: str = "automata"
-    name: str = ""  # defaults to the file's name
-    actions: list[str] = MISSING
-    control: Any = MISSING
-    black_box: Any = MISSING
+    epochs: int = 40
+    max_length: int = 19
+    repeats: int = 4
+    test_executions: int = 100
+    test_steps: int = 200
+
+    def lengths(self) -> list[int]:
+        return [n for n in range(1, self.max_length + 1) for _ in range(self.repeats)]
 
 
 @dataclass
-class LunarScenarioConfig:
-    """Lunar Lander shared control (SPEC §2.6). ``operator``: the black box,
-    ``heuristic`` (gymnasium's pilot), ``laggy`` or ``noisy`` (``operator_p``: their
-    probability, default 0.8 / 0.15); ``edges``: the discretisation's bin edges per
-    coordinate (4 edges: 5 bins); ``render``: save a test episode as a GIF."""
+class RLGateConfig:
+    """Q-learning of the query decision (the paper's values)."""
 
-    kind: str = "lunar"
-    name: str = "lunar"
-    operator: str = "heuristic"
-    operator_p: Optional[float] = None
-    episode_steps: int = 200
-    test_episodes: int = 5
-    edges: Dict[str, List[float]] = field(default_factory=lambda: {k: list(v) for k, v in DEFAULT_EDGES.items()})
-    render: bool = False
+    epsilon: float = 0.05
+    alpha: float = 0.5
+    gamma: float = 0.9
+    reward_success: float = 50.0
+    reward_failure: float = -0.3
+    reward_streak: float = 50.0
+    streak_length: int = 5
+    variant: str = "tabular"  # tabular (the paper's) | dqn (MLP, replay buffer, target network)
 
 
 @dataclass
@@ -73,6 +75,10 @@ class HeuristicConfig(RLGateConfig):
     budget: int = -1
     query_cost: float = 0.0
 
+    def rl_config(self) -> RLGateConfig:
+        """The RL gate's part of this config."""
+        return RLGateConfig(**{f.name: getattr(self, f.name) for f in fields(RLGateConfig)})
+
 
 @dataclass
 class TrainConfig:
@@ -83,7 +89,7 @@ class TrainConfig:
     schedule: Schedule = field(default_factory=Schedule)
     seed: int = 0
     num_seeds: int = 5
-    logger: str = "csv"
+    logger: str = "none"
     progress: bool = True
     num_threads: int = 1
     output_dir: Optional[str] = None
@@ -109,7 +115,9 @@ def register_configs() -> None:
     OmegaConf.register_new_resolver("tsc_dirname", short_dirname, replace=True)
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
-    cs.store(group="scenario", name="automata_schema", node=AutomataScenarioConfig)
-    cs.store(group="scenario", name="lunar_schema", node=LunarScenarioConfig)
+    from tsc.domains import builtin_domains
+
+    for domain in builtin_domains():
+        cs.store(group="scenario", name=f"{domain.kind}_schema", node=domain.schema)
     cs.store(group="oracle", name="oracle_schema", node=OracleConfig)
     cs.store(group="heuristic", name="heuristic_schema", node=HeuristicConfig)

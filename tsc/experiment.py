@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import json
-import math
 import os
 import tempfile
 import time
@@ -22,17 +21,14 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
-from tsc.config import HeuristicConfig, TrainConfig
-from tsc.heuristics import HEURISTICS
+from tsc.config import HEURISTICS, TrainConfig
+from tsc.domains import domain_for
 from tsc.oracles import ORACLES
-from tsc.rl_gate import RLGateConfig
-from tsc.envs.lunar import DiscretizeTransform, Operator
-from tsc.lunar import LunarScenario, LunarTrainer, lunar_scenario_from
-from tsc.rollouts import ROLLOUT_MODES, RolloutRecorder, save_rollouts
-from tsc.scenarios import parse_scenario
-from tsc.trainer import AutomataTrainer, RunSpec
+from tsc.stats import seed_mean, seed_std
+from tsc.trainer import RunSpec
 
 LOGGERS = ("csv", "tensorboard", "wandb", "none")
+ROLLOUT_MODES = ("none", "test", "all")
 
 
 class ConfigError(ValueError):
@@ -92,29 +88,20 @@ def run_specs(cfg: TrainConfig) -> list[RunSpec]:
     ]
 
 
-def rl_config(h: HeuristicConfig) -> RLGateConfig:
-    return RLGateConfig(**{f.name: getattr(h, f.name) for f in dataclasses.fields(RLGateConfig)})
-
-
-def _std(values: list[float]) -> float:
-    mean = sum(values) / len(values)
-    return math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
-
-
 def _mean_lists(lists: list[list[float]]) -> list[float]:
     return [sum(col) / len(col) for col in zip(*lists)]
 
 
 def summarise(results, cfg: TrainConfig) -> dict[str, Any]:
-    """Flat metrics over seeds (mean, population std, per seed)."""
+    """Flat metrics over seeds (mean, std, per seed)."""
     fail = [r.test_failure_pct for r in results]
     queries = [r.test_queries_per_execution for r in results]
     train_q = [r.train_queries_per_epoch for r in results]
     return {
-        "test/failure_pct": sum(fail) / len(fail),
-        "test/failure_pct_std": _std(fail),
+        "test/failure_pct": seed_mean(fail),
+        "test/failure_pct_std": seed_std(fail),
         "test/failure_pct_per_seed": fail,
-        "test/queries_per_execution": sum(queries) / len(queries),
+        "test/queries_per_execution": seed_mean(queries),
         "test/queries_per_execution_per_seed": queries,
         "test/queries_total": sum(queries) * cfg.schedule.test_executions / len(queries),
         "train/queries_per_epoch": _mean_lists(train_q) if train_q and train_q[0] else [],
@@ -122,31 +109,6 @@ def summarise(results, cfg: TrainConfig) -> dict[str, Any]:
         "train/queries_total": sum(map(sum, train_q)) / len(train_q),
         "train/failure_pct_per_epoch": _mean_lists([r.train_failure_pct_per_epoch for r in results])
         if results[0].train_failure_pct_per_epoch else [],
-    }
-
-
-def names_of(scenario) -> dict[str, list[str]]:
-    """Names of control states, black-box states and actions, for reading rollouts."""
-    if isinstance(scenario, LunarScenario):
-        return {"actions": ["withhold", "inject"], "black_box_states": ["idle", "fires"], "control_states": []}
-    return {"actions": list(scenario.actions), "control_states": list(scenario.control.states),
-            "black_box_states": list(scenario.black_box.states)}
-
-
-def lunar_metrics(results) -> dict[str, Any]:
-    """Table II's quantities: reward, oracle uses per 200 steps, episode outcomes."""
-    reward = [r.test_total_reward for r in results]
-    uses = [r.test_queries_per_200_steps for r in results]
-    outcomes = {k: sum(r.test_outcomes[k] for r in results) for k in ("landed", "crashed", "timed_out")}
-    train_uses = [200.0 * sum(r.train_queries_per_epoch) / max(sum(r.train_steps_per_epoch), 1.0) for r in results]
-    return {
-        "test/total_reward": sum(reward) / len(reward), "test/total_reward_std": _std(reward),
-        "test/total_reward_per_seed": reward,
-        "test/queries_per_200_steps": sum(uses) / len(uses), "test/queries_per_200_steps_std": _std(uses),
-        "test/queries_per_execution_std": _std([r.test_queries_per_execution for r in results]),
-        "test/outcomes": outcomes,
-        "train/queries_per_200_steps": sum(train_uses) / len(train_uses),
-        "train/queries_per_200_steps_std": _std(train_uses),
     }
 
 
@@ -212,46 +174,27 @@ def _raw_scenario(cfg: TrainConfig) -> dict[str, Any]:
 
 
 def scenario_of(cfg: TrainConfig):
-    """The scenario of a config: a :class:`SharedAutomata` or a :class:`LunarScenario`."""
+    """The validated scenario of a config, parsed by its domain (the ``kind``)."""
     raw = _raw_scenario(cfg)
-    if raw.get("kind") == "lunar":
-        scenario = lunar_scenario_from(raw)
-        Operator(scenario.operator, scenario.operator_p)
-        DiscretizeTransform(scenario.edges)
-        return scenario
     choice = _scenario_file()
     name = raw.get("name") or choice or "scenario"
     where = f"scenario file '{choice}.yaml'" if choice else f"scenario '{name}'"
-    return parse_scenario(raw, name=name, where=where)
+    return domain_for(raw.get("kind")).parse(raw, name=name, where=where)
 
 
 def batch_key(cfg: TrainConfig) -> str:
     """Configs with the same key can train side by side in one batch: everything but
-    the per-run settings (seeds, oracle, error rate, heuristic and its thresholds)."""
+    the per-run settings (seeds, oracle, error rate, heuristic and its thresholds)
+    and what the domain lets differ (automata: the use case)."""
     raw = _raw_scenario(cfg)
-    # automata of one alphabet batch together (a disjoint union); Lunar Lander alone
-    scenario = {"kind": "automata", "actions": list(raw.get("actions") or [])} if raw.get("kind") != "lunar" else raw
     shared = {
-        "scenario": scenario,
+        "scenario": domain_for(raw.get("kind")).batch_key(raw),
         "learner": dataclasses.asdict(cfg.learner),
         "schedule": dataclasses.asdict(cfg.schedule),
         "teacher_gamma": cfg.oracle.gamma,
-        "rl": dataclasses.asdict(dataclasses.replace(rl_config(cfg.heuristic), epsilon=0.0)),
+        "rl": dataclasses.asdict(dataclasses.replace(cfg.heuristic.rl_config(), epsilon=0.0)),
     }
     return json.dumps(shared, sort_keys=True, default=str)
-
-
-def make_trainer(cfgs: list[TrainConfig], scenarios: list, runs: list[RunSpec]):
-    """One trainer for the runs of compatible configs (see :func:`batch_key`)."""
-    first = cfgs[0]
-    if isinstance(scenarios[0], LunarScenario):
-        return LunarTrainer(scenarios[0], runs, first.schedule, first.learner, rl=rl_config(first.heuristic))
-    if len({repr(s) for s in scenarios}) == 1:
-        per_run = scenarios[0]
-    else:  # several use cases: one scenario per run, trained over their disjoint union
-        per_run = [s for cfg, s in zip(cfgs, scenarios) for _ in range(cfg.num_seeds)]
-    return AutomataTrainer(per_run, runs, first.schedule, first.learner, teacher_gamma=first.oracle.gamma,
-                           rl=rl_config(first.heuristic))
 
 
 def run_batch(cfgs: list[TrainConfig], progress: bool | str = True) -> list[dict[str, Any]]:
@@ -266,10 +209,11 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True) -> list[dict
         raise ConfigError("run_batch needs configs that differ only in use case, seeds, oracle and heuristic settings")
     first = cfgs[0]
     torch.set_num_threads(first.num_threads)
+    domain = domain_for(_raw_scenario(first).get("kind"))
     scenarios = [scenario_of(c) for c in cfgs]
     specs = [run_specs(c) for c in cfgs]
     runs = [s for group in specs for s in group]
-    trainer = make_trainer(cfgs, scenarios, runs)
+    trainer = domain.make_trainer([s for s, group in zip(scenarios, specs) for _ in group], runs, first)
     label = ("+".join(sorted({s.name for s in scenarios})) if len(cfgs) > 1
              else f"{scenarios[0].name}/{first.oracle.name}/{first.heuristic.name}")
     epochs = first.schedule.epochs
@@ -282,6 +226,8 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True) -> list[dict
                   f"{time.perf_counter() - start:.0f} s", flush=True)
 
     modes = {c.rollouts for c in cfgs}
+    if modes != {"none"}:
+        from tsc.rollouts import RolloutRecorder
     train_rec = RolloutRecorder() if "all" in modes else None
     test_rec = RolloutRecorder() if modes & {"test", "all"} else None
     start = time.perf_counter()
@@ -296,17 +242,14 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True) -> list[dict
     for cfg, scenario, group in zip(cfgs, scenarios, specs):
         mine = slice(offset, offset + len(group))
         offset += len(group)
-        metrics = {**summarise(results[mine], cfg), **timing, "config": describe(cfg, scenario.name)}
+        metrics = {**summarise(results[mine], cfg), **domain.metrics(results[mine], scenario), **timing,
+                   "config": {**describe(cfg, scenario.name), **domain.describe(scenario)}}
         if cfg.rollouts != "none":
             phases = ("train", "test") if cfg.rollouts == "all" else ("test",)
-            metrics["_rollouts"] = ({p: rollouts[p][mine] for p in phases}, names_of(trainer.scenario))
-        if isinstance(scenario, LunarScenario):
-            metrics.update(lunar_metrics(results[mine]))
-            metrics["config"].update(operator=scenario.operator, operator_p=scenario.operator_p,
-                                     episode_steps=scenario.episode_steps, test_episodes=scenario.test_episodes,
-                                     edges={k: list(v) for k, v in scenario.edges.items()})
-            if scenario.render and mine.start == 0:  # the first lander of the batch was filmed
-                metrics["_frames"] = trainer.frames
+            metrics["_rollouts"] = ({p: rollouts[p][mine] for p in phases}, domain.names(trainer))
+        gifs = domain.gifs(trainer, scenario, first=mine.start == 0)
+        if gifs:
+            metrics["_gifs"] = gifs
         out.append(metrics)
     return out
 
@@ -325,12 +268,15 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
     """Log through the TorchRL logger, write ``metrics.json`` atomically, print a line."""
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    frames = metrics.pop("_frames", None)
+    gifs = metrics.pop("_gifs", {})
     rollouts = metrics.pop("_rollouts", None)
     if rollouts is not None:
+        from tsc.rollouts import save_rollouts
+
         save_rollouts(output_dir / "rollouts", *rollouts)
-    if frames:
-        write_gif(output_dir / "test_episode.gif", frames)
+    for name, frames in gifs.items():
+        if frames:
+            write_gif(output_dir / name, frames)
     logger = make_logger(cfg.logger, output_dir)
     if logger is not None:
         for epoch, (f, q) in enumerate(zip(metrics["train/failure_pct_per_epoch"], metrics["train/queries_per_epoch"])):

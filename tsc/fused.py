@@ -138,57 +138,59 @@ def _stream_ids(phase: str) -> list[int]:
     return [stream_id(f"{phase}/{name}") for name in STREAMS]
 
 
+NATIVE_HEURISTICS = ("none", "random", "always", "entropy", "util", "rl")  # tsc.config.HEURISTICS' indices
+
+
 class FusedAutomataLoop:
     """The automata trainer's training and test loops in one native call per
-    epoch (and one for the test). Reads the scenario, oracle tables and settings
-    off the trainer's own env, transform, learner and gate, and updates the
-    learner's parameters and the RL gate's Q-table in place."""
+    epoch (and one for the test). Reads the scenario's tables, the oracles' answer
+    tables and the runs' settings off the trainer, and updates the learner's
+    parameters and the RL gate's Q-table in place."""
 
-    def __init__(self, trainer, env):
-        from tsc.heuristics import HEURISTICS
+    def __init__(self, trainer):
+        from tsc.config import HEURISTICS
 
         self.trainer = trainer
-        base, oracle = env.base_env, env.transform[-1]
-        learner, runs = trainer.learner, trainer.runs
-        rl = trainer.gate.heuristics["rl"] if "rl" in trainer.gate.heuristics else None
+        tables, runs, learner = trainer.tables, trainer.runs, trainer.learner
+        control, black_box = trainer.initial_states()
         cfg = trainer.rl_config
         self.keep = {  # the tensors whose addresses the native calls read
-            "control_next": base.control_next.contiguous(), "black_box_next": base.black_box_next.contiguous(),
-            "control_enabled": base.control_enabled.contiguous(), "black_box_enabled": base.black_box_enabled.contiguous(),
-            "control_count": base.control_count.float().contiguous(),
-            "black_box_count": base.black_box_count.float().contiguous(),
-            "control_mask": base.control_mask.to(torch.uint8).contiguous(),
-            "oracle_tables": oracle.tables.to(torch.uint8).contiguous(),
-            "seed": trainer.seeds.contiguous(),
+            "control_next": tables.control_next, "black_box_next": tables.black_box_next,
+            "control_enabled": tables.control_enabled, "black_box_enabled": tables.black_box_enabled,
+            "control_count": tables.control_count.float(), "black_box_count": tables.black_box_count.float(),
+            "control_mask": tables.control_mask.to(torch.uint8),
+            "oracle_tables": trainer.oracle_tables.to(torch.uint8),
+            "seed": trainer.seeds,
             "heuristic": torch.tensor([HEURISTICS.index(r.heuristic) for r in runs]),
-            "oracle_table": oracle.kind.contiguous(),
+            "oracle_table": trainer.oracle_kinds(),
             "budget": torch.tensor([r.budget for r in runs]),
-            "num_states": learner.run_states.long().contiguous(), "offset": learner.run_offset.long().contiguous(),
-            "initial_control": base.control_initial.contiguous(), "initial_black_box": base.black_box_initial.contiguous(),
+            "num_states": learner.run_states.long(), "offset": learner.run_offset.long(),
+            "initial_control": control.long(), "initial_black_box": black_box.long(),
             "at_test": torch.tensor([r.at_test for r in runs], dtype=torch.uint8),
-            "learns": trainer.learns.to(torch.uint8), "uniform": trainer.selector.uniform.to(torch.uint8),
+            "learns": trainer.learns.to(torch.uint8), "uniform": trainer.uniform.to(torch.uint8),
             "beta": torch.tensor([r.beta for r in runs], dtype=torch.float32),
-            "error_rate": oracle.error_rate.contiguous(),
+            "error_rate": torch.tensor([r.error_rate for r in runs], dtype=torch.float32),
             "epsilon": torch.tensor([r.epsilon for r in runs], dtype=torch.float32),
             "query_cost": torch.tensor([r.query_cost for r in runs], dtype=torch.float32),
         }
+        self.keep = {k: v.contiguous() for k, v in self.keep.items()}
         self.static = {
             **{k: _addr(v) for k, v in self.keep.items()},
-            "runs": len(runs), "control_states": base.control_next.shape[0],
-            "black_box_states": base.black_box_next.shape[0],
+            "runs": len(runs), "control_states": tables.control_next.shape[0],
+            "black_box_states": tables.black_box_next.shape[0],
             "rl_alpha": float(cfg.alpha), "rl_gamma": float(cfg.gamma), "reward_success": float(cfg.reward_success),
             "reward_failure": float(cfg.reward_failure), "reward_streak": float(cfg.reward_streak),
             "streak_length": cfg.streak_length,
         }
-        self.q_table = rl.q_net.weight.data if rl is not None else None
 
     def _args(self) -> dict:
-        learner = self.trainer.learner
+        t = self.trainer
+        learner = t.learner
         return {**self.static, **_learner_args(learner.cfg, learner.params, learner.num_actions),
-                "q_table": _addr(self.q_table) if self.q_table is not None else None,
+                "q_table": _addr(t.q_table) if t.q_table is not None else None,
                 "threads": torch.get_num_threads()}
 
-    def train(self, progress=None):
+    def train(self, progress=None, on_step=None):
         from tsc.trainer import RunResult
 
         trainer = self.trainer
@@ -210,7 +212,7 @@ class FusedAutomataLoop:
                 progress(epoch)
         return results
 
-    def test(self):
+    def test(self, on_step=None):
         from tsc.trainer import Execution
 
         trainer = self.trainer
@@ -221,29 +223,20 @@ class FusedAutomataLoop:
                                 "counts_out": _addr(counts)})
         failures, queries, taken = counts.unbind(-1)
         none = torch.zeros_like(failures, dtype=torch.bool)
-        out = Execution(failures, queries, taken, (taken - failures).float(), none, none)
-        trainer.summarise_test(None, out, copies)
+        trainer.summarise_test(Execution(failures, queries, taken, (taken - failures).float(), none, none), copies)
         return trainer.train_results
 
 
-def unsupported(trainer, env, on_step) -> str | None:
-    """Why this automata batch (and its ``env``) cannot run in the fused loop
-    (None: it can)."""
-    from tsc.heuristics import AlwaysQuery, EntropyGate, NeverQuery, UtilityGate
-    from tsc.oracles import OracleTransform
-    from tsc.rl_gate import RLGate
-
+def unsupported(trainer, on_step) -> str | None:
+    """Why this automata batch cannot run in the fused loop (None: it can)."""
     if not available():
         return "without its native module"
     if on_step is not None:
         return "with a per-step callback (rollouts=test|all)"
-    native_gates = (NeverQuery, AlwaysQuery, EntropyGate, UtilityGate, RLGate)
-    for name, module in trainer.gate.heuristics.items():
-        if type(module) not in native_gates:
-            return f"heuristic '{name}' ({type(module).__name__})"
-    oracle = env.transform[-1]
-    if type(oracle) is not OracleTransform:
-        return f"oracle transform {type(oracle).__name__}"
+    for name in {r.heuristic for r in trainer.runs} - set(NATIVE_HEURISTICS):
+        return f"heuristic '{name}'"
+    if trainer.rl_config.variant != "tabular" and any(r.heuristic == "rl" for r in trainer.runs):
+        return f"heuristic.variant={trainer.rl_config.variant}"
     if trainer.learner.cfg.grad_mode not in ("history", "truncated"):
         return f"learner.grad_mode={trainer.learner.cfg.grad_mode}"
     if trainer.num_actions > 16 or trainer.learner.cfg.hidden_size > 64:
@@ -253,17 +246,16 @@ def unsupported(trainer, env, on_step) -> str | None:
 
 def automata_loop(trainer, on_step=None) -> FusedAutomataLoop | None:
     """The fused loop for an automata batch with ``learner.engine=fused``, or
-    None (saying why once) when it runs on the general loop."""
+    None (saying why, once) when it runs on the general loop."""
     if trainer.learner.cfg.engine != "fused":
         return None
-    env = trainer.make_env(1, "train")
-    reason = unsupported(trainer, env, on_step)
-    loop = FusedAutomataLoop(trainer, env) if reason is None else None
-    env.close()
-    if reason is not None and reason not in _said:
-        log.info(f"[tsc] the fused loop cannot run {reason}: this batch runs on the general loop")
-        _said.add(reason)
-    return loop
+    reason = unsupported(trainer, on_step)
+    if reason is not None:
+        if reason not in _said:
+            log.info(f"[tsc] the fused loop cannot run {reason}: this batch runs on the general loop")
+            _said.add(reason)
+        return None
+    return FusedAutomataLoop(trainer)
 
 
 _said: set[str] = set()

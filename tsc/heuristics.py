@@ -15,7 +15,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-HEURISTICS = ("none", "random", "always", "entropy", "util", "rl")
+from tsc.config import HEURISTICS
 
 
 class NeverQuery(TensorDictModuleBase):

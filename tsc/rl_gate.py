@@ -13,8 +13,6 @@ target network with soft updates and TorchRL's ``DQNLoss``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
@@ -23,23 +21,12 @@ from torchrl.data import Categorical
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import EGreedyModule, QValueModule
 
+from tsc.config import RLGateConfig
 from tsc.rng import CounterRNG
 
+__all__ = ["DQNGate", "RLGate", "RLGateConfig", "RunLinear", "RunMLP"]
+
 LEARNED, QUERY = 0, 1
-
-
-@dataclass
-class RLGateConfig:
-    """Q-learning of the query decision (the paper's values)."""
-
-    epsilon: float = 0.05
-    alpha: float = 0.5
-    gamma: float = 0.9
-    reward_success: float = 50.0
-    reward_failure: float = -0.3
-    reward_streak: float = 50.0
-    streak_length: int = 5
-    variant: str = "tabular"  # tabular (the paper's) | dqn (MLP, replay buffer, target network)
 
 
 class RunLinear(nn.Module):
@@ -49,9 +36,10 @@ class RunLinear(nn.Module):
     learning rate α is tabular Q-learning.
     """
 
-    def __init__(self, runs: int, num_inputs: int, num_outputs: int):
+    def __init__(self, runs: int, num_inputs: int, num_outputs: int, weight: torch.Tensor | None = None):
         super().__init__()
-        self.weight = nn.Parameter(torch.zeros(runs, num_outputs, num_inputs))
+        # ``weight`` [runs, outputs, inputs]: a table owned elsewhere, updated in place
+        self.weight = nn.Parameter(torch.zeros(runs, num_outputs, num_inputs) if weight is None else weight)
         self.set_copies(1)
 
     def set_copies(self, copies: int) -> None:
@@ -91,11 +79,11 @@ class RLGate(TensorDictModuleBase):
     out_keys = [("gate", "wants"), ("gate", "q_values")]
 
     def __init__(self, num_states: int, runs: int, cfg: RLGateConfig, query_cost: torch.Tensor, rng: CounterRNG,
-                 epsilon: torch.Tensor | None = None):
+                 epsilon: torch.Tensor | None = None, q_table: torch.Tensor | None = None):
         super().__init__()
         self.cfg = cfg
         self.query_cost = query_cost.float()
-        self.q_net = RunLinear(runs, num_states, 2)
+        self.q_net = RunLinear(runs, num_states, 2, weight=q_table)
         spec = Categorical(2, dtype=torch.long)
         keys = dict(action_value_key=("gate", "q_values"),
                     out_keys=[("gate", "rl_choice"), ("gate", "q_values"), ("gate", "chosen_q")])

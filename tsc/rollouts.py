@@ -14,8 +14,6 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-ROLLOUT_MODES = ("none", "test", "all")
-
 
 class RolloutRecorder:
     """Collects the per-step tensordicts of one phase and stacks them over time."""

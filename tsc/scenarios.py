@@ -54,6 +54,37 @@ class SharedAutomata:
         return self.black_box.table(self.actions)
 
 
+def _enabled_lists(table: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per state, its enabled actions first (in alphabet order) and how many there are."""
+    enabled = table >= 0
+    order = torch.argsort((~enabled).to(torch.int8), dim=-1, stable=True)
+    return order, enabled.sum(-1).to(torch.float32)
+
+
+@dataclass(frozen=True)
+class AgreementTables:
+    """What one step of the agreement protocol (SPEC §2.1) reads, per state:
+    ``*_next[state, action]`` (-1: not enabled), the control's enabled mask, and
+    each side's enabled actions listed first with their count (for uniform draws).
+    The TorchRL env and the fused loop both step from these."""
+
+    control_next: torch.Tensor
+    black_box_next: torch.Tensor
+    control_mask: torch.Tensor
+    control_enabled: torch.Tensor
+    control_count: torch.Tensor
+    black_box_enabled: torch.Tensor
+    black_box_count: torch.Tensor
+
+    @classmethod
+    def of(cls, scenario: SharedAutomata) -> "AgreementTables":
+        control_next, black_box_next = scenario.control_next, scenario.black_box_next
+        control_enabled, control_count = _enabled_lists(control_next)
+        black_box_enabled, black_box_count = _enabled_lists(black_box_next)
+        return cls(control_next, black_box_next, control_next >= 0, control_enabled, control_count,
+                   black_box_enabled, black_box_count)
+
+
 def _parse_automaton(raw: Any, role: str, actions: tuple[str, ...], where: str) -> Automaton:
     if not isinstance(raw, Mapping):
         raise ScenarioError(f"{where}: '{role}' must be a mapping with 'initial' and 'transitions'")

@@ -4,6 +4,7 @@
 #   python -m tsc.train -m +experiment=figure3
 defaults:
   - override /hydra/launcher: tsc_batched
+  - override /hydra/sweeper: tsc_batched
 
 num_seeds: 5
 progress: false

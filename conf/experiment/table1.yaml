@@ -5,6 +5,7 @@
 # choose another launcher on the command line to run them one by one.
 defaults:
   - override /hydra/launcher: tsc_batched
+  - override /hydra/sweeper: tsc_batched
 
 num_seeds: 5
 progress: false

@@ -4,6 +4,7 @@
 # The 35 trainings run side by side, one batch per core (hydra/launcher=tsc_batched).
 defaults:
   - override /hydra/launcher: tsc_batched
+  - override /hydra/sweeper: tsc_batched
 
 num_seeds: 5
 progress: true

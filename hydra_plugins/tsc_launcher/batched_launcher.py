@@ -1,43 +1,85 @@
-"""``hydra/launcher=tsc_batched``: a sweep's jobs trained side by side in one batch.
+"""``hydra/launcher=tsc_batched``: a sweep's jobs trained side by side in batches.
 
 Jobs that share a learner and schedule, and differ only in use case (automata over
 one action alphabet), seeds, oracle and heuristic settings, become one batched
-computation, split into one batch per process (``n_jobs``, default: one per core).
-Every job still gets its own Hydra folder and ``metrics.json``, identical to what the job computes alone. Jobs whose
+computation, split into ``n_jobs`` batches (default: one per core). The batches run
+in local worker processes (``executor: local``, started while the jobs' configs are
+composed), or as submitit jobs (``executor: submitit_local`` or ``slurm``: one
+cluster job per batch). Every job still gets its own Hydra folder and
+``metrics.json``, identical to what the job computes alone. Jobs whose
 ``metrics.json`` is already complete are skipped (unless ``force=true``), and a job
-that fails (bad config) fails alone.
+that fails (bad config) or a batch that fails (a lost cluster job) fails alone.
+
+``hydra/sweeper=tsc_batched`` is Hydra's basic sweeper without its pre-pass that
+composes every job once more before launching: this launcher composes and checks
+each job itself.
 """
 
 
 import logging
 import os
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Dict, Optional, Sequence
 
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper, BasicSweeperConf
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.utils import JobReturn, configure_log, filter_overrides, run_job, setup_globals
 from hydra.plugins.launcher import Launcher
 from hydra.types import HydraContext, TaskFunction
-from omegaconf import DictConfig, open_dict, read_write
+from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
 log = logging.getLogger(__name__)
+
+EXECUTORS = ("local", "submitit_local", "slurm")
+
+
+@dataclass
+class SubmititConf:
+    """Where and how submitit runs the batches (``executor: submitit_local|slurm``)."""
+
+    folder: str = "${hydra.sweep.dir}/.submitit/%j"
+    timeout_min: int = 60
+    cpus_per_task: int = 1  # the fused loop's threads per batch
+    mem_gb: int = 4
+    partition: Optional[str] = None  # SLURM
+    array_parallelism: int = 64  # SLURM: batches running at once
+    additional_parameters: Dict[str, Any] = field(default_factory=dict)  # SLURM: e.g. {account: ...}
 
 
 @dataclass
 class BatchedLauncherConf:
     _target_: str = "hydra_plugins.tsc_launcher.batched_launcher.BatchedLauncher"
-    # processes running batches in parallel; -1: one per core. Groups of compatible
-    # jobs are split until every process has a batch.
+    # batches; -1: one per core. Groups of compatible jobs are split until there is
+    # a batch for each.
     n_jobs: int = -1
+    executor: str = "local"  # local | submitit_local | slurm
+    submitit: SubmititConf = field(default_factory=SubmititConf)
+
+
+class BatchedSweeper(BasicSweeper):
+    def validate_batch_is_legal(self, batch: Sequence[Sequence[str]]) -> None:
+        """Skipped: the batched launcher composes and checks every job (a bad job fails alone)."""
+
+
+@dataclass
+class BatchedSweeperConf(BasicSweeperConf):
+    _target_: str = "hydra_plugins.tsc_launcher.batched_launcher.BatchedSweeper"
 
 
 ConfigStore.instance().store(group="hydra/launcher", name="tsc_batched", node=BatchedLauncherConf, provider="tsc")
+ConfigStore.instance().store(group="hydra/sweeper", name="tsc_batched", node=BatchedSweeperConf, provider="tsc")
 
 
-def _run_group(cfgs: list, progress: bool) -> Any:
+def _warm() -> None:
+    """A worker's imports, done while the launcher composes the jobs."""
+    import tsc.experiment  # noqa: F401
+    import tsc.fused  # noqa: F401
+
+
+def _run_group(cfgs: list, progress: Any) -> Any:
     from tsc.experiment import run_batch
 
     try:
@@ -57,10 +99,58 @@ def _split(groups: list[list], workers: int) -> list[list]:
     return groups
 
 
+class _LocalPool:
+    """Worker processes (loky), started at once so their imports overlap the
+    composition of the jobs' configs."""
+
+    def __init__(self, workers: int):
+        from joblib.externals.loky import get_reusable_executor
+
+        self.executor = get_reusable_executor(max_workers=workers)
+        self.warming = [self.executor.submit(_warm) for _ in range(workers)]
+
+    def run(self, tasks: list[list]) -> list:
+        if len(tasks) == 1:
+            return [_run_group(tasks[0], True)]
+        futures = [self.executor.submit(_run_group, t, "lines") for t in tasks]
+        return [f.result() for f in futures]
+
+
+class _SubmititPool:
+    """One submitit job per batch (locally, or on SLURM)."""
+
+    def __init__(self, kind: str, conf: DictConfig):
+        import submitit
+
+        cluster = "local" if kind == "submitit_local" else "slurm"
+        self.executor = submitit.AutoExecutor(folder=str(conf.folder), cluster=cluster)
+        params = {"timeout_min": conf.timeout_min, "cpus_per_task": conf.cpus_per_task, "mem_gb": conf.mem_gb,
+                  "name": "tsc_batch"}
+        if cluster == "slurm":
+            params.update(slurm_partition=conf.partition, slurm_array_parallelism=conf.array_parallelism,
+                          slurm_additional_parameters=OmegaConf.to_container(conf.additional_parameters))
+        self.executor.update_parameters(**params)
+
+    def run(self, tasks: list[list]) -> list:
+        jobs = self.executor.map_array(_run_group, tasks, ["lines"] * len(tasks))
+        log.info(f"submitted {len(jobs)} batches: {', '.join(str(j.job_id) for j in jobs)}")
+        results = []
+        for job in jobs:
+            try:
+                results.append(job.result())
+            except Exception as err:  # noqa: BLE001 - a lost batch fails its jobs alone
+                results.append(err)
+        return results
+
+
 class BatchedLauncher(Launcher):
-    def __init__(self, n_jobs: int = -1) -> None:
+    def __init__(self, n_jobs: int = -1, executor: str = "local", submitit: Optional[DictConfig] = None) -> None:
         super().__init__()
+        if executor not in EXECUTORS:
+            raise ValueError(f"hydra.launcher.executor='{executor}' is unknown; choose one of {list(EXECUTORS)}")
         self.n_jobs = n_jobs
+        self.executor = executor
+        self.submitit = submitit
 
     def setup(self, *, hydra_context: HydraContext, task_function: TaskFunction, config: DictConfig) -> None:
         self.config = config
@@ -74,13 +164,20 @@ class BatchedLauncher(Launcher):
             sweep_config.hydra.job.num = idx
         return sweep_config
 
+    def _pool(self, workers: int):
+        if self.executor == "local":
+            return _LocalPool(workers)
+        return _SubmititPool(self.executor, self.submitit)
+
     def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:
         from tsc.experiment import batch_key, completed_metrics, finish, scenario_of, to_config, validate
 
         setup_globals()
         configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
         Path(str(self.config.hydra.sweep.dir)).mkdir(parents=True, exist_ok=True)
-        log.info(f"Launching {len(job_overrides)} jobs as batches ({self.n_jobs} processes)")
+        workers = self.n_jobs if self.n_jobs > 0 else (os.cpu_count() or 1)
+        log.info(f"Launching {len(job_overrides)} jobs as batches ({workers} batches at most, {self.executor})")
+        pool = self._pool(min(workers, len(job_overrides)))
 
         sweep_configs, outcomes, groups = [], {}, defaultdict(list)
         for i, overrides in enumerate(job_overrides):
@@ -106,16 +203,8 @@ class BatchedLauncher(Launcher):
                 continue
             groups[batch_key(cfg)].append((i, cfg))
 
-        workers = self.n_jobs if self.n_jobs > 0 else (os.cpu_count() or 1)
-        group_list = _split(list(groups.values()), workers)
-        tasks = [[cfg for _, cfg in group] for group in group_list]
-        n_jobs = min(len(tasks), workers)
-        if n_jobs > 1 and len(tasks) > 1:
-            from joblib import Parallel, delayed
-
-            results = Parallel(n_jobs=min(n_jobs, len(tasks)))(delayed(_run_group)(t, "lines") for t in tasks)
-        else:
-            results = [_run_group(t, True) for t in tasks]
+        group_list = _split(list(groups.values()), workers) if groups else []
+        results = pool.run([[cfg for _, cfg in group] for group in group_list]) if group_list else []
         for group, result in zip(group_list, results):
             for k, (i, cfg) in enumerate(group):
                 outcomes[i] = result if isinstance(result, BaseException) else ("computed", cfg, result[k])

@@ -162,9 +162,12 @@ Params params_of(float* w_in, float* w_h, float* b, float* w_out, float* b_out, 
 // One LSTM step: z = sign·w_in[row] + W_h h + b; gates i, f (forget bias inside),
 // o, g; (h, c) updated in place; out = softmax(logits). With rec, the step is
 // recorded for the backward sweeps.
-void cell_forward(const LearnerConfig& cfg, const Layout& L, const Params& p, int64_t row, float sign, float* h,
-                  float* c, float* out, float* logits, float* rec) {
-  const int H = cfg.H, A = cfg.A, G = 4 * H;
+// HS > 0: the hidden size known at compile time (the paper's 5), so that the
+// small loops unroll; HS = 0: any hidden size.
+template <int HS>
+void cell_forward_h(const LearnerConfig& cfg, const Layout& L, const Params& p, int64_t row, float sign, float* h,
+                    float* c, float* out, float* logits, float* rec) {
+  const int H = HS > 0 ? HS : cfg.H, A = cfg.A, G = 4 * H;
   float z[4 * MAX_HIDDEN];
   const float* win = p.w_in + row * G;
   for (int g = 0; g < G; ++g) {
@@ -215,6 +218,12 @@ void cell_forward(const LearnerConfig& cfg, const Layout& L, const Params& p, in
   }
 }
 
+void cell_forward(const LearnerConfig& cfg, const Layout& L, const Params& p, int64_t row, float sign, float* h,
+                  float* c, float* out, float* logits, float* rec) {
+  if (cfg.H == 5) return cell_forward_h<5>(cfg, L, p, row, sign, h, c, out, logits, rec);
+  cell_forward_h<0>(cfg, L, p, row, sign, h, c, out, logits, rec);
+}
+
 // RNNLearner.act: renormalise the output over the enabled actions, sample.
 int act(const float* out, const uint8_t* mask, int A, float u, float* probs) {
   float sum = 0.0f;
@@ -244,15 +253,26 @@ struct Scratch {
   }
 };
 
+// sum of squares in 8 lanes (a vectorised reduction's order)
+inline float squares(const float* v, int n) {
+  float lane[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+  int i = 0;
+  for (; i + 8 <= n; i += 8)
+    for (int k = 0; k < 8; ++k) lane[k] += v[i + k] * v[i + k];
+  for (int k = 0; i < n; ++i, ++k) lane[k] += v[i] * v[i];
+  return ((lane[0] + lane[4]) + (lane[1] + lane[5])) + ((lane[2] + lane[6]) + (lane[3] + lane[7]));
+}
+
 // The SGD step after step t of an execution whose steps 0..t are recorded:
 // the lookahead loss of step p = t - L (k failures among steps p..t) is
 // back-propagated through steps p, p-1, .., 0 (history) or p alone (truncated),
 // each with the weights it used; the gradients of every step's use of the
 // parameters are summed, clipped to global norm `clip`, and the current
 // parameters take one SGD step. `active` 0: the run does not learn.
-void learn(const LearnerConfig& cfg, const Layout& L, const Params& p, const float* rec, const int32_t* irec, int t,
-           bool active, Scratch& s) {
-  const int H = cfg.H, A = cfg.A, G = 4 * H;
+template <int HS>
+void learn_h(const LearnerConfig& cfg, const Layout& L, const Params& p, const float* rec, const int32_t* irec, int t,
+             bool active, Scratch& s) {
+  const int H = HS > 0 ? HS : cfg.H, A = cfg.A, G = 4 * H;
   const int window = cfg.lookahead + 1;
   const int step = t - cfg.lookahead;
   if (step < 0 || !active) return;  // an inactive run's update adds exactly zero
@@ -335,21 +355,15 @@ void learn(const LearnerConfig& cfg, const Layout& L, const Params& p, const flo
     for (int g = 0; g < G; ++g) gin[g] += sign * dz[g];
     if (q > first) {  // into step q-1 through the recurrent weights step q used
       const float* wh = r + L.wh;
-      for (int j = 0; j < H; ++j) {
-        float acc = 0.0f;
-        for (int g = 0; g < G; ++g) acc += wh[g * H + j] * dz[g];
-        gh[j] = acc;
-      }
+      for (int j = 0; j < H; ++j) gh[j] = 0.0f;
+      for (int g = 0; g < G; ++g)
+        for (int j = 0; j < H; ++j) gh[j] += wh[g * H + j] * dz[g];
     }
   }
   // global norm (repeated input rows summed first), clip, SGD
-  float norm2 = 0.0f;
-  for (float v : s.g_wh) norm2 += v * v;
-  for (float v : s.g_b) norm2 += v * v;
-  for (float v : s.g_wout) norm2 += v * v;
-  for (float v : s.g_bout) norm2 += v * v;
-  for (int64_t row : s.rows)
-    for (int g = 0; g < G; ++g) norm2 += s.g_in[row * G + g] * s.g_in[row * G + g];
+  float norm2 = squares(s.g_wh.data(), G * H) + squares(s.g_b.data(), G) + squares(s.g_wout.data(), A * H) +
+                squares(s.g_bout.data(), A);
+  for (int64_t row : s.rows) norm2 += squares(s.g_in.data() + row * G, G);
   float scale = cfg.clip / (std::sqrt(norm2) + 1e-12f);
   scale = std::min(scale, 1.0f) * cfg.lr;
   for (int n = 0; n < G * H; ++n) p.w_h[n] -= scale * s.g_wh[n];
@@ -365,6 +379,12 @@ void learn(const LearnerConfig& cfg, const Layout& L, const Params& p, const flo
     }
     s.seen[row] = 0;
   }
+}
+
+void learn(const LearnerConfig& cfg, const Layout& L, const Params& p, const float* rec, const int32_t* irec, int t,
+           bool active, Scratch& s) {
+  if (cfg.H == 5) return learn_h<5>(cfg, L, p, rec, irec, t, active, s);
+  learn_h<0>(cfg, L, p, rec, irec, t, active, s);
 }
 
 // ------------------------------------------------------------ workers

@@ -8,16 +8,9 @@ from torchrl.data import Binary, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from tsc.rng import CounterRNG, derive_keys
-from tsc.scenarios import SharedAutomata
+from tsc.scenarios import AgreementTables, SharedAutomata
 
 BLACK_BOX_STATE = ("black_box", "state")
-
-
-def _enabled_lists(table: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per state, its enabled actions first (in alphabet order) and how many there are."""
-    enabled = table >= 0
-    order = torch.argsort((~enabled).to(torch.int8), dim=-1, stable=True)
-    return order, enabled.sum(-1).to(torch.float32)
 
 
 class SharedAutomataEnv(EnvBase):
@@ -46,11 +39,13 @@ class SharedAutomataEnv(EnvBase):
                  initial_control: torch.Tensor | None = None, initial_black_box: torch.Tensor | None = None):
         super().__init__(device=device, batch_size=torch.Size([batch_size]))
         self.scenario = scenario
-        self.control_next = scenario.control_next.to(self.device)
-        self.black_box_next = scenario.black_box_next.to(self.device)
-        self.control_mask = self.control_next >= 0
-        self.control_enabled, self.control_count = _enabled_lists(self.control_next)
-        self.black_box_enabled, self.black_box_count = _enabled_lists(self.black_box_next)
+        tables = AgreementTables.of(scenario)
+        self.control_next = tables.control_next.to(self.device)
+        self.black_box_next = tables.black_box_next.to(self.device)
+        self.control_mask = tables.control_mask.to(self.device)
+        self.control_enabled, self.control_count = tables.control_enabled.to(self.device), tables.control_count.to(self.device)
+        self.black_box_enabled = tables.black_box_enabled.to(self.device)
+        self.black_box_count = tables.black_box_count.to(self.device)
         # per copy, so the copies of a disjoint union of scenarios start in their own part
         full = torch.full((batch_size,), 0, dtype=torch.long)
         self.control_initial = (full + scenario.control.states.index(scenario.control.initial)

@@ -53,18 +53,36 @@ def uniform_edges(bins: int = 5) -> dict[str, list[float]]:
 DEFAULT_EDGES = uniform_edges()
 
 
+def operator_p(kind: str, p: float | None) -> float:
+    """The operator's probability (its default when ``p`` is None), checked."""
+    if kind not in OPERATORS:
+        raise ValueError(f"unknown operator '{kind}'; choose one of {list(OPERATORS)}")
+    p = {"heuristic": 0.0, "laggy": 0.8, "noisy": 0.15}[kind] if p is None else p
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"operator p={p} is outside [0, 1]")
+    return p
+
+
+def checked_edges(edges: dict[str, list[float]] | None) -> dict[str, list[float]]:
+    """The bin edges of every coordinate: ``edges`` over the defaults, checked."""
+    edges = {**DEFAULT_EDGES, **(edges or {})}
+    unknown = set(edges) - set(DIMENSIONS)
+    if unknown:
+        raise ValueError(f"unknown discretisation dimension(s) {sorted(unknown)}; use {list(DIMENSIONS)}")
+    for name in DIMENSIONS:
+        if list(edges[name]) != sorted(edges[name]) or len(edges[name]) < 1:
+            raise ValueError(f"discretisation edges for '{name}' must be a non-empty increasing list, got {edges[name]}")
+    return {d: [float(v) for v in edges[d]] for d in DIMENSIONS}
+
+
 class Operator:
     """The black box: gymnasium's heuristic pilot, optionally ``laggy`` (repeats its
     last action with probability ``p``, default 0.8) or ``noisy`` (a uniformly random
     action with probability ``p``, default 0.15)."""
 
     def __init__(self, kind: str = "heuristic", p: float | None = None, num_landers: int = 1):
-        if kind not in OPERATORS:
-            raise ValueError(f"unknown operator '{kind}'; choose one of {list(OPERATORS)}")
+        self.p = operator_p(kind, p)
         self.kind = kind
-        self.p = {"heuristic": 0.0, "laggy": 0.8, "noisy": 0.15}[kind] if p is None else p
-        if not 0.0 <= self.p <= 1.0:
-            raise ValueError(f"operator p={self.p} is outside [0, 1]")
         self.rng = CounterRNG(derive_keys(0, torch.arange(num_landers)))
         self.last = torch.zeros(num_landers, dtype=torch.long)
 
@@ -198,13 +216,7 @@ class DiscretizeTransform(Transform):
 
     def __init__(self, edges: dict[str, list[float]] | None = None):
         super().__init__(in_keys=["observation"], out_keys=["control_state"])
-        edges = {**DEFAULT_EDGES, **(edges or {})}
-        unknown = set(edges) - set(DIMENSIONS)
-        if unknown:
-            raise ValueError(f"unknown discretisation dimension(s) {sorted(unknown)}; use {list(DIMENSIONS)}")
-        for name in DIMENSIONS:
-            if list(edges[name]) != sorted(edges[name]) or len(edges[name]) < 1:
-                raise ValueError(f"discretisation edges for '{name}' must be a non-empty increasing list, got {edges[name]}")
+        edges = checked_edges(edges)
         self.edges = [torch.tensor(edges[d], dtype=torch.float32) for d in DIMENSIONS]
         self.bins = [len(e) + 1 for e in self.edges]
         self.num_states = int(np.prod(self.bins))

@@ -1,0 +1,86 @@
+"""Domains as plug-ins: one module per domain, chosen by the scenario's ``kind``.
+
+A domain module defines a :class:`Domain` subclass and an instance of it named
+``DOMAIN``. The experiment code (:mod:`tsc.experiment`, the batched launcher, the
+report) only talks to that object, never to a domain's classes. The built-in
+domains are :data:`BUILTIN`, the only object to change when adding one to tsc; a
+scenario file can also name any importable module as its kind
+(``kind: my_package.my_domain``), so a domain of your own needs one module and one
+YAML file (README, "Adding a domain").
+
+Domain modules import their heavy dependencies (gymnasium, TorchRL envs) inside
+the functions that need them, so a run imports only its own domain's.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from tsc.scenarios import ScenarioError
+
+BUILTIN = {
+    "automata": "tsc.domains.automata",
+    "lunar": "tsc.domains.lunar",
+}
+
+
+class Domain:
+    """What the experiment code needs from a domain. ``schema`` is the scenario's
+    typed config (a dataclass, stored in Hydra's ConfigStore as
+    ``<kind>_schema`` for the built-in domains)."""
+
+    kind: str
+    schema: type
+
+    def parse(self, raw: dict[str, Any], name: str, where: str) -> Any:
+        """The validated scenario (with a ``name``); bad input raises
+        :class:`~tsc.scenarios.ScenarioError` (or ``ValueError``) saying what and where."""
+        raise NotImplementedError
+
+    def batch_key(self, raw: dict[str, Any]) -> Any:
+        """JSON-able: scenarios with equal keys can train side by side in one batch."""
+        return raw
+
+    def make_trainer(self, scenarios: list, runs: list, cfg) -> Any:
+        """A :class:`~tsc.trainer.Trainer` for ``runs`` (``scenarios[i]`` is run i's),
+        with the shared settings of ``cfg`` (a :class:`~tsc.config.TrainConfig`)."""
+        raise NotImplementedError
+
+    def describe(self, scenario) -> dict[str, Any]:
+        """Extra settings recorded under ``config`` in ``metrics.json``."""
+        return {}
+
+    def metrics(self, results: list, scenario) -> dict[str, Any]:
+        """Extra metrics over one job's seeds (``results``: their RunResults)."""
+        return {}
+
+    def names(self, trainer) -> dict[str, list[str]]:
+        """Names of actions and states, for reading rollouts."""
+        return {"actions": [], "control_states": [], "black_box_states": []}
+
+    def gifs(self, trainer, scenario, first: bool) -> dict[str, list]:
+        """Frames to save as GIFs in the run folder (``first``: the job holds the
+        batch's first run)."""
+        return {}
+
+
+def domain_for(kind: str | None) -> Domain:
+    """The domain of a scenario ``kind``: a built-in name or a module path."""
+    kind = kind or "automata"
+    path = BUILTIN.get(kind, kind)
+    try:
+        module = importlib.import_module(path)
+    except ImportError as err:
+        if kind not in BUILTIN and err.name and path.startswith(err.name):
+            raise ScenarioError(f"unknown scenario kind '{kind}': choose one of {sorted(BUILTIN)} or name an "
+                                f"importable module that defines DOMAIN (e.g. kind: my_package.my_domain)") from None
+        raise
+    domain = getattr(module, "DOMAIN", None)
+    if not isinstance(domain, Domain):
+        raise ScenarioError(f"scenario kind '{kind}': module {path} defines no DOMAIN (an instance of tsc.domains.Domain)")
+    return domain
+
+
+def builtin_domains() -> list[Domain]:
+    return [domain_for(kind) for kind in BUILTIN]

@@ -1,0 +1,117 @@
+"""The automata domain (SPEC §2.1–2.4): a control and a black box as automata
+under the agreement protocol; the paper's three use cases are its scenarios."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any, Callable
+
+import torch
+from omegaconf import MISSING
+
+from tsc.domains import Domain
+from tsc.oracles import ORACLES, answer_tables
+from tsc.scenarios import AgreementTables, ScenarioUnion, SharedAutomata, parse_scenario
+from tsc.trainer import RunSpec, Trainer
+
+
+@dataclass
+class AutomataScenarioConfig:
+    """A shared automata scenario (schema in the README): actions and two automata."""
+
+    kind: str = "automata"
+    name: str = ""  # defaults to the file's name
+    actions: list[str] = MISSING
+    control: Any = MISSING
+    black_box: Any = MISSING
+
+
+class AutomataTrainer(Trainer):
+    """The automata domain's batch.
+
+    ``scenario`` is one scenario for every run, or a list with one per run: runs of
+    different use cases (same action alphabet) then train in one batch over the
+    disjoint union of their automata, each run in its own part, with its own input
+    layout, so it computes what it computes alone."""
+
+    def __init__(self, scenario: SharedAutomata | list[SharedAutomata], runs: list[RunSpec], schedule=None,
+                 learner=None, teacher_gamma: float = 0.9, rl=None):
+        self.initial = None
+        if isinstance(scenario, list):
+            parts = list({repr(s): s for s in scenario}.values())  # distinct scenarios, in order
+            union = ScenarioUnion.of(parts)
+            part = [[repr(p) for p in parts].index(repr(s)) for s in scenario]
+            self.run_states = [len(parts[k].control.states) for k in part]
+            self.run_offsets = [union.control_offset[k] for k in part]
+            control, black_box = union.initial_states()
+            self.initial = ([control[k] for k in part], [black_box[k] for k in part])
+            scenario = union.union
+        self.scenario = scenario
+        self.teacher_gamma = teacher_gamma
+        self.tables = AgreementTables.of(scenario)
+        self.num_states = len(scenario.control.states)
+        self.num_actions = len(scenario.actions)
+        super().__init__(runs, schedule, learner, rl)
+
+    @cached_property
+    def oracle_tables(self) -> torch.Tensor:
+        """Every oracle's answer sets, ``[oracle, control, black box, action]``."""
+        return answer_tables(self.scenario, self.teacher_gamma)
+
+    def initial_states(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each run's initial control and black-box state (its part of a union)."""
+        if self.initial is not None:
+            return torch.tensor(self.initial[0]), torch.tensor(self.initial[1])
+        s = self.scenario
+        n = len(self.runs)
+        return (torch.full((n,), s.control.states.index(s.control.initial)),
+                torch.full((n,), s.black_box.states.index(s.black_box.initial)))
+
+    def oracle_kinds(self) -> torch.Tensor:
+        return torch.tensor([ORACLES.index(r.oracle) for r in self.runs])
+
+    def make_env(self, copies: int, phase: str = "train"):
+        from torchrl.envs import Compose, InitTracker, TransformedEnv
+
+        from tsc.envs.automata import SharedAutomataEnv
+        from tsc.envs.oracle import OracleTransform
+
+        control, black_box = self.initial_states()
+        base = SharedAutomataEnv(self.scenario, batch_size=len(self.runs) * copies,
+                                 initial_control=control.repeat_interleave(copies),
+                                 initial_black_box=black_box.repeat_interleave(copies))
+        oracle = OracleTransform(self.oracle_tables, kind=self.oracle_kinds().repeat_interleave(copies),
+                                 error_rate=self.per_copy([r.error_rate for r in self.runs], copies))
+        return TransformedEnv(base, Compose(InitTracker(), oracle))
+
+    def fused_loop(self, on_step: Callable | None):
+        from tsc import fused
+
+        return fused.automata_loop(self, on_step)
+
+
+class AutomataDomain(Domain):
+    kind = "automata"
+    schema = AutomataScenarioConfig
+
+    def parse(self, raw: dict[str, Any], name: str, where: str) -> SharedAutomata:
+        return parse_scenario(raw, name=name, where=where)
+
+    def batch_key(self, raw: dict[str, Any]) -> Any:
+        # use cases of one alphabet batch together, over the disjoint union of their automata
+        return {"kind": "automata", "actions": list(raw.get("actions") or [])}
+
+    def make_trainer(self, scenarios: list[SharedAutomata], runs: list[RunSpec], cfg) -> AutomataTrainer:
+        distinct = {repr(s) for s in scenarios}
+        scenario = scenarios[0] if len(distinct) == 1 else scenarios
+        return AutomataTrainer(scenario, runs, cfg.schedule, cfg.learner, teacher_gamma=cfg.oracle.gamma,
+                               rl=cfg.heuristic.rl_config())
+
+    def names(self, trainer: AutomataTrainer) -> dict[str, list[str]]:
+        s = trainer.scenario
+        return {"actions": list(s.actions), "control_states": list(s.control.states),
+                "black_box_states": list(s.black_box.states)}
+
+
+DOMAIN = AutomataDomain()
