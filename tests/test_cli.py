@@ -13,7 +13,7 @@ def _train(*args, cwd):
 
 
 def test_single_run_writes_metrics_and_csv_logs(tmp_path):
-    proc = _train("scenario=cases", "heuristic=util", f"hydra.run.dir={tmp_path}/run", cwd=ROOT)
+    proc = _train("scenario=cases", "heuristic=util", "logger=csv", f"hydra.run.dir={tmp_path}/run", cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["config"]["heuristic"] == "util" and len(metrics["test/failure_pct_per_seed"]) == 2
