@@ -141,43 +141,36 @@ def _stream_ids(phase: str) -> list[int]:
 NATIVE_HEURISTICS = ("none", "random", "always", "entropy", "util", "rl")  # tsc.config.HEURISTICS' indices
 
 
-class FusedAutomataLoop:
-    """The automata trainer's training and test loops in one native call per
-    epoch (and one for the test). Reads the scenario's tables, the oracles' answer
-    tables and the runs' settings off the trainer, and updates the learner's
-    parameters and the RL gate's Q-table in place."""
+class _FusedRuns:
+    """The native arguments every fused loop shares: the runs' settings, the
+    oracles' answer tables, the learner's parameters and the RL gate's Q-table
+    (updated in place)."""
 
-    def __init__(self, trainer):
+    def __init__(self, trainer, extra: dict[str, torch.Tensor]):
         from tsc.config import HEURISTICS
 
         self.trainer = trainer
-        tables, runs, learner = trainer.tables, trainer.runs, trainer.learner
-        control, black_box = trainer.initial_states()
-        cfg = trainer.rl_config
-        self.keep = {  # the tensors whose addresses the native calls read
-            "control_next": tables.control_next, "black_box_next": tables.black_box_next,
-            "control_enabled": tables.control_enabled, "black_box_enabled": tables.black_box_enabled,
-            "control_count": tables.control_count.float(), "black_box_count": tables.black_box_count.float(),
-            "control_mask": tables.control_mask.to(torch.uint8),
-            "oracle_tables": trainer.oracle_tables.to(torch.uint8),
+        runs, learner, cfg = trainer.runs, trainer.learner, trainer.rl_config
+        tables = trainer.oracle_tables  # [oracle, control state, black-box state, action]
+        keep = {
+            "oracle_tables": tables.to(torch.uint8),
             "seed": trainer.seeds,
             "heuristic": torch.tensor([HEURISTICS.index(r.heuristic) for r in runs]),
             "oracle_table": trainer.oracle_kinds(),
             "budget": torch.tensor([r.budget for r in runs]),
             "num_states": learner.run_states.long(), "offset": learner.run_offset.long(),
-            "initial_control": control.long(), "initial_black_box": black_box.long(),
             "at_test": torch.tensor([r.at_test for r in runs], dtype=torch.uint8),
             "learns": trainer.learns.to(torch.uint8), "uniform": trainer.uniform.to(torch.uint8),
             "beta": torch.tensor([r.beta for r in runs], dtype=torch.float32),
             "error_rate": torch.tensor([r.error_rate for r in runs], dtype=torch.float32),
             "epsilon": torch.tensor([r.epsilon for r in runs], dtype=torch.float32),
             "query_cost": torch.tensor([r.query_cost for r in runs], dtype=torch.float32),
+            **extra,
         }
-        self.keep = {k: v.contiguous() for k, v in self.keep.items()}
+        self.keep = {k: v.contiguous() for k, v in keep.items()}  # the tensors whose addresses the calls read
         self.static = {
             **{k: _addr(v) for k, v in self.keep.items()},
-            "runs": len(runs), "control_states": tables.control_next.shape[0],
-            "black_box_states": tables.black_box_next.shape[0],
+            "runs": len(runs), "control_states": tables.shape[1], "black_box_states": tables.shape[2],
             "rl_alpha": float(cfg.alpha), "rl_gamma": float(cfg.gamma), "reward_success": float(cfg.reward_success),
             "reward_failure": float(cfg.reward_failure), "reward_streak": float(cfg.reward_streak),
             "streak_length": cfg.streak_length,
@@ -185,29 +178,50 @@ class FusedAutomataLoop:
 
     def _args(self) -> dict:
         t = self.trainer
-        learner = t.learner
-        return {**self.static, **_learner_args(learner.cfg, learner.params, learner.num_actions),
-                "q_table": _addr(t.q_table) if t.q_table is not None else None,
-                "threads": torch.get_num_threads()}
+        return {**self.static, **_learner_args(t.learner.cfg, t.learner.params, t.learner.num_actions),
+                "q_table": _addr(t.q_table) if t.q_table is not None else None, "threads": torch.get_num_threads()}
 
-    def train(self, progress=None, on_step=None):
+    def _results(self):
         from tsc.trainer import RunResult
 
+        results = self.trainer.train_results = [RunResult() for _ in self.trainer.runs]
+        return results
+
+    @staticmethod
+    def _epoch(results, failures, queries, steps) -> None:
+        for result, f, q, n in zip(results, failures, queries, steps):
+            result.train_failure_pct_per_epoch.append(100.0 * f / max(n, 1))
+            result.train_queries_per_epoch.append(float(q))
+            result.train_steps_per_epoch.append(float(n))
+
+
+class FusedAutomataLoop(_FusedRuns):
+    """The automata trainer's training and test loops, all native: one call per
+    epoch (and one for the test), one run per task, runs in parallel threads."""
+
+    def __init__(self, trainer):
+        tables = trainer.tables
+        control, black_box = trainer.initial_states()
+        super().__init__(trainer, {
+            "control_next": tables.control_next, "black_box_next": tables.black_box_next,
+            "control_enabled": tables.control_enabled, "black_box_enabled": tables.black_box_enabled,
+            "control_count": tables.control_count.float(), "black_box_count": tables.black_box_count.float(),
+            "control_mask": tables.control_mask.to(torch.uint8),
+            "initial_control": control.long(), "initial_black_box": black_box.long(),
+        })
+
+    def train(self, progress=None, on_step=None):
         trainer = self.trainer
-        schedule = trainer.schedule
-        results = trainer.train_results = [RunResult() for _ in trainer.runs]
+        results = self._results()
         lengths = torch.tensor(trainer.train_lengths(), dtype=torch.long)
         index = 0
-        for epoch in range(schedule.epochs):
+        for epoch in range(trainer.schedule.epochs):
             ids = torch.tensor([_stream_ids(f"train/{index + e}") for e in range(len(lengths))], dtype=torch.long)
             index += len(lengths)
             counts = torch.zeros(len(trainer.runs), 3, dtype=torch.long)
             native.train_executions({**self._args(), "count": len(lengths), "lengths": _addr(lengths),
                                      "stream_ids": _addr(ids), "counts_out": _addr(counts)})
-            for result, (failures, queries, steps) in zip(results, counts.tolist()):
-                result.train_failure_pct_per_epoch.append(100.0 * failures / max(steps, 1))
-                result.train_queries_per_epoch.append(float(queries))
-                result.train_steps_per_epoch.append(float(steps))
+            self._epoch(results, *counts.T.tolist())
             if progress is not None:
                 progress(epoch)
         return results
@@ -227,12 +241,102 @@ class FusedAutomataLoop:
         return trainer.train_results
 
 
+class FusedStepLoop(_FusedRuns):
+    """Native policy and updates for a domain whose env steps in Python (Lunar
+    Lander): each step is one native call for the learner, the oracle's answer,
+    the gate and the action, the domain's plain env step (``trainer.plain_env``:
+    tensors in, tensors out, no TensorDicts), and one native call for the learner's
+    and the RL gate's updates."""
+
+    def __init__(self, trainer):
+        super().__init__(trainer, {})
+        self.copy_size = native.copy_size()
+        self.record_size = native.record_size(trainer.learner.cfg.hidden_size, trainer.learner.num_actions)
+
+    def execute(self, env, steps: int, copies: int, phase: str, train: bool):
+        from tsc.trainer import Execution, stream
+
+        t = self.trainer
+        n = len(t.runs) * copies
+        env.set_stream_keys(stream(t.seeds, f"{phase}/env", copies))
+        buffers = {"copy_states": torch.zeros(n * self.copy_size, dtype=torch.uint8),
+                   "records": torch.zeros(n, steps, self.record_size) if train else None,
+                   "int_records": torch.zeros(n, steps, 3, dtype=torch.int32) if train else None}
+        base = {**self._args(), "copies": copies, "max_steps": steps,
+                **{k: _addr(v) if v is not None else None for k, v in buffers.items()}}
+        ids = torch.tensor(_stream_ids(phase), dtype=torch.long)
+        native.copies_begin({**base, "stream_ids": _addr(ids)})
+        seen = env.reset()
+        last = torch.zeros(n, dtype=torch.long)
+        failure = torch.zeros(n, dtype=torch.uint8)
+        count = {k: torch.zeros(n, dtype=torch.long) for k in ("failures", "queries", "steps")}
+        reward = torch.zeros(n)
+        alive = torch.ones(n, dtype=torch.bool)
+        terminated = torch.zeros(n, dtype=torch.bool)
+        landed = torch.zeros(n, dtype=torch.bool)
+        for _ in range(steps):
+            decision = {k: torch.empty(n, dtype=torch.long) for k in ("action", "learned", "answer", "rl_choice", "row")}
+            decision["query"] = torch.empty(n, dtype=torch.uint8)
+            inputs = {"control_state": seen["control_state"], "black_box_state": seen["black_box_state"],
+                      "last_action": last, "failure": failure, "mask": seen["mask"].to(torch.uint8)}
+            inputs = {k: v.contiguous() for k, v in inputs.items()}
+            native.policy_step({**base, "train": int(train), **{k: _addr(v) for k, v in inputs.items()},
+                                **{f"{k}_out": _addr(v) for k, v in decision.items()}})
+            step = env.step(decision["action"])
+            failed = step["failure"].to(torch.uint8).contiguous()
+            if train:
+                update = {"recorded": step["recorded"].contiguous(), "next_state": step["control_state"].contiguous(),
+                          "failure": failed, "alive": alive.to(torch.uint8), "row": decision["row"],
+                          "rl_choice": decision["rl_choice"], "query": decision["query"],
+                          "control_state": inputs["control_state"]}
+                native.update_step({**base, **{k: _addr(v) for k, v in update.items()}})
+            count["failures"] += (step["failure"] & alive).long()
+            count["queries"] += (decision["query"].bool() & alive).long()
+            count["steps"] += alive.long()
+            reward += step["reward"] * alive
+            terminated |= alive & step["terminated"]
+            landed |= alive & step["landed"]
+            alive &= ~step["done"]
+            if not alive.any():
+                break
+            seen, last, failure = step, step["recorded"], failed
+        return Execution(count["failures"], count["queries"], count["steps"], reward, terminated, landed)
+
+    def train(self, progress=None, on_step=None):
+        t = self.trainer
+        results = self._results()
+        env = t.plain_env(1, "train")
+        index = 0
+        for epoch in range(t.schedule.epochs):
+            totals = torch.zeros(3, len(t.runs), dtype=torch.long)
+            for length in t.train_lengths():
+                t.begin_execution(env, "train", index)
+                out = self.execute(env, length, 1, f"train/{index}", train=True)
+                index += 1
+                totals += torch.stack([out.failures, out.queries, out.steps])
+            self._epoch(results, *totals.tolist())
+            if progress is not None:
+                progress(epoch)
+        env.close()
+        return results
+
+    def test(self, on_step=None):
+        t = self.trainer
+        copies, steps = t.test_size()
+        env = t.plain_env(copies, "test")
+        t.begin_execution(env, "test", 0)
+        out = self.execute(env, steps, copies, "test", train=False)
+        t.summarise_test(out, copies)
+        env.close()
+        return t.train_results
+
+
 def unsupported(trainer, on_step) -> str | None:
-    """Why this automata batch cannot run in the fused loop (None: it can)."""
+    """Why this batch cannot run in a fused loop (None: it can)."""
     if not available():
         return "without its native module"
     if on_step is not None:
-        return "with a per-step callback (rollouts=test|all)"
+        return "with a per-step callback (rollouts=test|all, scenario.render)"
     for name in {r.heuristic for r in trainer.runs} - set(NATIVE_HEURISTICS):
         return f"heuristic '{name}'"
     if trainer.rl_config.variant != "tabular" and any(r.heuristic == "rl" for r in trainer.runs):
@@ -244,9 +348,9 @@ def unsupported(trainer, on_step) -> str | None:
     return None
 
 
-def automata_loop(trainer, on_step=None) -> FusedAutomataLoop | None:
-    """The fused loop for an automata batch with ``learner.engine=fused``, or
-    None (saying why, once) when it runs on the general loop."""
+def fused_loop(trainer, cls, on_step=None):
+    """A fused loop (``cls``) for a batch with ``learner.engine=fused``, or None
+    (saying why, once) when it runs on the general loop."""
     if trainer.learner.cfg.engine != "fused":
         return None
     reason = unsupported(trainer, on_step)
@@ -255,7 +359,7 @@ def automata_loop(trainer, on_step=None) -> FusedAutomataLoop | None:
             log.info(f"[tsc] the fused loop cannot run {reason}: this batch runs on the general loop")
             _said.add(reason)
         return None
-    return FusedAutomataLoop(trainer)
+    return cls(trainer)
 
 
 _said: set[str] = set()

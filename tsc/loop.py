@@ -121,7 +121,7 @@ class GeneralLoop:
             queries = torch.zeros(len(t.runs))
             steps = torch.zeros(len(t.runs))
             for length in t.train_lengths():
-                t.begin_execution(env, "train", index)
+                t.begin_execution(env.base_env, "train", index)
                 self.reseed(env, f"train/{index}", 1)
                 index += 1
                 t.learner.begin(1, train=True)
@@ -151,7 +151,7 @@ class GeneralLoop:
         t = self.trainer
         copies, steps = t.test_size()
         env = t.make_env(copies, "test")
-        t.begin_execution(env, "test", 0)
+        t.begin_execution(env.base_env, "test", 0)
         t.learner.begin(copies, train=False)
         self.reseed(env, "test", copies)
         self.gate.begin(copies, testing=True)

@@ -107,7 +107,8 @@ class Trainer:
         raise NotImplementedError
 
     def begin_execution(self, env, phase: str, index: int) -> None:
-        """Called before each execution (Lunar Lander seeds its landers here)."""
+        """Called before each execution with the base env (Lunar Lander seeds its
+        landers here)."""
 
     def train_lengths(self) -> list[int]:
         return self.schedule.lengths()

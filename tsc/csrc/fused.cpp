@@ -406,19 +406,15 @@ void parallel_for(int64_t n, int threads, const LearnerConfig& cfg, F fn) {
   for (auto& th : pool) th.join();
 }
 
-// ------------------------------------------------------------ the automata loop
-struct Automata {
+// ------------------------------------------------------------ runs: oracle, gate, updates
+// What the runs of a batch bring, whatever the domain (views into tensors).
+struct Runs {
   LearnerConfig cfg;
-  int64_t R = 0, SC = 0, SE = 0, num_tables = 0;
+  int64_t R = 0, SC = 0, SE = 0;  // the control / black-box states the oracle tables index
   int threads = 1;
-  // the scenario (a disjoint union in mixed batches)
-  const int64_t *control_next, *black_box_next;        // [SC, A], [SE, A]; -1: not enabled
-  const int64_t *control_enabled, *black_box_enabled;  // [S, A]: enabled actions first
-  const float *control_count, *black_box_count;        // [S]
-  const uint8_t* control_mask;                         // [SC, A]
-  const uint8_t* oracle;                               // [tables, SC, SE, A]: answer sets
+  const uint8_t* oracle;  // [tables, SC, SE, A]: each oracle's answer sets
   // per run
-  const int64_t *seed, *heuristic, *oracle_table, *budget, *num_states, *offset, *initial_control, *initial_black_box;
+  const int64_t *seed, *heuristic, *oracle_table, *budget, *num_states, *offset;
   const uint8_t *at_test, *learns, *uniform;
   const float *beta, *error_rate, *epsilon, *query_cost;
   // parameters, [R, ...]
@@ -426,10 +422,27 @@ struct Automata {
   float* q;  // [R, 2, SC]: the RL gate's Q-table, or null
   float rl_alpha = 0.5f, rl_gamma = 0.9f, reward_success = 50.0f, reward_failure = -0.3f, reward_streak = 50.0f;
   int64_t streak_length = 5;
+
+  Params params(int64_t r) const { return params_of(w_in, w_h, b, w_out, b_out, cfg, r); }
+};
+
+// One copy's state through an execution.
+struct Copy {
+  Stream st[NUM_STREAMS];
+  float h[MAX_HIDDEN], c[MAX_HIDDEN];
+  int64_t used, streak, t;
+
+  // Trainer.reseed + learner.begin + gate.begin: the streams of (run seed, phase, copy)
+  void begin(uint64_t seed, const int64_t* sids, int64_t copy) {
+    for (int k = 0; k < NUM_STREAMS; ++k) st[k].reseed(derive_key(seed, sids[k], copy));
+    std::fill(h, h + MAX_HIDDEN, 0.0f);
+    std::fill(c, c + MAX_HIDDEN, 0.0f);
+    used = streak = t = 0;
+  }
 };
 
 // OracleTransform._inject: one answer drawn from the oracle's set (3 draws).
-int64_t oracle_answer(const Automata& m, int64_t r, int64_t c, int64_t e, Stream& rng) {
+int64_t oracle_answer(const Runs& m, int64_t r, int64_t c, int64_t e, Stream& rng) {
   const int A = m.cfg.A;
   const uint8_t* available = m.oracle + ((m.oracle_table[r] * m.SC + c) * m.SE + e) * A;
   uint8_t wrong[MAX_ACTIONS];
@@ -441,45 +454,34 @@ int64_t oracle_answer(const Automata& m, int64_t r, int64_t c, int64_t e, Stream
   return errs ? other : answer;
 }
 
-struct Counts {
-  int64_t failures = 0, queries = 0, steps = 0;
+struct Decision {
+  int64_t action = 0, learned = 0, answer = 0, rl_choice = 0, row = 0, control = 0;
+  bool query = false;
 };
 
-// One execution of one run: `train` records, learns, explores and updates Q.
-Counts execute(const Automata& m, int64_t r, int64_t length, const uint64_t* keys, bool train, std::vector<float>& rec,
-               std::vector<int32_t>& irec, Scratch& s) {
+// The general loop's policy on one copy, before the env step: the learner's
+// forward and sampled action, the oracle's answer for this state, the gate
+// (at_test, budget) and the executed action. `rec`: this step's record (train).
+Decision decide(const Runs& m, const Layout& L, int64_t r, Copy& k, int64_t control, int64_t black_box, int64_t last,
+                bool failed, const uint8_t* mask, bool train, float* rec) {
   const LearnerConfig& cfg = m.cfg;
-  const int H = cfg.H, A = cfg.A;
-  const Layout L(H, A);
-  if (train && rec.size() < static_cast<size_t>(length) * L.size) {
-    rec.resize(static_cast<size_t>(length) * L.size);
-    irec.resize(static_cast<size_t>(length) * IREC);
-  }
-  Stream st[NUM_STREAMS];
-  for (int k = 0; k < NUM_STREAMS; ++k) st[k].reseed(keys[k]);
-  const Params p = params_of(m.w_in, m.w_h, m.b, m.w_out, m.b_out, cfg, r);
-  float* q = m.q ? m.q + r * 2 * m.SC : nullptr;
-  const int64_t kind = m.heuristic[r];
-  const bool allowed = train || m.at_test[r];
-  float h[MAX_HIDDEN] = {0}, c[MAX_HIDDEN] = {0}, out[MAX_ACTIONS], logits[MAX_ACTIONS], probs[MAX_ACTIONS];
-  int64_t control = m.initial_control[r], black_box = m.initial_black_box[r], last = 0;
-  bool failed = false;
-  int64_t used = 0, streak = 0;
-  int64_t answer = oracle_answer(m, r, control, black_box, st[ORACLE]);
-  Counts n;
-  for (int64_t t = 0; t < length; ++t) {
-    const uint8_t* mask = m.control_mask + control * A;
-    const int64_t row = last * m.num_states[r] + (control - m.offset[r]);
-    const float sign = t == 0 ? 0.0f : ((failed && cfg.failure_sign) ? -1.0f : 1.0f);
-    float* rt = train ? rec.data() + static_cast<size_t>(t) * L.size : nullptr;
-    cell_forward(cfg, L, p, row, sign, h, c, out, logits, rt);
-    const int64_t learned = act(out, mask, A, st[LEARNER].uniform(), probs);
-    // the gate
-    bool wants = false;
-    int64_t rl_choice = 0;
-    if (kind == ALWAYS) {
+  const int A = cfg.A;
+  Decision d;
+  d.control = control;
+  d.row = last * m.num_states[r] + (control - m.offset[r]);
+  const float sign = k.t == 0 ? 0.0f : ((failed && cfg.failure_sign) ? -1.0f : 1.0f);
+  float out[MAX_ACTIONS], logits[MAX_ACTIONS], probs[MAX_ACTIONS];
+  cell_forward(cfg, L, m.params(r), d.row, sign, k.h, k.c, out, logits, rec);
+  if (rec)
+    for (int a = 0; a < A; ++a) rec[L.mask + a] = mask[a] ? 1.0f : 0.0f;
+  d.learned = act(out, mask, A, k.st[LEARNER].uniform(), probs);
+  d.answer = oracle_answer(m, r, control, black_box, k.st[ORACLE]);
+  bool wants = false;
+  switch (m.heuristic[r]) {
+    case ALWAYS:
       wants = true;
-    } else if (kind == ENTROPY) {
+      break;
+    case ENTROPY: {  // EntropyGate
       float h_now = 0.0f, unexecutable = 0.0f;
       int enabled = 0;
       for (int a = 0; a < A; ++a) {
@@ -487,58 +489,101 @@ Counts execute(const Automata& m, int64_t r, int64_t length, const uint64_t* key
         enabled += mask[a] != 0;
         unexecutable += mask[a] ? 0.0f : out[a];
       }
-      const float gain = -h_now - unexecutable * std::log2(static_cast<float>(enabled));
-      wants = gain > m.beta[r];
-    } else if (kind == UTIL) {
-      wants = probs[learned] <= m.beta[r];
-    } else if (kind == RL_GATE) {
-      rl_choice = q[1 * m.SC + control] > q[0 * m.SC + control] ? 1 : 0;  // argmax: ties keep the learned action
-      if (train) {
-        const bool explore = st[RL].uniform() < m.epsilon[r];
-        static const uint8_t both[2] = {1, 1};
-        const int64_t random_choice = st[RL].choice(both, 2);
-        rl_choice = explore ? random_choice : rl_choice;
-      }
-      wants = rl_choice == 1;
+      wants = -h_now - unexecutable * std::log2(static_cast<float>(enabled)) > m.beta[r];
+      break;
     }
-    const bool query = wants && allowed && (m.budget[r] < 0 || used < m.budget[r]);
-    used += query;
-    // the executed action
-    const int64_t uniform = st[RANDOM].choice(mask, A);
-    int64_t action = query ? answer : learned;
-    if (m.uniform[r]) action = uniform;
-    // the agreement protocol (SPEC §2.1)
-    const int64_t control_target = m.control_next[control * A + action];
-    const int64_t black_box_target = m.black_box_next[black_box * A + action];
+    case UTIL:  // UtilityGate
+      wants = probs[d.learned] <= m.beta[r];
+      break;
+    case RL_GATE: {  // RLGate: greedy (ties keep the learned action), ε-greedy in training
+      const float* q = m.q + r * 2 * m.SC;
+      d.rl_choice = q[m.SC + control] > q[control] ? 1 : 0;
+      if (train) {
+        const bool explore = k.st[RL].uniform() < m.epsilon[r];
+        static const uint8_t both[2] = {1, 1};
+        const int64_t random_choice = k.st[RL].choice(both, 2);
+        d.rl_choice = explore ? random_choice : d.rl_choice;
+      }
+      wants = d.rl_choice == 1;
+      break;
+    }
+    default:
+      break;
+  }
+  d.query = wants && (train || m.at_test[r]) && (m.budget[r] < 0 || k.used < m.budget[r]);
+  k.used += d.query;
+  const int64_t uniform = k.st[RANDOM].choice(mask, A);  // ActionSelector
+  d.action = m.uniform[r] ? uniform : (d.query ? d.answer : d.learned);
+  return d;
+}
+
+// After the env step (train): the learner's SGD step on the recorded action and
+// the RL gate's tabular Q-learning update, for a copy still alive.
+void update(const Runs& m, const Layout& L, int64_t r, Copy& k, const Decision& d, int64_t recorded, bool success,
+            int64_t next_control, bool alive, const float* rec, int32_t* irec, Scratch& s) {
+  int32_t* it = irec + k.t * IREC;
+  it[0] = static_cast<int32_t>(d.row), it[1] = static_cast<int32_t>(recorded), it[2] = success ? 0 : 1;
+  learn(m.cfg, L, m.params(r), rec, irec, static_cast<int>(k.t), m.learns[r] && alive, s);
+  if (m.heuristic[r] == RL_GATE) {
+    k.streak = success ? k.streak + 1 : 0;
+    if (alive) {
+      float* q = m.q + r * 2 * m.SC;
+      float reward = success ? m.reward_success : m.reward_failure;
+      reward = reward + (k.streak >= m.streak_length ? m.reward_streak : 0.0f);
+      reward = reward - (d.query ? 1.0f : 0.0f) * m.query_cost[r];
+      const float target = reward + m.rl_gamma * std::max(q[next_control], q[m.SC + next_control]);
+      float& value = q[d.rl_choice * m.SC + d.control];
+      value += m.rl_alpha * (target - value);
+    }
+  }
+}
+// ------------------------------------------------------------ the automata loop
+// The agreement protocol's tables (SPEC §2.1; a disjoint union in mixed batches).
+struct Agreement {
+  const int64_t *control_next, *black_box_next;        // [SC, A], [SE, A]; -1: not enabled
+  const int64_t *control_enabled, *black_box_enabled;  // [S, A]: enabled actions first
+  const float *control_count, *black_box_count;        // [S]
+  const uint8_t* control_mask;                         // [SC, A]
+  const int64_t *initial_control, *initial_black_box;  // per run
+};
+
+struct Counts {
+  int64_t failures = 0, queries = 0, steps = 0;
+};
+
+// One execution of run r's copy `copy` (train: one copy, learning).
+Counts execute(const Runs& m, const Agreement& g, int64_t r, int64_t length, const int64_t* sids, int64_t copy,
+               bool train, std::vector<float>& rec, std::vector<int32_t>& irec, Scratch& s) {
+  const int A = m.cfg.A;
+  const Layout L(m.cfg.H, A);
+  if (train && rec.size() < static_cast<size_t>(length) * L.size) {
+    rec.resize(static_cast<size_t>(length) * L.size);
+    irec.resize(static_cast<size_t>(length) * IREC);
+  }
+  Copy k;
+  k.begin(m.seed[r], sids, copy);
+  int64_t control = g.initial_control[r], black_box = g.initial_black_box[r], last = 0;
+  bool failed = false;
+  Counts n;
+  for (; k.t < length; ++k.t) {
+    float* rt = train ? rec.data() + static_cast<size_t>(k.t) * L.size : nullptr;
+    const Decision d = decide(m, L, r, k, control, black_box, last, failed, g.control_mask + control * A, train, rt);
+    const int64_t action = d.action;
+    // the agreement protocol (SharedAutomataEnv._step)
+    const int64_t control_target = g.control_next[control * A + action];
+    const int64_t black_box_target = g.black_box_next[black_box * A + action];
     const bool control_ok = control_target >= 0, black_box_ok = black_box_target >= 0;
     const bool success = control_ok && black_box_ok;
-    const int64_t own = st[ENV].choice_from(m.black_box_enabled + black_box * A, m.black_box_count[black_box]);
-    const int64_t black_box_own = m.black_box_next[black_box * A + own];
-    const int64_t own_control =
-        st[ENV].choice_from(m.control_enabled + control * A, m.control_count[control]);
+    const int64_t own = k.st[ENV].choice_from(g.black_box_enabled + black_box * A, g.black_box_count[black_box]);
+    const int64_t black_box_own = g.black_box_next[black_box * A + own];
+    const int64_t own_control = k.st[ENV].choice_from(g.control_enabled + control * A, g.control_count[control]);
     const int64_t next_control = success ? control_target : control;
     const bool moves_by_action = success || (!control_ok && black_box_ok);
     const int64_t next_black_box = moves_by_action ? black_box_target : black_box_own;
     const int64_t recorded = control_ok ? action : own_control;  // case 3: a draw of the control's own
-    answer = oracle_answer(m, r, next_control, next_black_box, st[ORACLE]);
-    if (train) {
-      for (int a = 0; a < A; ++a) rt[L.mask + a] = mask[a] ? 1.0f : 0.0f;
-      int32_t* it = irec.data() + t * IREC;
-      it[0] = static_cast<int32_t>(row), it[1] = static_cast<int32_t>(recorded), it[2] = success ? 0 : 1;
-      learn(cfg, L, p, rec.data(), irec.data(), static_cast<int>(t), m.learns[r] != 0, s);
-      if (kind == RL_GATE) {  // RLGate.learn: tabular Q-learning
-        streak = success ? streak + 1 : 0;
-        float reward = success ? m.reward_success : m.reward_failure;
-        reward = reward + (streak >= m.streak_length ? m.reward_streak : 0.0f);
-        reward = reward - (query ? 1.0f : 0.0f) * m.query_cost[r];
-        const float best = std::max(q[next_control], q[m.SC + next_control]);
-        const float target = reward + m.rl_gamma * best;
-        float& value = q[rl_choice * m.SC + control];
-        value += m.rl_alpha * (target - value);
-      }
-    }
+    if (train) update(m, L, r, k, d, recorded, success, next_control, true, rec.data(), irec.data(), s);
     n.failures += !success;
-    n.queries += query;
+    n.queries += d.query;
     n.steps += 1;
     control = next_control, black_box = next_black_box, last = recorded, failed = !success;
   }
@@ -594,20 +639,21 @@ LearnerConfig learner_config(const Args& a) {
   return cfg;
 }
 
-Automata automata_of(const Args& a) {
-  Automata m;
+void params_from(const Args& a, float*& w_in, float*& w_h, float*& b, float*& w_out, float*& b_out) {
+  w_in = a.ptr<float>("w_input");
+  w_h = a.ptr<float>("w_hidden");
+  b = a.ptr<float>("bias");
+  w_out = a.ptr<float>("w_out");
+  b_out = a.ptr<float>("b_out");
+}
+
+Runs runs_of(const Args& a) {
+  Runs m;
   m.cfg = learner_config(a);
   m.R = a.i("runs");
   m.SC = a.i("control_states");
   m.SE = a.i("black_box_states");
   m.threads = static_cast<int>(a.i("threads"));
-  m.control_next = a.ptr<int64_t>("control_next");
-  m.black_box_next = a.ptr<int64_t>("black_box_next");
-  m.control_enabled = a.ptr<int64_t>("control_enabled");
-  m.black_box_enabled = a.ptr<int64_t>("black_box_enabled");
-  m.control_count = a.ptr<float>("control_count");
-  m.black_box_count = a.ptr<float>("black_box_count");
-  m.control_mask = a.ptr<uint8_t>("control_mask");
   m.oracle = a.ptr<uint8_t>("oracle_tables");
   m.seed = a.ptr<int64_t>("seed");
   m.heuristic = a.ptr<int64_t>("heuristic");
@@ -615,8 +661,6 @@ Automata automata_of(const Args& a) {
   m.budget = a.ptr<int64_t>("budget");
   m.num_states = a.ptr<int64_t>("num_states");
   m.offset = a.ptr<int64_t>("offset");
-  m.initial_control = a.ptr<int64_t>("initial_control");
-  m.initial_black_box = a.ptr<int64_t>("initial_black_box");
   m.at_test = a.ptr<uint8_t>("at_test");
   m.learns = a.ptr<uint8_t>("learns");
   m.uniform = a.ptr<uint8_t>("uniform");
@@ -624,11 +668,7 @@ Automata automata_of(const Args& a) {
   m.error_rate = a.ptr<float>("error_rate");
   m.epsilon = a.ptr<float>("epsilon");
   m.query_cost = a.ptr<float>("query_cost");
-  m.w_in = a.ptr<float>("w_input");
-  m.w_h = a.ptr<float>("w_hidden");
-  m.b = a.ptr<float>("bias");
-  m.w_out = a.ptr<float>("w_out");
-  m.b_out = a.ptr<float>("b_out");
+  params_from(a, m.w_in, m.w_h, m.b, m.w_out, m.b_out);
   m.q = a.ptr<float>("q_table", true);
   m.rl_alpha = a.f("rl_alpha");
   m.rl_gamma = a.f("rl_gamma");
@@ -641,10 +681,26 @@ Automata automata_of(const Args& a) {
   return m;
 }
 
+Agreement agreement_of(const Args& a) {
+  Agreement g;
+  g.control_next = a.ptr<int64_t>("control_next");
+  g.black_box_next = a.ptr<int64_t>("black_box_next");
+  g.control_enabled = a.ptr<int64_t>("control_enabled");
+  g.black_box_enabled = a.ptr<int64_t>("black_box_enabled");
+  g.control_count = a.ptr<float>("control_count");
+  g.black_box_count = a.ptr<float>("black_box_count");
+  g.control_mask = a.ptr<uint8_t>("control_mask");
+  g.initial_control = a.ptr<int64_t>("initial_control");
+  g.initial_black_box = a.ptr<int64_t>("initial_black_box");
+  return g;
+}
+
 template <typename F>
-PyObject* guarded(F fn) {
+PyObject* guarded(PyObject* args, F fn) {
+  PyObject* d = nullptr;
+  if (!PyArg_ParseTuple(args, "O!", &PyDict_Type, &d)) return nullptr;
   try {
-    fn();
+    fn(Args{d});
   } catch (const std::exception& err) {
     if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, err.what());
     return nullptr;
@@ -652,21 +708,13 @@ PyObject* guarded(F fn) {
   Py_RETURN_NONE;
 }
 
-PyObject* dict_arg(PyObject* args) {
-  PyObject* d = nullptr;
-  if (!PyArg_ParseTuple(args, "O!", &PyDict_Type, &d)) return nullptr;
-  return d;
-}
-
-// train_executions(args): executions `first .. first + count - 1` of the
-// schedule for every run. lengths [count]; stream_ids [count, 5];
-// counts_out [R, 3] (failures, queries, steps), added to.
+// train_executions(args): `count` executions of the schedule for every run.
+// lengths [count]; stream_ids [count, 5]; counts_out [R, 3] (failures, queries,
+// steps), added to.
 PyObject* train_executions(PyObject*, PyObject* args) {
-  PyObject* d = dict_arg(args);
-  if (!d) return nullptr;
-  return guarded([&] {
-    const Args a{d};
-    const Automata m = automata_of(a);
+  return guarded(args, [](const Args& a) {
+    const Runs m = runs_of(a);
+    const Agreement g = agreement_of(a);
     const int64_t count = a.i("count");
     const int64_t* lengths = a.ptr<int64_t>("lengths");
     const int64_t* sids = a.ptr<int64_t>("stream_ids");
@@ -676,9 +724,7 @@ PyObject* train_executions(PyObject*, PyObject* args) {
       std::vector<float> rec;
       std::vector<int32_t> irec;
       for (int64_t e = 0; e < count; ++e) {
-        uint64_t keys[NUM_STREAMS];
-        for (int k = 0; k < NUM_STREAMS; ++k) keys[k] = derive_key(m.seed[r], sids[e * NUM_STREAMS + k], 0);
-        const Counts n = execute(m, r, lengths[e], keys, true, rec, irec, s);
+        const Counts n = execute(m, g, r, lengths[e], sids + e * NUM_STREAMS, 0, true, rec, irec, s);
         counts[r * 3 + 0] += n.failures, counts[r * 3 + 1] += n.queries, counts[r * 3 + 2] += n.steps;
       }
     });
@@ -689,30 +735,106 @@ PyObject* train_executions(PyObject*, PyObject* args) {
 // test_executions(args): `copies` executions of `steps` steps per run with the
 // frozen learner. stream_ids [5]; counts_out [R, copies, 3].
 PyObject* test_executions(PyObject*, PyObject* args) {
-  PyObject* d = dict_arg(args);
-  if (!d) return nullptr;
-  return guarded([&] {
-    const Args a{d};
-    const Automata m = automata_of(a);
+  return guarded(args, [](const Args& a) {
+    const Runs m = runs_of(a);
+    const Agreement g = agreement_of(a);
     const int64_t copies = a.i("copies"), steps = a.i("steps");
     const int64_t* sids = a.ptr<int64_t>("stream_ids");
     int64_t* counts = a.ptr<int64_t>("counts_out");
     Py_BEGIN_ALLOW_THREADS
     parallel_for(m.R * copies, m.threads, m.cfg, [&](int64_t n, Scratch& s) {
-      const int64_t r = n / copies, j = n % copies;
       std::vector<float> rec;
       std::vector<int32_t> irec;
-      uint64_t keys[NUM_STREAMS];
-      for (int k = 0; k < NUM_STREAMS; ++k) keys[k] = derive_key(m.seed[r], sids[k], j);
-      const Counts out = execute(m, r, steps, keys, false, rec, irec, s);
+      const Counts out = execute(m, g, n / copies, steps, sids, n % copies, false, rec, irec, s);
       counts[n * 3 + 0] = out.failures, counts[n * 3 + 1] = out.queries, counts[n * 3 + 2] = out.steps;
     });
     Py_END_ALLOW_THREADS
   });
 }
 
-// The learner alone, for loops that stay in Python (Lunar Lander, gates or
-// oracles written in Python): N = R·C copies step in lock-step.
+// ------------------------------------------------------------ envs stepped in Python
+// A domain whose env steps in Python (Lunar Lander) keeps the policy and the
+// updates here: N = R·C copies in lock-step, their Copy states in a byte
+// buffer Python allocates (copy_size() bytes each).
+struct Batch {
+  Runs m;
+  int64_t C, T;
+  Copy* copies;
+  float* rec;      // [N, T, size] (train) or null
+  int32_t* irec;   // [N, T, 3]
+};
+
+Batch batch_of(const Args& a) {
+  Batch b{runs_of(a), a.i("copies"), a.i("max_steps"), a.ptr<Copy>("copy_states"), a.ptr<float>("records", true),
+          a.ptr<int32_t>("int_records", true)};
+  return b;
+}
+
+// copies_begin(args): a new execution of every copy; stream_ids [5].
+PyObject* copies_begin(PyObject*, PyObject* args) {
+  return guarded(args, [](const Args& a) {
+    const Batch b = batch_of(a);
+    const int64_t* sids = a.ptr<int64_t>("stream_ids");
+    for (int64_t n = 0; n < b.m.R * b.C; ++n) b.copies[n].begin(b.m.seed[n / b.C], sids, n % b.C);
+  });
+}
+
+// policy_step(args): control_state, black_box_state, last_action [N] (int64),
+// failure [N], mask [N, A] (uint8), train -> action, learned, answer, rl_choice,
+// row [N] (int64), query [N] (uint8).
+PyObject* policy_step(PyObject*, PyObject* args) {
+  return guarded(args, [](const Args& a) {
+    const Batch b = batch_of(a);
+    const Layout L(b.m.cfg.H, b.m.cfg.A);
+    const bool train = a.i("train") != 0;
+    if (train && (!b.rec || b.C != 1)) throw std::invalid_argument("fused engine: training needs records, one copy per run");
+    const int64_t *control = a.ptr<int64_t>("control_state"), *black_box = a.ptr<int64_t>("black_box_state");
+    const int64_t* last = a.ptr<int64_t>("last_action");
+    const uint8_t *failure = a.ptr<uint8_t>("failure"), *mask = a.ptr<uint8_t>("mask");
+    int64_t *action = a.ptr<int64_t>("action_out"), *learned = a.ptr<int64_t>("learned_out");
+    int64_t *answer = a.ptr<int64_t>("answer_out"), *rl_choice = a.ptr<int64_t>("rl_choice_out");
+    int64_t* row = a.ptr<int64_t>("row_out");
+    uint8_t* query = a.ptr<uint8_t>("query_out");
+    for (int64_t n = 0; n < b.m.R * b.C; ++n) {
+      Copy& k = b.copies[n];
+      if (train && k.t >= b.T) throw std::invalid_argument("fused engine: execution longer than its record buffers");
+      float* rt = train ? b.rec + (n * b.T + k.t) * L.size : nullptr;
+      const Decision d = decide(b.m, L, n / b.C, k, control[n], black_box[n], last[n], failure[n] != 0,
+                                mask + n * b.m.cfg.A, train, rt);
+      action[n] = d.action, learned[n] = d.learned, answer[n] = d.answer, rl_choice[n] = d.rl_choice;
+      row[n] = d.row, query[n] = d.query;
+      if (!train) ++k.t;
+    }
+  });
+}
+
+// update_step(args) after the env step (train): recorded, next_state [N]
+// (int64), failure, alive [N] (uint8), and the step's decisions (row,
+// rl_choice, query, control_state).
+PyObject* update_step(PyObject*, PyObject* args) {
+  return guarded(args, [](const Args& a) {
+    const Batch b = batch_of(a);
+    if (!b.rec || !b.irec || b.C != 1) throw std::invalid_argument("fused engine: learning needs records, one copy per run");
+    const Layout L(b.m.cfg.H, b.m.cfg.A);
+    const int64_t *recorded = a.ptr<int64_t>("recorded"), *next_state = a.ptr<int64_t>("next_state");
+    const int64_t *row = a.ptr<int64_t>("row"), *rl_choice = a.ptr<int64_t>("rl_choice");
+    const int64_t* control = a.ptr<int64_t>("control_state");
+    const uint8_t *failure = a.ptr<uint8_t>("failure"), *alive = a.ptr<uint8_t>("alive"), *query = a.ptr<uint8_t>("query");
+    Scratch s(b.m.cfg);
+    for (int64_t r = 0; r < b.m.R; ++r) {
+      Copy& k = b.copies[r];
+      Decision d;
+      d.row = row[r], d.rl_choice = rl_choice[r], d.query = query[r] != 0, d.control = control[r];
+      update(b.m, L, r, k, d, recorded[r], failure[r] == 0, next_state[r], alive[r] != 0, b.rec + r * b.T * L.size,
+             b.irec + r * b.T * IREC, s);
+      ++k.t;
+    }
+  });
+}
+
+// ------------------------------------------------------------ the learner alone
+// For loops that keep the whole policy in Python (gates or oracles written in
+// Python, rollout recording): N = R·C copies step in lock-step.
 struct Steps {
   LearnerConfig cfg;
   int64_t R, C, T;
@@ -727,11 +849,7 @@ Steps steps_of(const Args& a) {
   m.R = a.i("runs");
   m.C = a.i("copies");
   m.T = a.i("max_steps");
-  m.w_in = a.ptr<float>("w_input");
-  m.w_h = a.ptr<float>("w_hidden");
-  m.b = a.ptr<float>("bias");
-  m.w_out = a.ptr<float>("w_out");
-  m.b_out = a.ptr<float>("b_out");
+  params_from(a, m.w_in, m.w_h, m.b, m.w_out, m.b_out);
   m.h = a.ptr<float>("h");
   m.c = a.ptr<float>("c");
   m.rec = a.ptr<float>("records", true);
@@ -743,10 +861,7 @@ Steps steps_of(const Args& a) {
 // (uint8), u [N] (the learner stream's draws) -> probs_out, output_out [N, A],
 // action_out [N]; recorded at step t when `records` is given.
 PyObject* learner_forward(PyObject*, PyObject* args) {
-  PyObject* d = dict_arg(args);
-  if (!d) return nullptr;
-  return guarded([&] {
-    const Args a{d};
+  return guarded(args, [](const Args& a) {
     const Steps m = steps_of(a);
     const Layout L(m.cfg.H, m.cfg.A);
     const int64_t t = a.i("t");
@@ -775,10 +890,7 @@ PyObject* learner_forward(PyObject*, PyObject* args) {
 // rows), chosen [N], failure [N] (uint8), active [N] (uint8). Training runs one
 // copy per run.
 PyObject* learner_learn(PyObject*, PyObject* args) {
-  PyObject* d = dict_arg(args);
-  if (!d) return nullptr;
-  return guarded([&] {
-    const Args a{d};
+  return guarded(args, [](const Args& a) {
     const Steps m = steps_of(a);
     if (!m.rec || !m.irec || m.C != 1) throw std::invalid_argument("fused engine: learning needs records, one copy per run");
     const Layout L(m.cfg.H, m.cfg.A);
@@ -797,6 +909,8 @@ PyObject* learner_learn(PyObject*, PyObject* args) {
   });
 }
 
+PyObject* copy_size(PyObject*, PyObject*) { return PyLong_FromSize_t(sizeof(Copy)); }
+
 PyObject* record_size(PyObject*, PyObject* args) {
   int H = 0, A = 0;
   if (!PyArg_ParseTuple(args, "ii", &H, &A)) return nullptr;
@@ -813,6 +927,10 @@ PyObject* derive(PyObject*, PyObject* args) {
 PyMethodDef methods[] = {
     {"train_executions", train_executions, METH_VARARGS, "Train every run of a batch through some executions."},
     {"test_executions", test_executions, METH_VARARGS, "Test every run of a batch."},
+    {"copies_begin", copies_begin, METH_VARARGS, "A new execution of every copy of a Python-stepped env."},
+    {"policy_step", policy_step, METH_VARARGS, "Learner, oracle, gate and action for every copy."},
+    {"update_step", update_step, METH_VARARGS, "Learner and Q-table updates for every run."},
+    {"copy_size", copy_size, METH_NOARGS, "Bytes of one copy's state."},
     {"learner_forward", learner_forward, METH_VARARGS, "One learner step for every copy."},
     {"learner_learn", learner_learn, METH_VARARGS, "One SGD step for every run."},
     {"record_size", record_size, METH_VARARGS, "Floats a training step records, for (hidden_size, num_actions)."},

@@ -88,7 +88,7 @@ class AutomataTrainer(Trainer):
     def fused_loop(self, on_step: Callable | None):
         from tsc import fused
 
-        return fused.automata_loop(self, on_step)
+        return fused.fused_loop(self, fused.FusedAutomataLoop, on_step)
 
 
 class AutomataDomain(Domain):

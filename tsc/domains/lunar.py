@@ -55,11 +55,15 @@ class LunarTrainer(Trainer):
         self.frames: list = []
         super().__init__(runs, schedule, learner, rl)
 
-    def make_env(self, copies: int, phase: str):
-        from torchrl.envs import Compose, InitTracker, TransformedEnv
+    @property
+    def oracle_tables(self) -> torch.Tensor:
+        return restriction_oracle_tables(self.num_states)
 
-        from tsc.envs.lunar import DiscretizeTransform, LunarSharedEnv, Operator
-        from tsc.envs.oracle import OracleTransform
+    def oracle_kinds(self) -> torch.Tensor:
+        return torch.tensor([ORACLES.index(r.oracle) for r in self.runs])
+
+    def landers(self, copies: int, phase: str):
+        from tsc.envs.lunar import LunarSharedEnv, Operator
 
         n = len(self.runs) * copies
         render = phase == "test" and self.scenario.render
@@ -67,17 +71,32 @@ class LunarTrainer(Trainer):
                               max_steps=self.scenario.episode_steps, render_first=render)
         if render:
             self.render_env = base
-        oracle = OracleTransform(restriction_oracle_tables(self.num_states),
-                                 kind=self.per_copy([ORACLES.index(r.oracle) for r in self.runs], copies),
+        return base
+
+    def make_env(self, copies: int, phase: str):
+        from torchrl.envs import Compose, InitTracker, TransformedEnv
+
+        from tsc.envs.lunar import DiscretizeTransform
+        from tsc.envs.oracle import OracleTransform
+
+        oracle = OracleTransform(self.oracle_tables, kind=self.oracle_kinds().repeat_interleave(copies),
                                  error_rate=self.per_copy([r.error_rate for r in self.runs], copies))
-        return TransformedEnv(base, Compose(InitTracker(), DiscretizeTransform(self.edges), oracle))
+        return TransformedEnv(self.landers(copies, phase), Compose(InitTracker(), DiscretizeTransform(self.edges), oracle))
+
+    def plain_env(self, copies: int, phase: str) -> "LunarSteps":
+        return LunarSteps(self.landers(copies, phase), self.edges)
+
+    def fused_loop(self, on_step):
+        from tsc import fused
+
+        return fused.fused_loop(self, fused.FusedStepLoop, on_step)
 
     def begin_execution(self, env, phase: str, index: int) -> None:
         """Seed every lander's episode from its run's seed, the phase and the episode."""
         copies = env.batch_size[0] // len(self.runs)
         keys = derive_keys(self.seeds.repeat_interleave(copies), stream_id(f"{phase}/episode"), index,
                            torch.arange(copies).repeat(len(self.runs)))
-        env.base_env.set_episode_seeds((keys & 0x7FFFFFFF).tolist())
+        env.set_episode_seeds((keys & 0x7FFFFFFF).tolist())
 
     def train_lengths(self) -> list[int]:
         return [self.scenario.episode_steps]
@@ -110,6 +129,40 @@ class LunarTrainer(Trainer):
                 "crashed": int((out.terminated & ~out.landed).view(shape)[r].sum()),
                 "timed_out": int((~out.terminated).view(shape)[r].sum()),
             }
+
+
+class LunarSteps:
+    """The landers for the fused loop: the same env, stepped with plain tensors
+    (the discretised state, whether the operator fires) instead of TensorDicts."""
+
+    def __init__(self, env, edges: dict[str, list[float]]):
+        from tsc.envs.lunar import NOOP, DiscretizeTransform
+
+        self.env = env
+        self.noop = NOOP
+        self.discretize = DiscretizeTransform(edges)
+        self.batch_size = env.batch_size
+        self.set_stream_keys = env.set_stream_keys
+        self.set_episode_seeds = env.set_episode_seeds
+
+    def _seen(self, seen: dict) -> dict[str, torch.Tensor]:
+        self.wanted = seen["wanted"]
+        return {"control_state": self.discretize.state_of(seen["observation"]),
+                "black_box_state": (self.wanted != self.noop).long(),
+                "mask": torch.ones(self.batch_size[0], 2, dtype=torch.bool)}
+
+    def reset(self) -> dict[str, torch.Tensor]:
+        self.steps = torch.zeros(self.batch_size[0], dtype=torch.long)
+        return self._seen(self.env.start())
+
+    def step(self, action: torch.Tensor) -> dict[str, torch.Tensor]:
+        self.steps = self.steps + 1
+        out = self.env.advance(action, self.wanted, self.steps)
+        return {**self._seen(out), "recorded": action, "failure": ~out["success"], "reward": out["reward"],
+                "terminated": out["terminated"], "done": out["terminated"] | out["truncated"], "landed": out["landed"]}
+
+    def close(self) -> None:
+        self.env.close()
 
 
 class LunarDomain(Domain):

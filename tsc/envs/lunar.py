@@ -115,7 +115,6 @@ class LunarSharedEnv(EnvBase):
         self.operator = operator or Operator(num_landers=num_landers)
         self.max_steps = max_steps
         self.episode_seeds = [0] * num_landers
-        self._obs = None
         self._make_spec()
 
     def _make_spec(self) -> None:
@@ -154,12 +153,35 @@ class LunarSharedEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         self.episode_seeds = [(0 if seed is None else seed) + i for i in range(self.batch_size[0])]
 
-    def _observe(self, obs: np.ndarray, last: torch.Tensor, failure: torch.Tensor, steps: torch.Tensor) -> TensorDict:
-        self._obs = obs
-        wanted = self.operator(self.landers, obs)
+    def start(self) -> dict[str, torch.Tensor]:
+        """Reset every lander: its observation and the operator's first action."""
+        obs, _ = self.vec.reset(seed=self.episode_seeds)
+        self.operator.reset()
+        return self._seen(obs)
+
+    def advance(self, control: torch.Tensor, wanted: torch.Tensor, steps: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One step of the restriction protocol: the operator's ``wanted`` action if
+        the control injects, else noop; success iff the control injects exactly
+        when the operator fires. ``steps``: each lander's steps after this one."""
+        executed = torch.where(control == INJECT, wanted, torch.full_like(wanted, NOOP))
+        success = (control == INJECT) == (wanted != NOOP)
+        obs, reward, terminated, truncated, _ = self.vec.step(executed.numpy())
+        terminated = torch.as_tensor(terminated)
+        # gymnasium ends an episode at rest (+100, landed) or on a crash / flying off (-100)
+        landed = terminated & torch.tensor([not lander.lander.awake for lander in self.landers])
+        return {**self._seen(obs), "executed": executed, "success": success,
+                "reward": torch.as_tensor(reward, dtype=torch.float32), "terminated": terminated,
+                "truncated": torch.as_tensor(truncated) | (steps >= self.max_steps), "landed": landed}
+
+    def _seen(self, obs: np.ndarray) -> dict[str, torch.Tensor]:
+        return {"observation": torch.as_tensor(obs[:, :6], dtype=torch.float32),
+                "wanted": self.operator(self.landers, obs)}
+
+    def _observation(self, seen: dict, last: torch.Tensor, failure: torch.Tensor, steps: torch.Tensor) -> TensorDict:
         n = self.batch_size[0]
+        wanted = seen["wanted"]
         return TensorDict({
-            "observation": torch.as_tensor(obs[:, :6], dtype=torch.float32),
+            "observation": seen["observation"],
             "last_action": last,
             "failure": failure,
             "action_mask": torch.ones(n, 2, dtype=torch.bool),
@@ -168,35 +190,23 @@ class LunarSharedEnv(EnvBase):
         }, batch_size=self.batch_size)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        obs, _ = self.vec.reset(seed=self.episode_seeds)
-        self.operator.reset()
         n = self.batch_size[0]
-        out = self._observe(obs, torch.zeros(n, dtype=torch.long), torch.zeros(n, dtype=torch.bool),
-                            torch.zeros(n, dtype=torch.long))
-        out.set("done", torch.zeros(n, 1, dtype=torch.bool))
-        out.set("terminated", torch.zeros(n, 1, dtype=torch.bool))
-        out.set("truncated", torch.zeros(n, 1, dtype=torch.bool))
-        out.set("executed_action", torch.zeros(n, dtype=torch.long))
-        out.set("landed", torch.zeros(n, dtype=torch.bool))
+        no = torch.zeros(n, 1, dtype=torch.bool)
+        out = self._observation(self.start(), torch.zeros(n, dtype=torch.long), torch.zeros(n, dtype=torch.bool),
+                                torch.zeros(n, dtype=torch.long))
+        out.update({"done": no, "terminated": no.clone(), "truncated": no.clone(),
+                    "executed_action": torch.zeros(n, dtype=torch.long), "landed": torch.zeros(n, dtype=torch.bool)})
         return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         control = tensordict["action"].reshape(-1)
-        wanted = tensordict["black_box", "action"]
-        executed = torch.where(control == INJECT, wanted, torch.full_like(wanted, NOOP))
-        success = (control == INJECT) == (wanted != NOOP)
-        obs, reward, terminated, truncated, _ = self.vec.step(executed.numpy())
         steps = tensordict["step_count"] + 1
-        out = self._observe(obs, control, ~success, steps)
-        terminated = torch.as_tensor(terminated)
-        truncated = torch.as_tensor(truncated) | (steps >= self.max_steps)
-        out.set("reward", torch.as_tensor(reward, dtype=torch.float32).unsqueeze(-1))
-        out.set("terminated", terminated.unsqueeze(-1))
-        out.set("truncated", truncated.unsqueeze(-1))
-        out.set("done", (terminated | truncated).unsqueeze(-1))
-        out.set("executed_action", executed)
-        # gymnasium ends an episode at rest (+100, landed) or on a crash / flying off (-100)
-        out.set("landed", terminated & torch.tensor([not lander.lander.awake for lander in self.landers]))
+        step = self.advance(control, tensordict["black_box", "action"], steps)
+        out = self._observation(step, control, ~step["success"], steps)
+        terminated, truncated = step["terminated"], step["truncated"]
+        out.update({"reward": step["reward"].unsqueeze(-1), "terminated": terminated.unsqueeze(-1),
+                    "truncated": truncated.unsqueeze(-1), "done": (terminated | truncated).unsqueeze(-1),
+                    "executed_action": step["executed"], "landed": step["landed"]})
         return out
 
     def render_first(self) -> np.ndarray:
@@ -224,11 +234,16 @@ class DiscretizeTransform(Transform):
     def bin_indices(self, observation: torch.Tensor) -> torch.Tensor:
         return torch.stack([torch.bucketize(observation[..., i].contiguous(), e) for i, e in enumerate(self.edges)], -1)
 
-    def _apply_transform(self, observation: torch.Tensor) -> torch.Tensor:
+    def state_of(self, observation: torch.Tensor) -> torch.Tensor:
+        """The control state of each observation (mixed radix over the bins)."""
+        bins = self.bin_indices(observation)
         index = torch.zeros(observation.shape[:-1], dtype=torch.long)
         for i, b in enumerate(self.bins):
-            index = index * b + self.bin_indices(observation)[..., i]
+            index = index * b + bins[..., i]
         return index
+
+    def _apply_transform(self, observation: torch.Tensor) -> torch.Tensor:
+        return self.state_of(observation)
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         return self._call(tensordict_reset)
