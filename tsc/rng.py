@@ -64,18 +64,27 @@ class CounterRNG:
         self.block = self.fixed_block or int(max(1, min(64, (1 << 16) // max(1, self.keys.numel()))))
         self.counter = 0
         self._cache = None
+        self._start = 0  # the counter of the cache's first draw
 
     def uniform(self) -> torch.Tensor:
-        """Floats in (0, 1], shape ``keys.shape``."""
-        pos = self.counter % self.block
-        if pos == 0 or self._cache is None:
+        """Floats in (0, 1], shape ``keys.shape``: the hash of (key, draw number)."""
+        if self._cache is None or not self._start <= self.counter < self._start + self.block:
+            self._start = self.counter
             counters = torch.arange(self.counter + 1, self.counter + 1 + self.block, dtype=torch.int64)
             z = self.keys.unsqueeze(0) + (counters * _GOLDEN).unsqueeze(-1)  # [block, *keys.shape]
             # one xorshift-multiply round: the keys are already SplitMix64 hashes
             z = (z ^ _shr(z, 31)) * _MIX2
             self._cache = (_shr(z, 40) + 1).to(torch.float32) * (1.0 / (1 << 24))
+        u = self._cache[self.counter - self._start]
         self.counter += 1
-        return self._cache[pos]
+        return u
+
+    def advance(self, draws: int) -> int:
+        """Hand the next ``draws`` draws to native code (tsc/csrc/fused.cpp hashes
+        the same (key, draw number)); returns the count of draws made before them."""
+        start = self.counter
+        self.counter += draws
+        return start
 
     def choice_from(self, enabled: torch.Tensor, counts: torch.Tensor) -> torch.Tensor:
         """A uniform pick from per-element lists: ``enabled[i, :counts[i]]``."""

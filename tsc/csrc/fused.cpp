@@ -551,6 +551,27 @@ struct Counts {
   int64_t failures = 0, queries = 0, steps = 0;
 };
 
+struct Transition {
+  int64_t control, black_box, recorded;
+  bool success;
+};
+
+// SharedAutomataEnv._step for one copy (2 draws of its env stream).
+inline Transition agreement(const Agreement& g, int64_t A, int64_t control, int64_t black_box, int64_t action,
+                            Stream& rng) {
+  const int64_t control_target = g.control_next[control * A + action];
+  const int64_t black_box_target = g.black_box_next[black_box * A + action];
+  const bool control_ok = control_target >= 0, black_box_ok = black_box_target >= 0;
+  const bool success = control_ok && black_box_ok;
+  const int64_t own = rng.choice_from(g.black_box_enabled + black_box * A, g.black_box_count[black_box]);
+  const int64_t black_box_own = g.black_box_next[black_box * A + own];
+  const int64_t own_control = rng.choice_from(g.control_enabled + control * A, g.control_count[control]);
+  const bool moves_by_action = success || (!control_ok && black_box_ok);
+  return {success ? control_target : control, moves_by_action ? black_box_target : black_box_own,
+          control_ok ? action : own_control,  // case 3: a draw of the control's own
+          success};
+}
+
 // One execution of run r's copy `copy` (train: one copy, learning).
 Counts execute(const Runs& m, const Agreement& g, int64_t r, int64_t length, const int64_t* sids, int64_t copy,
                bool train, std::vector<float>& rec, std::vector<int32_t>& irec, Scratch& s) {
@@ -568,24 +589,12 @@ Counts execute(const Runs& m, const Agreement& g, int64_t r, int64_t length, con
   for (; k.t < length; ++k.t) {
     float* rt = train ? rec.data() + static_cast<size_t>(k.t) * L.size : nullptr;
     const Decision d = decide(m, L, r, k, control, black_box, last, failed, g.control_mask + control * A, train, rt);
-    const int64_t action = d.action;
-    // the agreement protocol (SharedAutomataEnv._step)
-    const int64_t control_target = g.control_next[control * A + action];
-    const int64_t black_box_target = g.black_box_next[black_box * A + action];
-    const bool control_ok = control_target >= 0, black_box_ok = black_box_target >= 0;
-    const bool success = control_ok && black_box_ok;
-    const int64_t own = k.st[ENV].choice_from(g.black_box_enabled + black_box * A, g.black_box_count[black_box]);
-    const int64_t black_box_own = g.black_box_next[black_box * A + own];
-    const int64_t own_control = k.st[ENV].choice_from(g.control_enabled + control * A, g.control_count[control]);
-    const int64_t next_control = success ? control_target : control;
-    const bool moves_by_action = success || (!control_ok && black_box_ok);
-    const int64_t next_black_box = moves_by_action ? black_box_target : black_box_own;
-    const int64_t recorded = control_ok ? action : own_control;  // case 3: a draw of the control's own
-    if (train) update(m, L, r, k, d, recorded, success, next_control, true, rec.data(), irec.data(), s);
-    n.failures += !success;
+    const Transition tr = agreement(g, A, control, black_box, d.action, k.st[ENV]);
+    if (train) update(m, L, r, k, d, tr.recorded, tr.success, tr.control, true, rec.data(), irec.data(), s);
+    n.failures += !tr.success;
     n.queries += d.query;
     n.steps += 1;
-    control = next_control, black_box = next_black_box, last = recorded, failed = !success;
+    control = tr.control, black_box = tr.black_box, last = tr.recorded, failed = !tr.success;
   }
   return n;
 }
@@ -690,8 +699,8 @@ Agreement agreement_of(const Args& a) {
   g.control_count = a.ptr<float>("control_count");
   g.black_box_count = a.ptr<float>("black_box_count");
   g.control_mask = a.ptr<uint8_t>("control_mask");
-  g.initial_control = a.ptr<int64_t>("initial_control");
-  g.initial_black_box = a.ptr<int64_t>("initial_black_box");
+  g.initial_control = a.ptr<int64_t>("initial_control", true);
+  g.initial_black_box = a.ptr<int64_t>("initial_black_box", true);
   return g;
 }
 
@@ -911,6 +920,30 @@ PyObject* learner_learn(PyObject*, PyObject* args) {
 
 PyObject* copy_size(PyObject*, PyObject*) { return PyLong_FromSize_t(sizeof(Copy)); }
 
+// agreement_step(args): SharedAutomataEnv._step for N copies. keys [N] and
+// counter: the env streams (draws counter+1, counter+2 of each); control_state,
+// black_box_state, action [N] -> next_control, next_black_box, recorded [N]
+// (int64), success [N] (uint8).
+PyObject* agreement_step(PyObject*, PyObject* args) {
+  return guarded(args, [](const Args& a) {
+    Agreement g = agreement_of(a);
+    const int64_t n = a.i("copies"), A = a.i("num_actions");
+    const uint64_t counter = static_cast<uint64_t>(a.i("counter"));
+    const uint64_t* keys = a.ptr<uint64_t>("keys");
+    const int64_t *control = a.ptr<int64_t>("control_state"), *black_box = a.ptr<int64_t>("black_box_state");
+    const int64_t* action = a.ptr<int64_t>("action");
+    int64_t *next_control = a.ptr<int64_t>("next_control_out"), *next_black_box = a.ptr<int64_t>("next_black_box_out");
+    int64_t* recorded = a.ptr<int64_t>("recorded_out");
+    uint8_t* success = a.ptr<uint8_t>("success_out");
+    for (int64_t i = 0; i < n; ++i) {
+      Stream st{keys[i], counter};
+      const Transition tr = agreement(g, A, control[i], black_box[i], action[i], st);
+      next_control[i] = tr.control, next_black_box[i] = tr.black_box, recorded[i] = tr.recorded;
+      success[i] = tr.success;
+    }
+  });
+}
+
 PyObject* record_size(PyObject*, PyObject* args) {
   int H = 0, A = 0;
   if (!PyArg_ParseTuple(args, "ii", &H, &A)) return nullptr;
@@ -931,6 +964,7 @@ PyMethodDef methods[] = {
     {"policy_step", policy_step, METH_VARARGS, "Learner, oracle, gate and action for every copy."},
     {"update_step", update_step, METH_VARARGS, "Learner and Q-table updates for every run."},
     {"copy_size", copy_size, METH_NOARGS, "Bytes of one copy's state."},
+    {"agreement_step", agreement_step, METH_VARARGS, "One agreement-protocol step of N copies."},
     {"learner_forward", learner_forward, METH_VARARGS, "One learner step for every copy."},
     {"learner_learn", learner_learn, METH_VARARGS, "One SGD step for every run."},
     {"record_size", record_size, METH_VARARGS, "Floats a training step records, for (hidden_size, num_actions)."},

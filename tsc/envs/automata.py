@@ -7,6 +7,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from tsc import fused
 from tsc.rng import CounterRNG, derive_keys
 from tsc.scenarios import AgreementTables, SharedAutomata
 
@@ -36,9 +37,12 @@ class SharedAutomataEnv(EnvBase):
     """
 
     def __init__(self, scenario: SharedAutomata, batch_size: int = 1, device: str | torch.device = "cpu",
-                 initial_control: torch.Tensor | None = None, initial_black_box: torch.Tensor | None = None):
+                 initial_control: torch.Tensor | None = None, initial_black_box: torch.Tensor | None = None,
+                 native: bool = True):
         super().__init__(device=device, batch_size=torch.Size([batch_size]))
         self.scenario = scenario
+        # the step as one native pass over the copies (tsc/csrc/fused.cpp), when built; else tensor ops
+        self.native = native and self.device.type == "cpu" and fused.available()
         tables = AgreementTables.of(scenario)
         self.control_next = tables.control_next.to(self.device)
         self.black_box_next = tables.black_box_next.to(self.device)
@@ -109,6 +113,15 @@ class SharedAutomataEnv(EnvBase):
         action = tensordict["action"].reshape(-1)
         control = tensordict["control_state"]
         black_box = tensordict["black_box", "state"]
+        step = self._native_step if self.native else self._tensor_step
+        next_control, next_black_box, recorded, success = step(control, black_box, action)
+        out = self._observation(next_control, next_black_box, recorded, ~success)
+        out.set("reward", success.to(torch.float32).unsqueeze(-1))
+        out.set("done", torch.zeros_like(success).unsqueeze(-1))
+        out.set("terminated", torch.zeros_like(success).unsqueeze(-1))
+        return out
+
+    def _tensor_step(self, control: torch.Tensor, black_box: torch.Tensor, action: torch.Tensor):
         n_actions = self.num_actions
         control_target = self.control_next.view(-1).take(control * n_actions + action)
         black_box_target = self.black_box_next.view(-1).take(black_box * n_actions + action)
@@ -126,9 +139,20 @@ class SharedAutomataEnv(EnvBase):
         black_box_moves_by_action = success | (~control_ok & black_box_ok)
         next_black_box = torch.where(black_box_moves_by_action, black_box_target, black_box_own)
         recorded = torch.where(control_ok, action, own_control_action)
+        return next_control, next_black_box, recorded, success
 
-        out = self._observation(next_control, next_black_box, recorded, ~success)
-        out.set("reward", success.to(torch.float32).unsqueeze(-1))
-        out.set("done", torch.zeros_like(success).unsqueeze(-1))
-        out.set("terminated", torch.zeros_like(success).unsqueeze(-1))
-        return out
+    def _native_step(self, control: torch.Tensor, black_box: torch.Tensor, action: torch.Tensor):
+        n = action.numel()
+        out = {k: torch.empty(n, dtype=torch.long) for k in ("next_control", "next_black_box", "recorded")}
+        success = torch.empty(n, dtype=torch.bool)
+        inputs = {"control_state": control.contiguous(), "black_box_state": black_box.contiguous(),
+                  "action": action.contiguous(), "keys": self.rng.keys.contiguous()}
+        tables = {"control_next": self.control_next, "black_box_next": self.black_box_next,
+                  "control_enabled": self.control_enabled, "black_box_enabled": self.black_box_enabled,
+                  "control_count": self.control_count, "black_box_count": self.black_box_count,
+                  "control_mask": self.control_mask}
+        fused.native.agreement_step({
+            "copies": n, "num_actions": self.num_actions, "counter": self.rng.advance(2),
+            **{k: v.data_ptr() for k, v in {**inputs, **tables}.items()},
+            **{f"{k}_out": v.data_ptr() for k, v in out.items()}, "success_out": success.data_ptr()})
+        return out["next_control"], out["next_black_box"], out["recorded"], success
