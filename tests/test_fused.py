@@ -1,0 +1,178 @@
+"""The fused engine against the literal reference (learner.engine=autograd, the
+general TorchRL loop): the same metrics on tiny schedules, parameters within float
+rounding (the native code sums in another order), the same Q-tables."""
+
+import logging
+
+import pytest
+import torch
+
+from tests.conftest import load_scenario
+from tsc import fused
+from tsc.config import RLGateConfig
+from tsc.domains.automata import AutomataTrainer
+from tsc.domains.lunar import LunarScenario, LunarTrainer
+from tsc.envs.automata import SharedAutomataEnv
+from tsc.learner import ForwardAccumulationLearner, LearnerConfig
+from tsc.trainer import RunSpec, Schedule
+
+pytestmark = pytest.mark.skipif(fused.native is None, reason="the native module is not built")
+
+SCHEDULE = Schedule(epochs=2, max_length=5, repeats=2, test_executions=6, test_steps=30)
+EVERY_HEURISTIC = [
+    RunSpec(seed=4, heuristic="none"), RunSpec(seed=5, heuristic="random"),
+    RunSpec(seed=6, heuristic="always", oracle="expert", at_test=True),  # the expert: case 3 on Cases
+    RunSpec(seed=7, heuristic="entropy", beta=0.25), RunSpec(seed=8, heuristic="util", beta=0.95, budget=2),
+    RunSpec(seed=9, heuristic="rl", at_test=True, query_cost=1.0), RunSpec(seed=10, heuristic="always", error_rate=0.3),
+    RunSpec(seed=11, heuristic="entropy", beta=0.1, oracle="expert", at_test=True, budget=3),
+]
+PARAM_TOLERANCE = 1e-5
+
+
+def _numbers(trainer, general=False):
+    if general:
+        trainer.fused_loop = lambda on_step: None
+    trainer.train()
+    results = trainer.test()
+    numbers = [(r.test_failure_pct, r.test_queries_per_execution, r.train_failure_pct_per_epoch,
+                r.train_queries_per_epoch, r.test_total_reward, r.test_outcomes) for r in results]
+    return numbers, trainer.learner.params, trainer.q_table
+
+
+def _assert_same(reference, ours):
+    (a, pa, qa), (b, pb, qb) = reference, ours
+    assert a == b
+    for k in pa:
+        assert torch.allclose(pa[k], pb[k], atol=PARAM_TOLERANCE), k
+    assert (qa is None and qb is None) or torch.equal(qa, qb)
+
+
+def _automata(scenario, engine, runs=EVERY_HEURISTIC, schedule=SCHEDULE, rl=None, **learner):
+    return AutomataTrainer(scenario, runs, schedule, LearnerConfig(engine=engine, **learner), rl=rl)
+
+
+@pytest.mark.parametrize("learner", [
+    {}, {"lookahead": 2}, {"grad_mode": "truncated"}, {"loss_input": "logits", "lookahead": 1},
+    {"failure_sign": False}])
+def test_fused_loop_equals_autograd(scenario, learner):
+    reference = _numbers(_automata(scenario, "autograd", **learner))
+    trainer = _automata(scenario, "fused", **learner)
+    assert trainer.fused_loop(None) is not None  # the whole loop runs natively
+    _assert_same(reference, _numbers(trainer))
+
+
+def test_native_learner_in_the_general_loop_equals_autograd(scenario):
+    reference = _numbers(_automata(scenario, "autograd", lookahead=1))
+    _assert_same(reference, _numbers(_automata(scenario, "fused", lookahead=1), general=True))
+
+
+def test_mixed_use_cases_in_one_fused_batch_equal_autograd():
+    names = ("cases", "strategy", "combination_lock")
+    per_run = [load_scenario(names[i % 3]) for i in range(len(EVERY_HEURISTIC))]
+    reference = _numbers(_automata(per_run, "autograd"))
+    _assert_same(reference, _numbers(_automata(per_run, "fused")))
+
+
+def test_fused_runs_are_the_same_alone_in_a_batch_and_on_two_threads():
+    s = load_scenario("strategy")
+    batch, params, q = _numbers(_automata(s, "fused"))
+    for i in (2, 5):
+        alone, p_alone, _ = _numbers(_automata(s, "fused", runs=[EVERY_HEURISTIC[i]]))
+        assert alone[0] == batch[i]
+        assert all(torch.equal(p_alone[k][0], params[k][i]) for k in params)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        assert _numbers(_automata(s, "fused"))[0] == batch
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_lunar_fused_step_loop_equals_autograd():
+    runs = [RunSpec(seed=k, heuristic=h, at_test=k % 2 == 0, beta=0.9, budget=5 if h == "util" else -1,
+                    error_rate=0.2 if k == 2 else 0.0)
+            for k, h in enumerate(["none", "random", "always", "always", "entropy", "util", "rl"])]
+    scenario = LunarScenario(episode_steps=30, test_episodes=2)
+
+    def trainer(engine):
+        return LunarTrainer(scenario, runs, Schedule(epochs=2), LearnerConfig(engine=engine))
+
+    reference = _numbers(trainer("autograd"))
+    ours = trainer("fused")
+    assert isinstance(ours.fused_loop(None), fused.FusedStepLoop)
+    _assert_same(reference, _numbers(ours))
+
+
+def test_case_3_trains_on_the_recorded_action(scenario):
+    """Cases, the expert, always: at (g1, e1) the expert answers b or c, which g1
+    cannot execute; the control records its only enabled action, a. With L = 0 the
+    failure reinforces the other enabled actions: none, so the loss is zero and one
+    training step leaves the learner unchanged, in every engine."""
+    cases = load_scenario("cases")
+    runs = [RunSpec(seed=3, heuristic="always", oracle="expert")]
+    one_step = Schedule(epochs=1, max_length=1, repeats=1, test_executions=1, test_steps=1)
+    for engine, general in (("autograd", True), ("forward", True), ("fused", True), ("fused", False)):
+        trainer = _automata(cases, engine, runs=runs, schedule=one_step)
+        before = {k: v.clone() for k, v in trainer.learner.params.items()}
+        _numbers(trainer, general=general)
+        assert trainer.train_results[0].train_failure_pct_per_epoch == [100.0]
+        for k, v in trainer.learner.params.items():
+            assert torch.equal(v, before[k]), (engine, general, k)
+
+
+def test_dqn_gate_runs_on_the_general_loop_with_a_line_saying_so(caplog):
+    s = load_scenario("strategy")
+    runs = [RunSpec(seed=1, heuristic="rl", at_test=True), RunSpec(seed=2, heuristic="util", beta=0.9)]
+    schedule = Schedule(epochs=1, max_length=6, repeats=1, test_executions=2, test_steps=10)
+    rl = RLGateConfig(variant="dqn")
+    fused._said.clear()
+    with caplog.at_level(logging.INFO, logger="tsc"):
+        torch.manual_seed(0)
+        ours = _numbers(_automata(s, "fused", runs=runs, schedule=schedule, rl=rl))
+    assert sum("cannot run heuristic.variant=dqn" in r.message for r in caplog.records) == 1
+    torch.manual_seed(0)
+    reference = _numbers(_automata(s, "autograd", runs=runs, schedule=schedule, rl=rl))
+    assert ours[0] == reference[0]
+
+
+def test_rollouts_run_on_the_general_loop_with_the_fused_numbers():
+    s = load_scenario("combination_lock")
+    fused_numbers = _numbers(_automata(s, "fused"))
+    trainer = _automata(s, "fused")
+    seen = []
+    trainer.train(on_step=seen.append)
+    results = trainer.test(on_step=seen.append)
+    assert seen and [r.test_failure_pct for r in results] == [n[0] for n in fused_numbers[0]]
+
+
+def test_native_env_step_equals_the_tensor_step(scenario):
+    n = 500
+    gen = torch.Generator().manual_seed(0)
+    envs = [SharedAutomataEnv(scenario, batch_size=n, native=native) for native in (True, False)]
+    assert envs[0].native and not envs[1].native
+    tds = []
+    for env in envs:
+        env.set_stream_keys(torch.arange(n) * 7919)
+        tds.append(env.reset())
+    for _ in range(40):
+        action = torch.randint(0, env.num_actions, (n,), generator=gen)  # every step case, unexecutable actions too
+        for i, env in enumerate(envs):
+            tds[i]["action"] = action
+            tds[i] = env.step(tds[i])["next"]
+        for key in ("control_state", "last_action", "failure", ("black_box", "state"), "action_mask"):
+            assert torch.equal(tds[0][key], tds[1][key]), key
+
+
+def test_without_the_native_module_fused_falls_back_with_one_warning(monkeypatch, caplog):
+    monkeypatch.setattr(fused, "native", None)  # as after an install without a C++ compiler
+    monkeypatch.setattr(fused, "MISSING", "the native module tsc._fused is not built (No module named 'tsc._fused')")
+    monkeypatch.setattr(fused, "_warned", False)
+    s = load_scenario("cases")
+    with caplog.at_level(logging.WARNING, logger="tsc"):
+        a = _automata(s, "fused")
+        b = _automata(s, "fused")
+        env = SharedAutomataEnv(s)
+    assert isinstance(a.learner, ForwardAccumulationLearner) and a.fused_loop(None) is None and not env.native
+    warnings = [r for r in caplog.records if "native module" in r.message]
+    assert len(warnings) == 1 and "learner.engine=forward" in warnings[0].message
+    assert _numbers(a)[0] == _numbers(_automata(s, "forward"))[0] == _numbers(b)[0]
