@@ -73,7 +73,7 @@ def test_malformed_scenario_names_file_and_entry(tmp_path, case):
     initial = "g9" if case == "bad_initial" else "g1"
     (tmp_path / "scenario").mkdir()
     (tmp_path / "scenario" / f"{case}.yaml").write_text(textwrap.dedent(f"""\
-        defaults: [automata_schema, _self_]
+        defaults: [/schema/scenario/automata@_here_, _self_]
         actions: [a, b]
         control: {{initial: {initial}, transitions: {control}}}
         black_box: {{initial: e1, transitions: {black_box}}}

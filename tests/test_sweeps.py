@@ -24,6 +24,10 @@ def _jobs(folder):
     return {p.parent.name: json.loads(p.read_text()) for p in folder.glob("*/metrics.json")}
 
 
+def _results(metrics):
+    return {k: v for k, v in metrics.items() if k.startswith(("test/", "train/"))}
+
+
 def test_presets_compose():
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         for name, n_jobs in (("table1", 48), ("table2", 7), ("figure3", 6)):
@@ -51,6 +55,23 @@ def test_tiny_sweep_with_each_launcher(tmp_path, launcher):
     assert proc.returncode == 0, proc.stderr[-3000:]
     jobs = _jobs(tmp_path)
     assert len(jobs) == 2 and {m["config"]["heuristic"] for m in jobs.values()} == {"none", "always"}
+
+
+def test_batched_launcher_sends_its_batches_to_submitit(tmp_path):
+    proc = _sweep("scenario=cases,strategy", "heuristic=none,always", "hydra/launcher=tsc_batched",
+                  "hydra.launcher.executor=submitit_local", "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={tmp_path}",
+                  *TINY_OVERRIDES)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(_jobs(tmp_path)) == 4
+    submitted = [p for p in (tmp_path / ".submitit").rglob("*_result.pkl")]
+    assert len(submitted) == 2, "one submitit job per batch"
+    alone = _sweep("scenario=cases,strategy", "heuristic=none,always", f"hydra.sweep.dir={tmp_path}/alone",
+                   *TINY_OVERRIDES)
+    assert alone.returncode == 0
+    batched, alone = _jobs(tmp_path), _jobs(tmp_path / "alone")
+    assert sorted(batched) == sorted(alone)
+    for name, metrics in batched.items():
+        assert _results(metrics) == _results(alone[name]), name
 
 
 def test_batched_jobs_equal_jobs_alone(tmp_path):

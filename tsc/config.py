@@ -115,9 +115,10 @@ def register_configs() -> None:
     OmegaConf.register_new_resolver("tsc_dirname", short_dirname, replace=True)
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
+    # schemas live in their own group, out of the option lists of the groups they type
     from tsc.domains import builtin_domains
 
     for domain in builtin_domains():
-        cs.store(group="scenario", name=f"{domain.kind}_schema", node=domain.schema)
-    cs.store(group="oracle", name="oracle_schema", node=OracleConfig)
-    cs.store(group="heuristic", name="heuristic_schema", node=HeuristicConfig)
+        cs.store(group="schema/scenario", name=domain.kind, node=domain.schema)
+    cs.store(group="schema", name="oracle", node=OracleConfig)
+    cs.store(group="schema", name="heuristic", node=HeuristicConfig)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import json
+import logging
 import os
 import tempfile
 import time
@@ -20,6 +21,7 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
 
 from tsc.config import HEURISTICS, TrainConfig
 from tsc.domains import domain_for
@@ -27,7 +29,19 @@ from tsc.oracles import ORACLES
 from tsc.stats import seed_mean, seed_std
 from tsc.trainer import RunSpec
 
+log = logging.getLogger("tsc")
+
 LOGGERS = ("csv", "tensorboard", "wandb", "none")
+PROGRESS_EVERY = 5.0  # seconds between progress lines
+
+
+def say(line: str) -> None:
+    """A progress or summary line: through logging when logging is set up (under
+    Hydra: the console and the run folder's log file), else printed."""
+    if logging.getLogger().hasHandlers():
+        log.info(line)
+    else:
+        print(line, flush=True)
 ROLLOUT_MODES = ("none", "test", "all")
 
 
@@ -56,8 +70,11 @@ def validate(cfg: TrainConfig) -> None:
     _check(0.0 <= o.error_rate <= 1.0, f"oracle.error_rate={o.error_rate} is outside [0, 1]")
     _check(0.0 < o.gamma < 1.0, f"oracle.gamma={o.gamma} must be in (0, 1)")
     _check(cfg.num_seeds >= 1, f"num_seeds={cfg.num_seeds} must be >= 1")
-    _check(min(s.epochs, s.max_length, s.repeats, s.test_executions, s.test_steps) >= 0,
-           "schedule fields must be >= 0")
+    _check(cfg.num_threads >= 1, f"num_threads={cfg.num_threads} must be >= 1 (torch threads per process)")
+    _check(s.epochs >= 0, f"schedule.epochs={s.epochs} must be >= 0 (0: test the untrained learner)")
+    for name in ("max_length", "repeats", "test_executions", "test_steps"):
+        value = getattr(s, name)
+        _check(value >= 1, f"schedule.{name}={value} must be >= 1")
     _check(cfg.rollouts in ROLLOUT_MODES, f"rollouts='{cfg.rollouts}' is unknown; choose one of {list(ROLLOUT_MODES)}")
     _check(cfg.logger in LOGGERS, f"logger='{cfg.logger}' is unknown; choose one of {list(LOGGERS)}")
     if cfg.logger in ("tensorboard", "wandb"):  # fail before training, not when logging after it
@@ -218,12 +235,15 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True) -> list[dict
              else f"{scenarios[0].name}/{first.oracle.name}/{first.heuristic.name}")
     epochs = first.schedule.epochs
     bar = tqdm(total=epochs, desc=f"{label} ({len(runs)} runs)", disable=progress is not True)
+    said = [0.0]
 
     def on_epoch(epoch: int) -> None:
         bar.update(1)
-        if progress == "lines" and ((epoch + 1) % max(1, epochs // 8) == 0 or epoch + 1 == epochs):
-            print(f"[tsc] {label} ({len(runs)} runs): epoch {epoch + 1}/{epochs}, "
-                  f"{time.perf_counter() - start:.0f} s", flush=True)
+        now = time.perf_counter() - start
+        if progress and (epoch + 1 == epochs or now - said[0] >= PROGRESS_EVERY):
+            said[0] = now
+            with logging_redirect_tqdm():
+                say(f"[tsc] {label} ({len(runs)} runs): epoch {epoch + 1}/{epochs}, {now:.1f} s")
 
     modes = {c.rollouts for c in cfgs}
     if modes != {"none"}:
@@ -289,7 +309,7 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
         logger.log_scalar("time/total_seconds", metrics["time/total_seconds"], step=cfg.schedule.epochs)
     write_json_atomic(output_dir / "metrics.json", metrics)
     c = metrics["config"]
-    print(
+    say(
         f"[tsc] {c['scenario']} oracle={c['oracle']} heuristic={c['heuristic']} at_test={c['at_test']}: "
         f"test failure {metrics['test/failure_pct']:.2f} ± {metrics['test/failure_pct_std']:.2f} % "
         f"over {cfg.num_seeds} seeds, {metrics['test/queries_per_execution']:.1f} queries/execution, "
@@ -309,7 +329,7 @@ def run_experiment(cfg: DictConfig | TrainConfig, output_dir: str | os.PathLike)
     validate(cfg)
     done = None if cfg.force else completed_metrics(Path(output_dir))
     if done is not None:
-        print(f"[tsc] skipping {output_dir}: metrics.json is complete (force=true re-runs it)")
+        say(f"[tsc] skipping {output_dir}: metrics.json is complete (force=true re-runs it)")
         return done
     metrics = run_batch([cfg], progress=cfg.progress)[0]
     return finish(cfg, metrics, output_dir)

@@ -16,9 +16,18 @@ from pathlib import Path
 
 import pandas as pd
 
+from tsc.stats import STUCK_PCT, wilson
+
 SCENARIO_ORDER = ["cases", "strategy", "combination_lock"]
-COLUMNS = ["No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy", "Util", "RL Train", "RL Train+Test"]
-LUNAR_COLUMNS = ["No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy", "Util", "RL"]
+# Our columns, named by what ran. The paper's Table I "Entropy" and "Util" query in
+# training and test (its caption); its Table II columns are our presets' training-only runs.
+COLUMNS = ["No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy Train+Test", "Util Train+Test",
+           "RL Train", "RL Train+Test", "Entropy Train", "Util Train"]
+LUNAR_COLUMNS = ["No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy Train", "Util Train", "RL Train"]
+PAPER_COLUMNS = {  # the paper's column -> ours
+    "table1": {"Entropy": "Entropy Train+Test", "Util": "Util Train+Test"},
+    "table2": {"Entropy": "Entropy Train", "Util": "Util Train", "RL": "RL Train"},
+}
 
 
 class ReportError(RuntimeError):
@@ -29,15 +38,12 @@ def paper_results() -> dict:
     return json.loads(resources.files("tsc").joinpath("data/paper_results.json").read_text())
 
 
-def column_of(heuristic: str, at_test: bool, lunar: bool = False) -> str:
-    names = {"none": "No Oracle", "random": "Random", "entropy": "Entropy", "util": "Util"}
-    if heuristic in ("always", "rl"):
-        base = "Always" if heuristic == "always" else "RL"
-        if lunar and heuristic == "rl":
-            return "RL"
-        return f"{base} Train+Test" if at_test else f"{base} Train"
-    name = names[heuristic]
-    return f"{name} Train+Test" if at_test else name
+def column_of(heuristic: str, at_test: bool) -> str:
+    """A job's column, named by what it ran: queries in training only or also in test."""
+    if heuristic in ("none", "random"):
+        return {"none": "No Oracle", "random": "Random"}[heuristic]
+    name = {"rl": "RL"}.get(heuristic, heuristic.capitalize())
+    return f"{name} Train+Test" if at_test else f"{name} Train"
 
 
 def collect(folder: Path) -> pd.DataFrame:
@@ -51,10 +57,9 @@ def collect(folder: Path) -> pd.DataFrame:
         if "test/failure_pct" not in m:
             continue
         c = m["config"]
-        lunar = c["scenario"] == "lunar"
         rows.append({
             "job": str(path.parent.relative_to(folder)), "scenario": c["scenario"], "oracle": c["oracle"],
-            "column": column_of(c["heuristic"], c["at_test"], lunar), "heuristic": c["heuristic"],
+            "column": column_of(c["heuristic"], c["at_test"]), "heuristic": c["heuristic"],
             "at_test": c["at_test"], "schedule": json.dumps(c["schedule"], sort_keys=True),
             "num_seeds": c["num_seeds"], "failure": m["test/failure_pct"], "failure_std": m["test/failure_pct_std"],
             "failure_per_seed": m["test/failure_pct_per_seed"], "queries": m["test/queries_per_execution"],
@@ -80,17 +85,34 @@ def fmt(mean: float, std: float) -> str:
     return f"{mean:.2f} ± {std:.2f}"
 
 
-def table1(df: pd.DataFrame) -> pd.DataFrame:
+def stuck(per_seed: list[float]) -> str:
+    """The seeds stuck (failure above 50 %): k/n, the fraction and its 95 % Wilson interval."""
+    k, n = sum(f > STUCK_PCT for f in per_seed), len(per_seed)
+    lo, hi = wilson(k, n)
+    return f"{k}/{n} ({100 * k / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}])"
+
+
+def _automata_table(df: pd.DataFrame, cell) -> pd.DataFrame:
     auto = df[df.scenario != "lunar"]
     if auto.empty:
         return pd.DataFrame()
     table = {}
     for (scenario, oracle), group in auto.groupby(["scenario", "oracle"]):
-        table[f"{scenario}/{oracle}"] = {r.column: fmt(r.failure, r.failure_std) for r in group.itertuples()}
+        table[f"{scenario}/{oracle}"] = {r.column: cell(r) for r in group.itertuples()}
     order = [f"{s}/{o}" for s in SCENARIO_ORDER + sorted(set(auto.scenario) - set(SCENARIO_ORDER))
              for o in ("teacher", "expert") if f"{s}/{o}" in table]
     out = pd.DataFrame.from_dict(table, orient="index").reindex(order)
     return out[[c for c in COLUMNS if c in out.columns] + [c for c in out.columns if c not in COLUMNS]]
+
+
+def table1(df: pd.DataFrame) -> pd.DataFrame:
+    """Failure % at test, mean ± sample std over seeds."""
+    return _automata_table(df, lambda r: fmt(r.failure, r.failure_std))
+
+
+def table1_stuck(df: pd.DataFrame) -> pd.DataFrame:
+    """Per cell, the seeds whose failure is above 50 % (stuck), with a 95 % interval."""
+    return _automata_table(df, lambda r: stuck(r.failure_per_seed))
 
 
 def table2(df: pd.DataFrame) -> pd.DataFrame:
@@ -107,26 +129,52 @@ def table2(df: pd.DataFrame) -> pd.DataFrame:
     return out[[c for c in LUNAR_COLUMNS if c in out.columns]]
 
 
-def versus_paper(t1: pd.DataFrame, t2: pd.DataFrame) -> str:
+def _inside(value: float, per_seed: list[float] | None) -> str:
+    """Whether a published value lies inside our seeds' spread (lowest to highest seed)."""
+    if not per_seed:
+        return ""
+    return " (inside)" if min(per_seed) <= value <= max(per_seed) else " (outside)"
+
+
+def versus_paper(df: pd.DataFrame, t1: pd.DataFrame, t2: pd.DataFrame) -> str:
     paper = paper_results()
-    lines = ["# Ours vs the paper", "", "Each cell: ours (mean ± std over seeds) / the paper's published value.", ""]
+    lines = ["# Ours vs the paper", "",
+             "Each cell: ours (mean ± sample std over seeds) / the paper's (mean ± its std), and whether the paper's "
+             "mean lies inside our seeds' spread (between our lowest and our highest seed). Columns are the paper's; "
+             "ours ran " + ", ".join(f"{ours} for its {theirs}" for theirs, ours in PAPER_COLUMNS["table1"].items())
+             + " in Table I.", ""]
     if not t1.empty:
         cols = paper["table1"]["columns"]
+        auto = df[df.scenario != "lunar"]
         lines += ["## Table I (failure %)", "", "| case/oracle | " + " | ".join(cols) + " |",
                   "|---|" + "---|" * len(cols)]
         for row in t1.index:
-            published = paper["table1"]["rows"].get(row)
-            cells = [f"{t1.loc[row].get(c, '–')} / {published[i] if published else '–'}" for i, c in enumerate(cols)]
+            published, spread = paper["table1"]["rows"].get(row), paper["table1"]["std"].get(row)
+            scenario, oracle = row.rsplit("/", 1)
+            cells = []
+            for i, c in enumerate(cols):
+                ours = PAPER_COLUMNS["table1"].get(c, c)
+                job = auto[(auto.scenario == scenario) & (auto.oracle == oracle) & (auto.column == ours)]
+                seeds = job.failure_per_seed.iloc[0] if len(job) else None
+                theirs = f"{published[i]} ± {spread[i]}{_inside(published[i], seeds)}" if published else "–"
+                cells.append(f"{t1.loc[row].get(ours, '–')} / {theirs}")
             lines.append(f"| {row} | " + " | ".join(cells) + " |")
         lines.append("")
     if not t2.empty:
         cols = paper["table2"]["columns"]
+        lunar = df[df.scenario == "lunar"].set_index("column")
         keys = dict(zip(t2.index[:3], ["failure_pct", "oracle_uses_per_200", "total_reward"]))
+        seeds_of = {"failure_pct": "failure_per_seed", "total_reward": "reward_per_seed"}
         lines += ["## Table II (Lunar Lander, teacher)", "", "| metric | " + " | ".join(cols) + " |",
                   "|---|" + "---|" * len(cols)]
         for row in t2.index[:3]:
-            published = paper["table2"]["rows"][keys[row]]
-            cells = [f"{t2.loc[row].get(c, '–')} / {published[i]}" for i, c in enumerate(cols)]
+            key = keys[row]
+            published, spread = paper["table2"]["rows"][key], paper["table2"]["std"][key]
+            cells = []
+            for i, c in enumerate(cols):
+                ours = PAPER_COLUMNS["table2"].get(c, c)
+                seeds = lunar.loc[ours, seeds_of[key]] if key in seeds_of and ours in lunar.index else None
+                cells.append(f"{t2.loc[row].get(ours, '–')} / {published[i]} ± {spread[i]}{_inside(published[i], seeds)}")
             lines.append(f"| {row} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -144,9 +192,11 @@ def _pyplot():
 def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", epochs: int = 15) -> bool:
     """Queries per training epoch, one panel per heuristic, one line per seed."""
     plt = _pyplot()
-    sub = df[(df.scenario == scenario) & df.heuristic.isin(["entropy", "util", "rl"]) & ~df.at_test]
+    sub = df[(df.scenario == scenario) & df.heuristic.isin(["entropy", "util", "rl"])]
     if sub.empty:
         return False
+    # training is the same with or without test-time queries: one job per heuristic and oracle
+    sub = sub.sort_values("at_test").drop_duplicates(["heuristic", "oracle"])
     panels = [h for h in ("entropy", "util", "rl") if h in set(sub.heuristic)]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False, sharey=True)
     for ax, heuristic in zip(axes[0], panels):
@@ -185,13 +235,14 @@ def table2_figure(df: pd.DataFrame, path: Path) -> bool:
         if seeds:
             for i, c in enumerate(columns):
                 ax.scatter([i] * len(lunar.loc[c, seeds]), lunar.loc[c, seeds], s=8, color="navy", zorder=3)
-        paper = [published["rows"][key][published["columns"].index(c)] for c in columns]
+        theirs = {PAPER_COLUMNS["table2"].get(c, c): i for i, c in enumerate(published["columns"])}
+        paper = [published["rows"][key][theirs[c]] for c in columns]
         ax.scatter(x, paper, marker="_", s=400, color="black", zorder=4, label="paper")
         ax.set_xticks(list(x), columns, rotation=35, ha="right")
         ax.set_title(title)
         ax.axhline(0, color="grey", lw=0.5)
     axes[0].legend()
-    fig.suptitle("Table II, Lunar Lander (teacher): ours, mean ± std over seeds (dots: seeds), and the paper's")
+    fig.suptitle("Table II, Lunar Lander (teacher): ours, mean ± sample std over seeds (dots: seeds), and the paper's")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -215,7 +266,8 @@ def report(folder: Path, out: Path | None = None) -> list[Path]:
     t1, t2 = table1(df), table2(df)
     if not t1.empty:
         write_table(t1, out / "table1")
-        written += [out / f"table1.{e}" for e in ("md", "csv", "tex")]
+        write_table(table1_stuck(df), out / "table1_stuck")
+        written += [out / f"{t}.{e}" for t in ("table1", "table1_stuck") for e in ("md", "csv", "tex")]
     if not t2.empty:
         write_table(t2, out / "table2")
         written += [out / f"table2.{e}" for e in ("md", "csv", "tex")]
@@ -223,7 +275,7 @@ def report(folder: Path, out: Path | None = None) -> list[Path]:
         written.append(out / "table2.png")
     if figure3(df, out / "figure3.png"):
         written.append(out / "figure3.png")
-    (out / "ours_vs_paper.md").write_text(versus_paper(t1, t2))
+    (out / "ours_vs_paper.md").write_text(versus_paper(df, t1, t2))
     written.append(out / "ours_vs_paper.md")
     per_seed = df[["job", "failure", "failure_std", "failure_per_seed", "queries", "reward", "reward_per_seed"]]
     per_seed.to_csv(out / "jobs.csv", index=False)

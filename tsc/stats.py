@@ -4,12 +4,27 @@ from __future__ import annotations
 
 import math
 
+STUCK_PCT = 50.0  # a seed whose test failure is above this is stuck (the lock's sink: 98.5 %)
+
 
 def seed_mean(values: list[float]) -> float:
     return sum(values) / len(values)
 
 
 def seed_std(values: list[float]) -> float:
-    """The spread over seeds reported beside every mean (population std)."""
+    """The spread reported beside every mean: the sample standard deviation
+    (n - 1), as the paper's ±; 0 for a single seed."""
+    if len(values) < 2:
+        return 0.0
     mean = seed_mean(values)
-    return math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
+    return math.sqrt(sum((v - mean) ** 2 for v in values) / (len(values) - 1))
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a proportion (95 % by default)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)

@@ -1,4 +1,4 @@
-defaults: [heuristic_schema, _self_]
+defaults: [/schema/heuristic@_here_, _self_]
 name: entropy
 beta: 0.25
 at_test: false

@@ -1,3 +1,3 @@
-defaults: [heuristic_schema, _self_]
+defaults: [/schema/heuristic@_here_, _self_]
 name: random
 at_test: false

@@ -1,4 +1,4 @@
-defaults: [heuristic_schema, _self_]
+defaults: [/schema/heuristic@_here_, _self_]
 name: rl
 at_test: false      # rl_test: the paper's "RL Train+Test" (greedy, frozen Q at test)
 epsilon: 0.05

@@ -1,4 +1,4 @@
-defaults: [oracle_schema, _self_]
+defaults: [/schema/oracle@_here_, _self_]
 name: expert
 error_rate: 0.0
 gamma: 0.9

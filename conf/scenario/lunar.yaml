@@ -1,7 +1,7 @@
 # Lunar Lander shared control (SPEC §2.6): the black box is the operator (gymnasium's
 # heuristic pilot), the control is the fuel system {withhold, inject}; restriction
 # protocol. One training epoch is one episode of up to `episode_steps` steps.
-defaults: [lunar_schema, _self_]
+defaults: [/schema/scenario/lunar@_here_, _self_]
 kind: lunar
 name: lunar
 operator: heuristic      # heuristic | laggy (repeats its last action, p=0.8) | noisy (random action, p=0.15)

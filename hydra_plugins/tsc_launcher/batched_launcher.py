@@ -170,7 +170,7 @@ class BatchedLauncher(Launcher):
         return _SubmititPool(self.executor, self.submitit)
 
     def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:
-        from tsc.experiment import batch_key, completed_metrics, finish, scenario_of, to_config, validate
+        from tsc.experiment import batch_key, completed_metrics, finish, say, scenario_of, to_config, validate
 
         setup_globals()
         configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
@@ -217,7 +217,7 @@ class BatchedLauncher(Launcher):
                 if isinstance(outcome, BaseException):
                     raise outcome
                 if outcome[0] == "skipped":
-                    print(f"[tsc] skipping {HydraConfig.get().runtime.output_dir}: metrics.json is complete")
+                    say(f"[tsc] skipping {HydraConfig.get().runtime.output_dir}: metrics.json is complete")
                     return outcome[1]["test/failure_pct"]
                 _, cfg, metrics = outcome
                 return finish(cfg, metrics, HydraConfig.get().runtime.output_dir)["test/failure_pct"]

@@ -28,7 +28,7 @@ BUILTIN = {
 class Domain:
     """What the experiment code needs from a domain. ``schema`` is the scenario's
     typed config (a dataclass, stored in Hydra's ConfigStore as
-    ``<kind>_schema`` for the built-in domains)."""
+    ``schema/scenario/<kind>`` for the built-in domains)."""
 
     kind: str
     schema: type

@@ -13,6 +13,7 @@ import torch
 from tsc.domains import Domain
 from tsc.oracles import ORACLES
 from tsc.rng import derive_keys, stream_id
+from tsc.scenarios import ScenarioError
 from tsc.stats import seed_std
 from tsc.trainer import Execution, RunSpec, Trainer
 
@@ -174,10 +175,14 @@ class LunarDomain(Domain):
 
         known = set(LunarScenario.__dataclass_fields__)
         scenario = LunarScenario(**{k: v for k, v in raw.items() if k in known})
-        if scenario.episode_steps < 1 or scenario.test_episodes < 0:
-            raise ValueError(f"{where}: scenario.episode_steps must be >= 1 and scenario.test_episodes >= 0")
-        operator_p(scenario.operator, scenario.operator_p)
-        checked_edges(scenario.edges)
+        for name in ("episode_steps", "test_episodes"):
+            if getattr(scenario, name) < 1:
+                raise ScenarioError(f"{where}: scenario.{name}={getattr(scenario, name)} must be >= 1")
+        try:
+            operator_p(scenario.operator, scenario.operator_p)
+            checked_edges(scenario.edges)
+        except ValueError as err:
+            raise ScenarioError(f"{where}: {err}") from None
         return scenario
 
     def make_trainer(self, scenarios: list[LunarScenario], runs: list[RunSpec], cfg) -> LunarTrainer:

@@ -1,0 +1,4 @@
+defaults: [/schema/heuristic@_here_, _self_]
+name: entropy
+beta: 0.25
+at_test: true   # queries in training and test: the paper's Table I "Entropy" column

@@ -1,0 +1,4 @@
+defaults: [/schema/heuristic@_here_, _self_]
+name: util
+beta: 0.95
+at_test: true   # queries in training and test: the paper's Table I "Util" column
