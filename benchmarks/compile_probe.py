@@ -41,6 +41,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -237,29 +238,76 @@ def dynamo_counts() -> dict:
             "limit": limit}
 
 
+class RecompileReasons:
+    """Collects dynamo's recompile log records (``TORCH_LOGS=recompiles``): per function,
+    the first guard that failed, numbers replaced by N, with counts."""
+
+    def __init__(self):
+        import logging
+
+        import torch._logging
+
+        torch._logging.set_logs(recompiles=True)
+        self.seen: dict[str, int] = {}
+        probe = self
+
+        class Handler(logging.Handler):
+            def emit(self, record):
+                probe.add(record.getMessage())
+
+        self.handler = Handler()
+        logging.getLogger("torch._dynamo.guards.__recompiles").addHandler(self.handler)
+
+    def add(self, text: str) -> None:
+        lines = [ln.strip() for ln in text.splitlines()]
+        func = next((ln.split()[2] for ln in lines if ln.startswith("Recompiling function")), "?")
+        reason = next((ln for ln in lines if re.match(r"- \d+/\d+: ", ln)), "- ?: ?")
+        reason = re.sub(r"\d+", "N", reason.split(": ", 1)[1].split("#")[0].strip())[:90]
+        key = f"{func}: {reason}"
+        self.seen[key] = self.seen.get(key, 0) + 1
+
+    def clear(self) -> None:
+        self.seen = {}
+
+    def summary(self) -> str:
+        return "; ".join(f"{k} (x{v})" for k, v in self.seen.items()) or "none"
+
+
 def short_error(err: BaseException) -> str:
     text = str(err).strip().splitlines()
     return f"{type(err).__name__}: {text[0][:160] if text else ''}"
 
 
-def measure_variant(variant: str, runs: int, execs: int, repeats: int) -> dict:
+def measure_variant(variant: str, runs: int, execs: int, repeats: int, reasons: RecompileReasons,
+                    stage: dict) -> dict:
     import torch
     import torch._dynamo
     from torch._dynamo.utils import counters
 
     torch._dynamo.reset()
     counters.clear()
+    reasons.clear()
+    stage["at"] = "setup"
     inputs = make_inputs(runs, 4)
     eager = new_learner(runs)
     eager_step, eager_begin = (lambda inp: learner_step(eager, inp)), (lambda: eager.begin(1))
     res: dict = {"variant": variant, "runs": runs}
-    steps_compiled: list[int] = []
+    steps_compiled: dict[str, list[int]] = {}
 
-    def tracked(step, inp, t, record: bool) -> None:
+    def compiled_during(name: str, t: int, call) -> None:
+        stage["at"] = f"{name} at step t={t}"
         before = dynamo_counts()["graphs"]
-        step(inp)
-        if record and dynamo_counts()["graphs"] > before:
-            steps_compiled.append(t)
+        call()
+        if dynamo_counts()["graphs"] > before:
+            steps_compiled.setdefault(name, []).append(t)
+
+    def tracked(step, inp, t) -> None:
+        if variant.startswith("method"):
+            state, last, fail, mask, init, chosen, f, active, _ = inp
+            compiled_during("forward", t, lambda: learner(state, last, fail, mask, init))
+            compiled_during("learn", t, lambda: learner.learn(chosen, mask, f, active))
+        else:
+            compiled_during("pure_step", t, lambda: step(inp))
 
     if variant.startswith("method"):
         learner = new_learner(runs)
@@ -284,6 +332,7 @@ def measure_variant(variant: str, runs: int, execs: int, repeats: int) -> dict:
         driver.params, driver.state = [p.clone() for p in ref.params], [s.clone() for s in ref.state]
         args = driver.inputs(inputs[0][FIXED_T])
         start = time.perf_counter()
+        stage["at"] = f"pure_step at step t={FIXED_T}"
         out = driver.fn(*args)
         res["first_step_s"] = time.perf_counter() - start
         want = pure_step(*args)
@@ -311,22 +360,24 @@ def measure_variant(variant: str, runs: int, execs: int, repeats: int) -> dict:
     begin()
     eager_begin()
     start = time.perf_counter()
-    tracked(step, inputs[0][0], 0, True)
+    tracked(step, inputs[0][0], 0)
     res["first_step_s"] = time.perf_counter() - start
     eager_step(inputs[0][0])
     for t, inp in enumerate(inputs[0][1:], start=1):
-        tracked(step, inp, t, True)
+        tracked(step, inp, t)
         eager_step(inp)
     res["first_exec_s"] = time.perf_counter() - start
     res["graphs_first_exec"] = dynamo_counts()["graphs"]
-    res["steps_compiled"] = ",".join(map(str, steps_compiled)) or "-"
+    res["steps_compiled"] = "; ".join(f"{k} t={','.join(map(str, v))}" for k, v in steps_compiled.items()) or "-"
     # second execution (warm-up), then check the parameters against the eager learner
+    stage["at"] = "the second execution"
     begin()
     eager_begin()
     for inp in inputs[1]:
         step(inp)
         eager_step(inp)
     res["max_abs_diff"] = max(float((a - eager.params[k]).abs().max()) for a, k in zip(params(), PureDriver.NAMES))
+    stage["at"] = "the timed executions"
     comp, eag = [], []
     for r in range(repeats):
         eag.append(run_executions(eager_step, eager_begin, inputs, execs, r) / (execs * STEPS))
@@ -334,6 +385,7 @@ def measure_variant(variant: str, runs: int, execs: int, repeats: int) -> dict:
     counts = dynamo_counts()
     res.update(compiled=comp, eager=eag, eager_label="learner eager", **counts)
     res["graphs_later"] = counts["graphs"] - res["graphs_first_exec"]
+    res["reasons"] = reasons.summary()
     return res
 
 
@@ -341,12 +393,15 @@ def child_main(args) -> None:
     import torch
 
     torch.set_num_threads(args.threads)
+    reasons = RecompileReasons()
     results = []
     for runs in args.runs:
+        stage: dict = {}
         try:
-            results.append(measure_variant(args.child, runs, args.execs, args.repeats))
+            results.append(measure_variant(args.child, runs, args.execs, args.repeats, reasons, stage))
         except Exception as err:  # noqa: BLE001 - report, don't crash
-            results.append({"variant": args.child, "runs": runs, "error": short_error(err)})
+            results.append({"variant": args.child, "runs": runs,
+                            "error": f"{short_error(err)} (in {stage.get('at', '?')})"})
     print("JSON " + json.dumps(results))
 
 
@@ -462,21 +517,34 @@ def main() -> None:
         print(f"  {variant}: processes {cold[0].get('process_s', float('nan')):.0f} s (cold), "
               f"{warm[0].get('process_s', float('nan')):.0f} s (warm)", flush=True)
 
-    print("\n2a. Compile: wall s until the first compiled step returns (cold cache / warm cache, 2nd process);"
-          "\n    graphs compiled over the first execution, at which steps t, graph breaks, recompile limit hit")
-    print(f"{'variant':<16} {'R':>4} {'cold s':>7} {'warm s':>7} {'graphs':>6} {'later':>5} {'breaks':>6} "
-          f"{'limit':>5} {'max|dp|':>8}  steps t that compiled (cold)")
+    print("\n2a. Compile: wall s until the first compiled step returns, and for the whole first execution"
+          "\n    (19 steps, all its compiles), cold cache (1st process) / warm cache (2nd process); graphs compiled"
+          "\n    in the first execution and after it, graph breaks, dynamo's recompile limit hit (cold process)")
+    print(f"{'variant':<16} {'R':>4} {'step0 cold':>10} {'warm':>6} {'exec1 cold':>10} {'warm':>6} {'graphs':>6} "
+          f"{'later':>5} {'breaks':>6} {'limit':>5} {'max|dp|':>8}")
     for variant, cold, warm in rows:
         for c, w in zip(cold, warm):
             if "error" in c:
                 print(f"{variant:<16} {c['runs']:>4}  ERROR {c['error']}")
                 continue
-            warm_s = f"{w['first_step_s']:>7.1f}" if "error" not in w else "  error"
-            print(f"{variant:<16} {c['runs']:>4} {c['first_step_s']:>7.1f} {warm_s} {c['graphs_first_exec']:>6} "
+            ok = "error" not in w
+            w0 = f"{w['first_step_s']:>6.1f}" if ok else " error"
+            w1 = f"{w.get('first_exec_s', float('nan')):>6.1f}" if ok else " error"
+            print(f"{variant:<16} {c['runs']:>4} {c['first_step_s']:>10.1f} {w0} "
+                  f"{c.get('first_exec_s', float('nan')):>10.1f} {w1} {c['graphs_first_exec']:>6} "
                   f"{c['graphs_later']:>5} {c['breaks']:>6} {'yes' if c['limit'] else 'no':>5} "
-                  f"{c['max_abs_diff']:>8.1e}  {c['steps_compiled']}")
-    print("    (graphs: compiled in the first execution; later: compiled after it; max|dp|: largest parameter"
-          "\n     difference from the eager learner after 2 executions, or from pure_step eager at t = 9)")
+                  f"{c['max_abs_diff']:>8.1e}")
+    print("    (R = 240 runs second in the same process, after torch._dynamo.reset(); max|dp|: largest parameter"
+          "\n     difference from the eager learner after 2 executions, or from pure_step eager at t = 9;"
+          "\n     pure-static-t9 has no execution: one shape, one compile)")
+
+    print("\n2c. Steps t of the first execution at which a graph was compiled, and dynamo's recompile reasons"
+          "\n    (the first failing guard of each recompile, numbers as N), cold process")
+    for variant, cold, _ in rows:
+        for c in cold:
+            if "error" not in c and "reasons" in c:
+                print(f"{variant:<16} R={c['runs']:<4} compiled at: {c['steps_compiled']}")
+                print(f"{'':<16} {'':<6} reasons: {c['reasons']}")
 
     print("\n2b. Steady state, us per step: best, median; compiled and its eager baseline timed alternately")
     print(f"{'variant':<16} {'R':>4} {'run':>4} {'compiled':>9} {'med':>9} {'eager':>9} {'med':>9} "

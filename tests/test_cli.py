@@ -18,6 +18,7 @@ def test_single_run_writes_metrics_and_csv_logs(tmp_path):
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["config"]["heuristic"] == "util" and len(metrics["test/failure_pct_per_seed"]) == 2
     assert "[tsc] cases oracle=teacher heuristic=util" in proc.stdout
+    assert "[tsc] cases oracle=teacher heuristic=util" in (tmp_path / "run" / "train.log").read_text()
     assert list((tmp_path / "run").rglob("*.csv")), "the CSV logger wrote nothing"
     assert not list((tmp_path / "run").glob(".metrics.json.*")), "a temporary file was left behind"
 
@@ -29,6 +30,13 @@ def test_two_job_multirun_gives_one_folder_per_job(tmp_path):
     assert len(jobs) == 2
     assert jobs[0].startswith("0_heuristic=none,") and "scenario=cases" in jobs[0]
     assert jobs[1].startswith("1_heuristic=none,") and "scenario=strategy" in jobs[1]
+
+
+def test_a_bad_value_fails_with_its_message_and_writes_nothing(tmp_path):
+    proc = _train("scenario=cases", "num_threads=0", f"hydra.run.dir={tmp_path}/run", cwd=ROOT)
+    assert proc.returncode == 2
+    assert "num_threads=0 must be >= 1" in proc.stdout + proc.stderr
+    assert not (tmp_path / "run" / "metrics.json").exists()
 
 
 def test_unknown_scenario_fails_clearly(tmp_path):

@@ -1,5 +1,6 @@
 import importlib.util
 import json
+import statistics
 import textwrap
 
 import pytest
@@ -34,6 +35,21 @@ def test_every_config_in_every_group_composes(group, options):
 def test_unknown_option_fails_at_composition():
     with pytest.raises(ConfigCompositionException, match="heuristic/foo"):
         _compose(["heuristic=foo"])
+    with pytest.raises(ConfigCompositionException) as err:
+        _compose(["scenario=nope"])
+    options = str(err.value).split("Available options")[1].split("Config search path")[0]
+    assert "cases" in options and "schema" not in options  # schemas are not options
+
+
+def test_table1_preset_queries_at_test_in_its_entropy_and_util_columns():
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["+experiment=table1"], return_hydra_config=True)
+        heuristics = str(cfg.hydra.sweeper.params.heuristic).split(",")
+        assert "entropy_test" in heuristics and "util_test" in heuristics and "entropy" not in heuristics
+        for name in ("entropy_test", "util_test"):
+            h = compose(config_name="config", overrides=[f"heuristic={name}"]).heuristic
+            assert h.at_test and h.name == name.split("_")[0]
+        assert compose(config_name="config", overrides=["+experiment=table1_50"]).num_seeds == 50
 
 
 def test_wrong_type_and_unknown_field_fail_at_composition():
@@ -50,11 +66,15 @@ def test_wrong_type_and_unknown_field_fail_at_composition():
     ("heuristic.name=psychic", "heuristic.name='psychic' is unknown"),
     ("learner.grad_mode=bptt", "learner.grad_mode must be one of"),
     ("rollouts=some", "rollouts='some' is unknown"),
+    ("schedule.max_length=0", "schedule.max_length=0 must be >= 1"),
+    ("schedule.test_executions=0", "schedule.test_executions=0 must be >= 1"),
+    ("schedule.test_steps=0", "schedule.test_steps=0 must be >= 1"),
+    ("num_threads=0", "num_threads=0 must be >= 1"),
     pytest.param("logger=wandb", "logger=wandb needs the wandb package",
                  marks=pytest.mark.skipif(importlib.util.find_spec("wandb") is not None, reason="wandb is installed")),
 ])
 def test_out_of_range_values_fail_before_work(tmp_path, override, message):
-    cfg = _compose([override] + TINY_OVERRIDES)
+    cfg = _compose(TINY_OVERRIDES + [override])
     with pytest.raises(ConfigError, match=message):
         run_experiment(cfg, tmp_path)
     assert not (tmp_path / "metrics.json").exists()
@@ -102,6 +122,7 @@ def test_run_without_hydra_and_resume_skip(tmp_path):
                 "train/queries_per_epoch", "train/failure_pct_per_epoch"):
         assert key in stored
     assert len(stored["test/failure_pct_per_seed"]) == 2 and len(stored["train/queries_per_epoch"]) == 2
+    assert stored["test/failure_pct_std"] == pytest.approx(statistics.stdev(stored["test/failure_pct_per_seed"]))
     (tmp_path / "metrics.json").write_text(json.dumps({**stored, "marker": 1}))
     assert run_experiment(cfg, tmp_path)["marker"] == 1  # complete: skipped
     cfg.force = True

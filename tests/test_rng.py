@@ -25,3 +25,12 @@ def test_choice_from_never_picks_past_the_count():
     rng = CounterRNG(torch.zeros(3, dtype=torch.long))
     rng.uniform = lambda: torch.ones(3)  # the largest draw, u = 1
     assert rng.choice_from(torch.tensor([[4, 5, 6]] * 3), torch.tensor([1.0, 2.0, 3.0])).tolist() == [4, 5, 6]
+
+
+def test_wilson_interval_hand_worked():
+    from tsc.stats import seed_std, wilson
+
+    lo, hi = wilson(5, 20)  # p = 0.25, n = 20: the textbook Wilson interval [0.112, 0.469]
+    assert abs(lo - 0.1119) < 1e-3 and abs(hi - 0.4687) < 1e-3
+    assert wilson(0, 50)[0] == 0.0 and 0.0 < wilson(0, 50)[1] < 0.08
+    assert abs(seed_std([98.5, 98.5, 0.0, 0.0, 0.0]) - 53.95) < 0.01  # the paper's 39.59 ± 53.77 is a sample std

@@ -138,17 +138,22 @@ def test_resume_after_a_kill_skips_complete_jobs(tmp_path):
 
 
 def test_report_on_a_tiny_sweep(tmp_path):
-    proc = _sweep("scenario=cases,combination_lock", "oracle=teacher,expert", "heuristic=none,util,rl",
+    proc = _sweep("scenario=cases,combination_lock", "oracle=teacher,expert", "heuristic=none,util_test,rl",
                   "hydra/launcher=tsc_batched", f"hydra.sweep.dir={tmp_path}", *TINY_OVERRIDES)
     assert proc.returncode == 0, proc.stderr[-2000:]
     written = report(tmp_path)
     names = {p.name for p in written}
-    assert {"table1.md", "table1.csv", "table1.tex", "figure3.png", "ours_vs_paper.md"} <= names
+    assert {"table1.md", "table1.csv", "table1.tex", "table1_stuck.md", "figure3.png", "ours_vs_paper.md"} <= names
     md = (tmp_path / "table1.md").read_text()
     for row in ("cases/teacher", "cases/expert", "combination_lock/teacher", "combination_lock/expert"):
         assert row in md
-    assert "No Oracle" in md and "Util" in md and "RL Train" in md
-    assert "/ 98.3" in (tmp_path / "ours_vs_paper.md").read_text()  # the paper's value beside ours
+    assert "No Oracle" in md and "Util Train+Test" in md and "RL Train" in md  # columns say what ran
+    versus = (tmp_path / "ours_vs_paper.md").read_text()
+    assert "/ 98.3 ± 0.44 (" in versus  # the paper's value and spread beside ours, inside or outside ours
+    jobs = {(m["config"]["scenario"], m["config"]["oracle"], m["config"]["heuristic"]): m for m in _jobs(tmp_path).values()}
+    lock = jobs[("combination_lock", "teacher", "none")]["test/failure_pct_per_seed"]
+    stuck = sum(f > 50 for f in lock)
+    assert f"{stuck}/2 (" in (tmp_path / "table1_stuck.md").read_text()
     assert (tmp_path / "figure3.png").stat().st_size > 10_000
 
 
