@@ -23,11 +23,12 @@ inputs as ``tests/test_learner.py::_drive`` does, over executions of 19 steps
      index (t = 9, state frozen, the same call repeated): the best case of a static
      graph, against the same function run eagerly at the same state.
 
-   For each: wall seconds until the first compiled step returns, the graphs compiled
-   over the first execution and at which steps (recompilations as t grows), graph
-   breaks, whether dynamo's recompile limit was hit, the largest parameter difference
-   from the eager learner after the warm-up executions, and the steady-state time per
-   step against the eager learner timed alternately in the same process;
+   For each: wall seconds until the first compiled step returns (and until the first
+   execution ends), the graphs compiled over the first execution, at which steps and
+   why (dynamo's recompile log: recompilations as t grows), graph breaks, whether
+   dynamo's recompile limit was hit, the largest parameter difference from the eager
+   learner after the warm-up executions, and the steady-state time per step against
+   the eager learner timed alternately in the same process;
 3. the per-call floor: a trivial compiled function (``x + 1`` on 5 elements) against
    the same call eager.
 
@@ -240,7 +241,7 @@ def dynamo_counts() -> dict:
 
 class RecompileReasons:
     """Collects dynamo's recompile log records (``TORCH_LOGS=recompiles``): per function,
-    the first guard that failed, numbers replaced by N, with counts."""
+    the first guard that failed (``== <int>`` as ``== N``), with counts."""
 
     def __init__(self):
         import logging
@@ -262,7 +263,7 @@ class RecompileReasons:
         lines = [ln.strip() for ln in text.splitlines()]
         func = next((ln.split()[2] for ln in lines if ln.startswith("Recompiling function")), "?")
         reason = next((ln for ln in lines if re.match(r"- \d+/\d+: ", ln)), "- ?: ?")
-        reason = re.sub(r"\d+", "N", reason.split(": ", 1)[1].split("#")[0].strip())[:90]
+        reason = re.sub(r"== \d+", "== N", reason.split(": ", 1)[1].split("#")[0].strip())[:90]
         key = f"{func}: {reason}"
         self.seen[key] = self.seen.get(key, 0) + 1
 
@@ -501,12 +502,6 @@ def main() -> None:
                 continue
             print(f"{engine:<28} {runs:>4} {us(samples)} {runs / min(samples):>19,.0f}")
 
-    print("\n3. Per-call floor, x + 1 on a 5-element tensor, us per call: best, median")
-    floor = call_floor(args.calls, args.repeats)
-    print(f"{'call':<28} {'best us':>9} {'med us':>9}")
-    print(f"{'eager':<28} {us(floor['eager'])}")
-    print(f"{'torch.compile':<28} {us(floor['compiled'])}   (first call, compiling: {floor['first_s']:.1f} s)")
-
     print("\n2. torch.compile of the step; each variant: two fresh processes, one shared empty inductor cache")
     rows = []
     for variant in args.variants:
@@ -529,22 +524,16 @@ def main() -> None:
                 continue
             ok = "error" not in w
             w0 = f"{w['first_step_s']:>6.1f}" if ok else " error"
-            w1 = f"{w.get('first_exec_s', float('nan')):>6.1f}" if ok else " error"
+            w1 = (f"{w['first_exec_s']:>6.1f}" if "first_exec_s" in w else f"{'-':>6}") if ok else " error"
+            c1 = f"{c['first_exec_s']:>10.1f}" if "first_exec_s" in c else f"{'-':>10}"
             print(f"{variant:<16} {c['runs']:>4} {c['first_step_s']:>10.1f} {w0} "
-                  f"{c.get('first_exec_s', float('nan')):>10.1f} {w1} {c['graphs_first_exec']:>6} "
+                  f"{c1} {w1} {c['graphs_first_exec']:>6} "
                   f"{c['graphs_later']:>5} {c['breaks']:>6} {'yes' if c['limit'] else 'no':>5} "
                   f"{c['max_abs_diff']:>8.1e}")
     print("    (R = 240 runs second in the same process, after torch._dynamo.reset(); max|dp|: largest parameter"
           "\n     difference from the eager learner after 2 executions, or from pure_step eager at t = 9;"
+          "\n     limit yes: a function reached recompile_limit, and dynamo runs it eagerly from then on;"
           "\n     pure-static-t9 has no execution: one shape, one compile)")
-
-    print("\n2c. Steps t of the first execution at which a graph was compiled, and dynamo's recompile reasons"
-          "\n    (the first failing guard of each recompile, numbers as N), cold process")
-    for variant, cold, _ in rows:
-        for c in cold:
-            if "error" not in c and "reasons" in c:
-                print(f"{variant:<16} R={c['runs']:<4} compiled at: {c['steps_compiled']}")
-                print(f"{'':<16} {'':<6} reasons: {c['reasons']}")
 
     print("\n2b. Steady state, us per step: best, median; compiled and its eager baseline timed alternately")
     print(f"{'variant':<16} {'R':>4} {'run':>4} {'compiled':>9} {'med':>9} {'eager':>9} {'med':>9} "
@@ -559,6 +548,22 @@ def main() -> None:
                 speed = statistics.median(r["eager"]) / statistics.median(r["compiled"])
                 print(f"{variant:<16} {r['runs']:>4} {label:>4} {us(r['compiled'])} {us(r['eager'])} "
                       f"{speed:>7.2f}x  {r['eager_label']}")
+    print("\n2c. Steps t of the first execution at which a graph was compiled, and dynamo's recompile reasons"
+          "\n    (the first failing guard of each recompile, '== <int>' as '== N'), cold process")
+    for variant, cold, _ in rows:
+        for c in cold:
+            if "error" not in c and "reasons" in c:
+                print(f"{variant:<16} R={c['runs']:<4} compiled at: {c['steps_compiled']}")
+                print(f"{'':<16} {'':<6} reasons: {c['reasons']}")
+
+    print("\n3. Per-call floor, x + 1 on a 5-element tensor, us per call: best, median")
+    floor = call_floor(args.calls, args.repeats)
+    print(f"{'call':<28} {'best us':>9} {'med us':>9}")
+    print(f"{'eager':<28} {us(floor['eager'])}")
+    print(f"{'torch.compile':<28} {us(floor['compiled'])}   (first call, compiling: {floor['first_s']:.1f} s)")
+    extra = statistics.median(floor["compiled"]) - statistics.median(floor["eager"])
+    print(f"compiled - eager, medians: {extra * 1e6:.1f} us per call")
+
     print(f"\nTotal {time.perf_counter() - started:.0f} s")
     shutil.rmtree(scratch, ignore_errors=True)
 

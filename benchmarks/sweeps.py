@@ -2,6 +2,7 @@
 
     python benchmarks/sweeps.py table1 [--out outputs/bench_table1]
     python benchmarks/sweeps.py table2
+    python benchmarks/sweeps.py table1_50
 
 Runs ``python -m tsc.train -m +experiment=<name>`` (default schedule, 5 seeds) and
 samples the resident memory of its whole process tree every 0.1 s; prints the wall
@@ -45,7 +46,7 @@ def tree_rss(root: int) -> int:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("experiment", choices=["table1", "table2", "figure3"])
+    parser.add_argument("experiment", choices=["table1", "table1_50", "table2", "figure3"])
     parser.add_argument("--out", default=None)
     parser.add_argument("overrides", nargs="*", help="extra overrides passed to tsc.train")
     args = parser.parse_args()

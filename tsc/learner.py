@@ -210,8 +210,14 @@ class RNNLearner(nn.Module):
     def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
         """One SGD step per run from the step just taken.
 
-        ``chosen``: the action trained on as if chosen (the oracle's when it
-        answered); ``failure``: whether the step failed; ``active`` (per run): runs
+        ``chosen``: the action trained on as if chosen: the step's *recorded*
+        action (SPEC §2.1). That is the oracle's answer when it answered one the
+        control can execute; when it named one the control cannot execute (case 3)
+        the control stays, its recorded action is a uniform draw from its own
+        enabled set, and the learner trains on that recorded failure, as the
+        reference does (with L = 0 it reinforces the control's other enabled
+        actions, none where it has only one), never on the unexecutable answer.
+        ``failure``: whether the step failed; ``active`` (per run): runs
         that learn (not the random baseline). With lookahead ``L`` the loss of the
         step ``L`` back weighs its chosen action by the successes and the other
         enabled actions by the failures among the last ``L+1`` steps; the last ``L``
