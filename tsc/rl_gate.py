@@ -163,12 +163,22 @@ class DQNGate(RLGate):
     """The RL gate as a real DQN for large state spaces: per-run MLP Q-networks,
     a replay buffer, a target network (soft updates) and TorchRL's ``DQNLoss``.
 
+    Its defaults were chosen by measurement on Strategy, RL Train+Test
+    (``docs/results/README.md``). The gate decides over control states while the
+    black box is hidden, so values drift with the learner's policy; what works is
+    what the tabular gate's α = 0.5 does: weigh recent experience. Hence a small
+    replay buffer (the last 100 steps), a learning rate of 0.01, a target network
+    that follows at tau = 0.1, and rewards scaled so the largest step reward is 1
+    (the greedy choice does not change with a positive scale; Adam's steps fit
+    values near 10 rather than 1,000).
+
     Its replay sampling uses torch's global generator (seeded by the trainer), so
     unlike the tabular gate its runs are reproducible per batch, not per run."""
 
     def __init__(self, num_states: int, runs: int, cfg: RLGateConfig, query_cost: torch.Tensor, rng: CounterRNG,
-                 epsilon: torch.Tensor | None = None, hidden: int = 32, buffer_size: int = 10_000,
-                 batch_size: int = 32, lr: float = 1e-3, tau: float = 0.005, seed: int = 0):
+                 epsilon: torch.Tensor | None = None, hidden: int = 32, buffer_size: int = 100,
+                 batch_size: int = 32, lr: float = 1e-2, tau: float = 0.1, seed: int = 0,
+                 reward_scale: float | None = None, loss_function: str = "l2"):
         super().__init__(num_states, runs, cfg, query_cost, rng, epsilon)
         from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
         from torchrl.objectives import DQNLoss, SoftUpdate
@@ -180,7 +190,9 @@ class DQNGate(RLGate):
         from torchrl.modules import QValueActor
 
         self.loss = DQNLoss(QValueActor(actor, spec=Categorical(2), action_space="categorical"),
-                            loss_function="l2", delay_value=True, action_space="categorical")
+                            loss_function=loss_function, delay_value=True, action_space="categorical")
+        largest = max(abs(cfg.reward_success + cfg.reward_streak), abs(cfg.reward_failure), 1e-9)
+        self.reward_scale = 1.0 / largest if reward_scale is None else reward_scale
         self.loss.make_value_estimator(gamma=cfg.gamma)
         self.target_update = SoftUpdate(self.loss, tau=tau)
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=lr)
@@ -190,7 +202,7 @@ class DQNGate(RLGate):
     def learn(self, td: TensorDictBase, active: torch.Tensor) -> None:
         if self.testing:
             return
-        r = self.reward(td["next", "failure"], td["gate", "query"])
+        r = self.reward(td["next", "failure"], td["gate", "query"]) * self.reward_scale
         self.buffer.add(TensorDict({
             "control_state": td["control_state"], "action": td["gate", "rl_choice"],
             "next": {"control_state": td["next", "control_state"], "reward": r.unsqueeze(-1),

@@ -69,8 +69,11 @@ struct Stream {
     return static_cast<float>((z >> 40) + 1) * (1.0f / 16777216.0f);
   }
 
+  // ceil(u * count) - 1, at least 0 (u in (0, 1], count >= 0): an index below count
   static int64_t pick(float u, float count) {
-    int64_t k = static_cast<int64_t>(std::ceil(u * count)) - 1;
+    const float x = u * count;
+    int64_t k = static_cast<int64_t>(x);  // x >= 0: truncation is floor
+    k -= static_cast<float>(k) == x;      // ceil(x) - 1
     return k < 0 ? 0 : k;
   }
 
@@ -923,7 +926,8 @@ PyObject* copy_size(PyObject*, PyObject*) { return PyLong_FromSize_t(sizeof(Copy
 // agreement_step(args): SharedAutomataEnv._step for N copies. keys [N] and
 // counter: the env streams (draws counter+1, counter+2 of each); control_state,
 // black_box_state, action [N] -> next_control, next_black_box, recorded [N]
-// (int64), success [N] (uint8).
+// (int64), success [N] (uint8), reward [N] (float: 1 on success), mask [N, A]
+// (uint8: the next control state's enabled actions).
 PyObject* agreement_step(PyObject*, PyObject* args) {
   return guarded(args, [](const Args& a) {
     Agreement g = agreement_of(a);
@@ -935,11 +939,15 @@ PyObject* agreement_step(PyObject*, PyObject* args) {
     int64_t *next_control = a.ptr<int64_t>("next_control_out"), *next_black_box = a.ptr<int64_t>("next_black_box_out");
     int64_t* recorded = a.ptr<int64_t>("recorded_out");
     uint8_t* success = a.ptr<uint8_t>("success_out");
+    float* reward = a.ptr<float>("reward_out");
+    uint8_t* mask = a.ptr<uint8_t>("mask_out");
     for (int64_t i = 0; i < n; ++i) {
       Stream st{keys[i], counter};
       const Transition tr = agreement(g, A, control[i], black_box[i], action[i], st);
       next_control[i] = tr.control, next_black_box[i] = tr.black_box, recorded[i] = tr.recorded;
       success[i] = tr.success;
+      reward[i] = tr.success ? 1.0f : 0.0f;
+      std::memcpy(mask + i * A, g.control_mask + tr.control * A, A);
     }
   });
 }

@@ -85,13 +85,14 @@ class SharedAutomataEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         self.rng.reseed(derive_keys(0 if seed is None else seed, torch.arange(self.batch_size[0])).to(self.device))
 
-    def _observation(self, control: torch.Tensor, black_box: torch.Tensor, last: torch.Tensor, failure: torch.Tensor) -> TensorDict:
+    def _observation(self, control: torch.Tensor, black_box: torch.Tensor, last: torch.Tensor, failure: torch.Tensor,
+                     mask: torch.Tensor | None = None) -> TensorDict:
         return TensorDict(
             {
                 "control_state": control,
                 "last_action": last,
                 "failure": failure,
-                "action_mask": self.control_mask.index_select(0, control),
+                "action_mask": self.control_mask.index_select(0, control) if mask is None else mask,
                 "black_box": {"state": black_box},
             },
             batch_size=self.batch_size,
@@ -114,9 +115,9 @@ class SharedAutomataEnv(EnvBase):
         control = tensordict["control_state"]
         black_box = tensordict["black_box", "state"]
         step = self._native_step if self.native else self._tensor_step
-        next_control, next_black_box, recorded, success = step(control, black_box, action)
-        out = self._observation(next_control, next_black_box, recorded, ~success)
-        out.set("reward", success.to(torch.float32).unsqueeze(-1))
+        next_control, next_black_box, recorded, success, reward, mask = step(control, black_box, action)
+        out = self._observation(next_control, next_black_box, recorded, ~success, mask)
+        out.set("reward", reward.unsqueeze(-1))
         out.set("done", torch.zeros_like(success).unsqueeze(-1))
         out.set("terminated", torch.zeros_like(success).unsqueeze(-1))
         return out
@@ -139,12 +140,14 @@ class SharedAutomataEnv(EnvBase):
         black_box_moves_by_action = success | (~control_ok & black_box_ok)
         next_black_box = torch.where(black_box_moves_by_action, black_box_target, black_box_own)
         recorded = torch.where(control_ok, action, own_control_action)
-        return next_control, next_black_box, recorded, success
+        return next_control, next_black_box, recorded, success, success.to(torch.float32), None
 
     def _native_step(self, control: torch.Tensor, black_box: torch.Tensor, action: torch.Tensor):
         n = action.numel()
         out = {k: torch.empty(n, dtype=torch.long) for k in ("next_control", "next_black_box", "recorded")}
         success = torch.empty(n, dtype=torch.bool)
+        reward = torch.empty(n)
+        mask = torch.empty(n, self.num_actions, dtype=torch.bool)
         inputs = {"control_state": control.contiguous(), "black_box_state": black_box.contiguous(),
                   "action": action.contiguous(), "keys": self.rng.keys.contiguous()}
         tables = {"control_next": self.control_next, "black_box_next": self.black_box_next,
@@ -154,5 +157,6 @@ class SharedAutomataEnv(EnvBase):
         fused.native.agreement_step({
             "copies": n, "num_actions": self.num_actions, "counter": self.rng.advance(2),
             **{k: v.data_ptr() for k, v in {**inputs, **tables}.items()},
-            **{f"{k}_out": v.data_ptr() for k, v in out.items()}, "success_out": success.data_ptr()})
-        return out["next_control"], out["next_black_box"], out["recorded"], success
+            **{f"{k}_out": v.data_ptr() for k, v in out.items()}, "success_out": success.data_ptr(),
+            "reward_out": reward.data_ptr(), "mask_out": mask.data_ptr()})
+        return out["next_control"], out["next_black_box"], out["recorded"], success, reward, mask
