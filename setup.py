@@ -1,15 +1,29 @@
-"""The fused engine's native module (tsc/csrc/fused.cpp), built at install time.
+"""Build steps pyproject.toml cannot declare.
 
-Everything else is declared in pyproject.toml. The extension is optional: without
-a C++ compiler the install still succeeds, and tsc falls back to the Python
-engines with one warning (tsc/fused.py).
+- The fused engine's native module (``tsc/csrc/fused.cpp``), built at install time.
+  It is optional: without a C++ compiler the install still succeeds, and tsc falls
+  back to the Python engines with one warning (``tsc/fused.py``).
+- The Hydra configs: the repository keeps them in the top-level ``conf/``; wheels and
+  sdists carry them inside the package as ``tsc/conf`` (``tsc.config.config_dir()``
+  finds either).
 """
 
 import sys
+from pathlib import Path
 
-from setuptools import Extension, setup
+from setuptools import Extension, find_namespace_packages, find_packages, setup
 
 flags = [] if sys.platform == "win32" else ["-O3", "-std=c++17", "-ffp-contract=off", "-fvisibility=hidden"]
+# conf/ and each of its folders, as the packages tsc.conf, tsc.conf.scenario, ...
+configs = ["tsc.conf"] + sorted("tsc.conf." + ".".join(p.relative_to("conf").parts)
+                                for p in Path("conf").rglob("*") if p.is_dir())
 
-setup(ext_modules=[Extension("tsc._fused", sources=["tsc/csrc/fused.cpp"], language="c++",
-                             extra_compile_args=flags, optional=True)])
+setup(
+    packages=find_packages(include=["tsc", "tsc.*"]) + find_namespace_packages(include=["hydra_plugins.*"])
+    + ["tsc.data"] + configs,
+    package_dir={"tsc.conf": "conf"},
+    include_package_data=False,  # exactly the package_data below (not the C++ source)
+    package_data={"tsc.data": ["*.json"], **{package: ["*.yaml"] for package in configs}},
+    ext_modules=[Extension("tsc._fused", sources=["tsc/csrc/fused.cpp"], language="c++", extra_compile_args=flags,
+                           optional=True)],
+)

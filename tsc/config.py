@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
@@ -95,6 +96,17 @@ class TrainConfig:
     output_dir: Optional[str] = None
     force: bool = False
     rollouts: str = "none"  # none | test | all: save rollouts as memory-mapped TensorDicts
+
+
+def config_dir() -> str:
+    """The Hydra config folder: ``tsc/conf`` in an installed wheel, the top-level
+    ``conf/`` of a source checkout (and of an editable install)."""
+    package = Path(__file__).resolve().parent
+    for folder in (package / "conf", package.parent / "conf"):
+        if (folder / "config.yaml").is_file():
+            return str(folder)
+    raise FileNotFoundError(f"tsc's Hydra configs are missing: neither {package / 'conf'} nor {package.parent / 'conf'} "
+                            "holds config.yaml; reinstall tsc (pip install tsc, or pip install -e . in a checkout)")
 
 
 MAX_DIRNAME = 120

@@ -1,26 +1,24 @@
-"""``python -m tsc.train scenario=... oracle=... heuristic=...`` (Hydra entry point)."""
+"""``python -m tsc.train scenario=... oracle=... heuristic=...`` (Hydra entry point;
+``tsc-train`` once installed)."""
 
 from __future__ import annotations
 
 import logging
 import sys
-from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from tsc.config import register_configs
+from tsc.config import config_dir, register_configs
 from tsc.experiment import ConfigError, run_experiment
 from tsc.scenarios import ScenarioError
-
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "conf")
 
 register_configs()
 
 
-@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
+@hydra.main(version_base="1.3", config_path=config_dir(), config_name="config")
 def main(cfg: DictConfig) -> float:
     output_dir = cfg.output_dir or HydraConfig.get().runtime.output_dir
     try:
@@ -33,5 +31,15 @@ def main(cfg: DictConfig) -> float:
     return metrics["test/failure_pct"]
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The console entry point: ``--version``, else Hydra's command line."""
+    if "--version" in sys.argv[1:]:
+        from importlib.metadata import version
+
+        print(f"tsc {version('tsc')}")
+        return
     main()
+
+
+if __name__ == "__main__":
+    cli()
