@@ -144,3 +144,26 @@ def test_rollouts_all_and_lunar_render(tmp_path):
     metrics = run_experiment(cfg, tmp_path / "lunar")
     assert (tmp_path / "lunar" / "test_episode.gif").stat().st_size > 1000
     assert metrics["test/failure_pct"] == 0.0 and sum(metrics["test/outcomes"].values()) == 1
+
+
+def test_a_domain_of_one_module_and_one_yaml(tmp_path):
+    """tests/toy_domain.py and a scenario file naming it as its kind: nothing else."""
+    from tsc.report import report
+
+    (tmp_path / "scenario").mkdir()
+    (tmp_path / "scenario" / "pattern.yaml").write_text("kind: tests.toy_domain\nname: pattern\npattern: abb\n")
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["scenario=pattern", "hydra.searchpath=[file://" + str(tmp_path) + "]",
+                                                       "num_seeds=2"] + TINY_OVERRIDES)
+    metrics = run_experiment(cfg, tmp_path / "sweep" / "job")
+    assert metrics["config"]["kind"] == "tests.toy_domain" and len(metrics["test/failure_pct_per_seed"]) == 2
+    assert "pattern/teacher" in report(tmp_path / "sweep")[0].read_text()
+    (tmp_path / "scenario" / "bad.yaml").write_text("kind: tests.toy_domain\npattern: abc\n")
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["scenario=bad", "hydra.searchpath=[file://" + str(tmp_path) + "]"])
+    with pytest.raises(ScenarioError, match="pattern must be a non-empty string of a and b"):
+        run_experiment(cfg, tmp_path / "bad")
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["scenario=cases", "scenario.kind=nowhere.domain"])
+    with pytest.raises(ScenarioError, match="unknown scenario kind 'nowhere.domain'"):
+        run_experiment(cfg, tmp_path / "unknown")

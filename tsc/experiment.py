@@ -263,7 +263,8 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True) -> list[dict
         mine = slice(offset, offset + len(group))
         offset += len(group)
         metrics = {**summarise(results[mine], cfg), **domain.metrics(results[mine], scenario), **timing,
-                   "config": {**describe(cfg, scenario.name), **domain.describe(scenario)}}
+                   "config": {**describe(cfg, scenario.name), "kind": _raw_scenario(cfg).get("kind") or "automata",
+                              **domain.describe(scenario)}}
         if cfg.rollouts != "none":
             phases = ("train", "test") if cfg.rollouts == "all" else ("test",)
             metrics["_rollouts"] = ({p: rollouts[p][mine] for p in phases}, domain.names(trainer))

@@ -1,9 +1,12 @@
-"""``python -m tsc.report <sweep folder>``: the paper's tables and Figure 3 from a sweep.
+"""``python -m tsc.report <sweep folder>``: tables and figures from a sweep (``tsc-report``).
 
 Collects every job's ``metrics.json`` below the folder and writes, into it (or
-``--out``): Table I and/or Table II in the paper's layout (mean ± std over seeds)
-as Markdown, CSV and LaTeX, Figure 3 and Table II as PNG, and ``ours_vs_paper.md`` beside the
-published values shipped in ``tsc/data/paper_results.json``.
+``--out``), one table per domain in the layout its domain declares
+(:class:`tsc.domains.Report`): the automata domain's Table I (a row per use case and
+oracle, a column per heuristic) with its stuck fractions and Figure 3, Lunar Lander's
+Table II (a row per metric) with its plot, as Markdown, CSV and LaTeX; and
+``ours_vs_paper.md`` beside the paper's published values (``tsc/data/paper_results.json``)
+for the tables the paper has. Every cell is mean ± sample std over seeds.
 """
 
 from __future__ import annotations
@@ -16,14 +19,13 @@ from pathlib import Path
 
 import pandas as pd
 
+from tsc.domains import Report, domain_for
 from tsc.stats import STUCK_PCT, wilson
 
-SCENARIO_ORDER = ["cases", "strategy", "combination_lock"]
 # Our columns, named by what ran. The paper's Table I "Entropy" and "Util" query in
 # training and test (its caption); its Table II columns are our presets' training-only runs.
 COLUMNS = ["No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy Train+Test", "Util Train+Test",
            "RL Train", "RL Train+Test", "Entropy Train", "Util Train"]
-LUNAR_COLUMNS = ["No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy Train", "Util Train", "RL Train"]
 PAPER_COLUMNS = {  # the paper's column -> ours
     "table1": {"Entropy": "Entropy Train+Test", "Util": "Util Train+Test"},
     "table2": {"Entropy": "Entropy Train", "Util": "Util Train", "RL": "RL Train"},
@@ -46,8 +48,13 @@ def column_of(heuristic: str, at_test: bool) -> str:
     return f"{name} Train+Test" if at_test else f"{name} Train"
 
 
+def _ordered(columns, report: Report) -> list[str]:
+    first = list(report.columns) + [c for c in COLUMNS if c not in report.columns]
+    return [c for c in first if c in columns] + [c for c in columns if c not in first]
+
+
 def collect(folder: Path) -> pd.DataFrame:
-    """One row per job: its config and its metrics."""
+    """One row per job: its config, its domain and its metrics."""
     rows = []
     for path in sorted(folder.rglob("metrics.json")):
         try:
@@ -57,18 +64,16 @@ def collect(folder: Path) -> pd.DataFrame:
         if "test/failure_pct" not in m:
             continue
         c = m["config"]
+        kind = c.get("kind") or ("lunar" if c["scenario"] == "lunar" else "automata")  # older runs lack it
         rows.append({
-            "job": str(path.parent.relative_to(folder)), "scenario": c["scenario"], "oracle": c["oracle"],
+            "job": str(path.parent.relative_to(folder)), "kind": kind, "scenario": c["scenario"], "oracle": c["oracle"],
             "column": column_of(c["heuristic"], c["at_test"]), "heuristic": c["heuristic"],
             "at_test": c["at_test"], "schedule": json.dumps(c["schedule"], sort_keys=True),
             "num_seeds": c["num_seeds"], "failure": m["test/failure_pct"], "failure_std": m["test/failure_pct_std"],
             "failure_per_seed": m["test/failure_pct_per_seed"], "queries": m["test/queries_per_execution"],
-            "queries_std": m.get("test/queries_per_execution_std", 0.0),
             "train_queries_per_seed": m["train/queries_per_epoch_per_seed"],
-            "reward": m.get("test/total_reward"), "reward_std": m.get("test/total_reward_std"),
-            "reward_per_seed": m.get("test/total_reward_per_seed"),
-            "train_uses": m.get("train/queries_per_200_steps"), "train_uses_std": m.get("train/queries_per_200_steps_std"),
-            "test_uses": m.get("test/queries_per_200_steps"), "test_uses_std": m.get("test/queries_per_200_steps_std"),
+            "reward": m.get("test/total_reward"), "reward_per_seed": m.get("test/total_reward_per_seed"),
+            "metrics": m,
         })
     if not rows:
         raise ReportError(f"no runs under {folder}: no complete metrics.json found (did the sweep finish?)")
@@ -92,41 +97,36 @@ def stuck(per_seed: list[float]) -> str:
     return f"{k}/{n} ({100 * k / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}])"
 
 
-def _automata_table(df: pd.DataFrame, cell) -> pd.DataFrame:
-    auto = df[df.scenario != "lunar"]
-    if auto.empty:
-        return pd.DataFrame()
+def cells_table(df: pd.DataFrame, report: Report, cell) -> pd.DataFrame:
+    """A row per scenario and oracle, a column per heuristic (Table I's layout)."""
     table = {}
-    for (scenario, oracle), group in auto.groupby(["scenario", "oracle"]):
+    for (scenario, oracle), group in df.groupby(["scenario", "oracle"]):
         table[f"{scenario}/{oracle}"] = {r.column: cell(r) for r in group.itertuples()}
-    order = [f"{s}/{o}" for s in SCENARIO_ORDER + sorted(set(auto.scenario) - set(SCENARIO_ORDER))
-             for o in ("teacher", "expert") if f"{s}/{o}" in table]
+    scenarios = [s for s in report.order if s in set(df.scenario)] + sorted(set(df.scenario) - set(report.order))
+    order = [f"{s}/{o}" for s in scenarios for o in ("teacher", "expert") if f"{s}/{o}" in table]
+    order += sorted(set(table) - set(order))
     out = pd.DataFrame.from_dict(table, orient="index").reindex(order)
-    return out[[c for c in COLUMNS if c in out.columns] + [c for c in out.columns if c not in COLUMNS]]
+    return out[_ordered(out.columns, report)]
 
 
-def table1(df: pd.DataFrame) -> pd.DataFrame:
+def failure_cells(df: pd.DataFrame, report: Report) -> pd.DataFrame:
     """Failure % at test, mean ± sample std over seeds."""
-    return _automata_table(df, lambda r: fmt(r.failure, r.failure_std))
+    return cells_table(df, report, lambda r: fmt(r.failure, r.failure_std))
 
 
-def table1_stuck(df: pd.DataFrame) -> pd.DataFrame:
+def stuck_cells(df: pd.DataFrame, report: Report) -> pd.DataFrame:
     """Per cell, the seeds whose failure is above 50 % (stuck), with a 95 % interval."""
-    return _automata_table(df, lambda r: stuck(r.failure_per_seed))
+    return cells_table(df, report, lambda r: stuck(r.failure_per_seed))
 
 
-def table2(df: pd.DataFrame) -> pd.DataFrame:
-    lunar = df[df.scenario == "lunar"]
-    if lunar.empty:
-        return pd.DataFrame()
-    rows = {"Failure rate (%)": {}, "Oracle use (len=200)": {}, "Total reward": {}, "Oracle use at test (len=200)": {}}
-    for r in lunar.itertuples():
-        rows["Failure rate (%)"][r.column] = fmt(r.failure, r.failure_std)
-        rows["Oracle use (len=200)"][r.column] = fmt(r.train_uses, r.train_uses_std)  # the paper counts training use
-        rows["Total reward"][r.column] = fmt(r.reward, r.reward_std)
-        rows["Oracle use at test (len=200)"][r.column] = fmt(r.test_uses, r.test_uses_std)
+def metrics_table(df: pd.DataFrame, report: Report) -> pd.DataFrame:
+    """A row per metric the domain reports, a column per heuristic (Table II's layout)."""
+    rows = {}
+    for row in report.rows:
+        rows[row.label] = {r.column: fmt(r.metrics[row.key], r.metrics.get(f"{row.key}_std", 0.0))
+                           for r in df.itertuples() if row.key in r.metrics}
     out = pd.DataFrame.from_dict(rows, orient="index")
-    return out[[c for c in LUNAR_COLUMNS if c in out.columns]]
+    return out[_ordered(out.columns, report)]
 
 
 def _inside(value: float, per_seed: list[float] | None) -> str:
@@ -136,46 +136,49 @@ def _inside(value: float, per_seed: list[float] | None) -> str:
     return " (inside)" if min(per_seed) <= value <= max(per_seed) else " (outside)"
 
 
-def versus_paper(df: pd.DataFrame, t1: pd.DataFrame, t2: pd.DataFrame) -> str:
+def versus_paper(df: pd.DataFrame, tables: dict[str, tuple[Report, pd.DataFrame]]) -> str:
     paper = paper_results()
     lines = ["# Ours vs the paper", "",
              "Each cell: ours (mean ± sample std over seeds) / the paper's (mean ± its std), and whether the paper's "
              "mean lies inside our seeds' spread (between our lowest and our highest seed). Columns are the paper's; "
              "ours ran " + ", ".join(f"{ours} for its {theirs}" for theirs, ours in PAPER_COLUMNS["table1"].items())
              + " in Table I.", ""]
-    if not t1.empty:
-        cols = paper["table1"]["columns"]
-        auto = df[df.scenario != "lunar"]
-        lines += ["## Table I (failure %)", "", "| case/oracle | " + " | ".join(cols) + " |",
-                  "|---|" + "---|" * len(cols)]
-        for row in t1.index:
-            published, spread = paper["table1"]["rows"].get(row), paper["table1"]["std"].get(row)
-            scenario, oracle = row.rsplit("/", 1)
-            cells = []
-            for i, c in enumerate(cols):
-                ours = PAPER_COLUMNS["table1"].get(c, c)
-                job = auto[(auto.scenario == scenario) & (auto.oracle == oracle) & (auto.column == ours)]
-                seeds = job.failure_per_seed.iloc[0] if len(job) else None
-                theirs = f"{published[i]} ± {spread[i]}{_inside(published[i], seeds)}" if published else "–"
-                cells.append(f"{t1.loc[row].get(ours, '–')} / {theirs}")
-            lines.append(f"| {row} | " + " | ".join(cells) + " |")
+    for name, (report, table) in tables.items():
+        if report.paper is None or table.empty:
+            continue
+        published = paper[report.paper]
+        cols = published["columns"]
+        jobs = df[df.kind == report.kind]
+        if report.layout == "cells":
+            lines += ["## Table I (failure %)", "", "| case/oracle | " + " | ".join(cols) + " |",
+                      "|---|" + "---|" * len(cols)]
+            for row in table.index:
+                means, spread = published["rows"].get(row), published["std"].get(row)
+                scenario, oracle = row.rsplit("/", 1)
+                cells = []
+                for i, c in enumerate(cols):
+                    ours = PAPER_COLUMNS[report.paper].get(c, c)
+                    job = jobs[(jobs.scenario == scenario) & (jobs.oracle == oracle) & (jobs.column == ours)]
+                    seeds = job.failure_per_seed.iloc[0] if len(job) else None
+                    theirs = f"{means[i]} ± {spread[i]}{_inside(means[i], seeds)}" if means else "–"
+                    cells.append(f"{table.loc[row].get(ours, '–')} / {theirs}")
+                lines.append(f"| {row} | " + " | ".join(cells) + " |")
+        else:
+            lines += [f"## Table II ({report.title})", "", "| metric | " + " | ".join(cols) + " |",
+                      "|---|" + "---|" * len(cols)]
+            by_column = jobs.set_index("column")
+            for row in report.rows:
+                if row.paper is None or row.label not in table.index:
+                    continue
+                means, spread = published["rows"][row.paper], published["std"][row.paper]
+                cells = []
+                for i, c in enumerate(cols):
+                    ours = PAPER_COLUMNS[report.paper].get(c, c)
+                    seeds = by_column.loc[ours, "metrics"].get(f"{row.key}_per_seed") if ours in by_column.index else None
+                    cells.append(f"{table.loc[row.label].get(ours, '–')} / {means[i]} ± {spread[i]}"
+                                 f"{_inside(means[i], seeds)}")
+                lines.append(f"| {row.label} | " + " | ".join(cells) + " |")
         lines.append("")
-    if not t2.empty:
-        cols = paper["table2"]["columns"]
-        lunar = df[df.scenario == "lunar"].set_index("column")
-        keys = dict(zip(t2.index[:3], ["failure_pct", "oracle_uses_per_200", "total_reward"]))
-        seeds_of = {"failure_pct": "failure_per_seed", "total_reward": "reward_per_seed"}
-        lines += ["## Table II (Lunar Lander, teacher)", "", "| metric | " + " | ".join(cols) + " |",
-                  "|---|" + "---|" * len(cols)]
-        for row in t2.index[:3]:
-            key = keys[row]
-            published, spread = paper["table2"]["rows"][key], paper["table2"]["std"][key]
-            cells = []
-            for i, c in enumerate(cols):
-                ours = PAPER_COLUMNS["table2"].get(c, c)
-                seeds = lunar.loc[ours, seeds_of[key]] if key in seeds_of and ours in lunar.index else None
-                cells.append(f"{t2.loc[row].get(ours, '–')} / {published[i]} ± {spread[i]}{_inside(published[i], seeds)}")
-            lines.append(f"| {row} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -216,43 +219,46 @@ def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", ep
     return True
 
 
-def table2_figure(df: pd.DataFrame, path: Path) -> bool:
-    """Table II as bars (mean ± std over seeds, seeds as dots) beside the paper's values."""
+def metrics_figure(df: pd.DataFrame, report: Report, path: Path) -> bool:
+    """A metrics table as bars (mean ± std over seeds, seeds as dots), with the
+    paper's values as marks where it has them."""
     plt = _pyplot()
-    lunar = df[df.scenario == "lunar"].set_index("column")
-    if lunar.empty:
-        return False
-    columns = [c for c in LUNAR_COLUMNS if c in lunar.index]
-    published = paper_results()["table2"]
-    panels = [("failure", "failure_std", "failure_per_seed", "failure rate (%)", "failure_pct"),
-              ("train_uses", "train_uses_std", None, "oracle use per 200 training steps", "oracle_uses_per_200"),
-              ("reward", "reward_std", "reward_per_seed", "total reward", "total_reward")]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
+    jobs = df.set_index("column")
+    columns = _ordered(list(jobs.index), report)
+    rows = [row for row in report.rows if row.plot]
+    published = paper_results()[report.paper] if report.paper else None
+    fig, axes = plt.subplots(1, len(rows), figsize=(5 * len(rows), 3.8), squeeze=False)
     x = range(len(columns))
-    for ax, (mean, std, seeds, title, key) in zip(axes, panels):
-        ax.bar(x, [lunar.loc[c, mean] for c in columns], yerr=[lunar.loc[c, std] for c in columns],
+    for ax, row in zip(axes[0], rows):
+        metric = [jobs.loc[c, "metrics"] for c in columns]
+        ax.bar(x, [m.get(row.key, float("nan")) for m in metric], yerr=[m.get(f"{row.key}_std", 0.0) for m in metric],
                color="tab:blue", alpha=0.7, capsize=3, label="ours")
-        if seeds:
-            for i, c in enumerate(columns):
-                ax.scatter([i] * len(lunar.loc[c, seeds]), lunar.loc[c, seeds], s=8, color="navy", zorder=3)
-        theirs = {PAPER_COLUMNS["table2"].get(c, c): i for i, c in enumerate(published["columns"])}
-        paper = [published["rows"][key][theirs[c]] for c in columns]
-        ax.scatter(x, paper, marker="_", s=400, color="black", zorder=4, label="paper")
+        for i, m in enumerate(metric):
+            seeds = m.get(f"{row.key}_per_seed")
+            if seeds:
+                ax.scatter([i] * len(seeds), seeds, s=8, color="navy", zorder=3)
+        if published and row.paper:
+            theirs = {PAPER_COLUMNS[report.paper].get(c, c): i for i, c in enumerate(published["columns"])}
+            marks = [(i, published["rows"][row.paper][theirs[c]]) for i, c in enumerate(columns) if c in theirs]
+            ax.scatter([i for i, _ in marks], [v for _, v in marks], marker="_", s=400, color="black", zorder=4,
+                       label="paper")
         ax.set_xticks(list(x), columns, rotation=35, ha="right")
-        ax.set_title(title)
+        ax.set_title(row.label)
         ax.axhline(0, color="grey", lw=0.5)
-    axes[0].legend()
-    fig.suptitle("Table II, Lunar Lander (teacher): ours, mean ± sample std over seeds (dots: seeds), and the paper's")
+    axes[0][0].legend()
+    fig.suptitle(f"{report.title}: ours, mean ± sample std over seeds (dots: seeds)"
+                 + (", and the paper's" if published else ""))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return True
 
 
-def write_table(table: pd.DataFrame, stem: Path) -> None:
+def write_table(table: pd.DataFrame, stem: Path) -> list[Path]:
     table.to_csv(stem.with_suffix(".csv"))
     stem.with_suffix(".md").write_text(table.to_markdown() + "\n")
     stem.with_suffix(".tex").write_text(table.to_latex(escape=True))
+    return [stem.with_suffix(e) for e in (".md", ".csv", ".tex")]
 
 
 def report(folder: Path, out: Path | None = None) -> list[Path]:
@@ -262,20 +268,23 @@ def report(folder: Path, out: Path | None = None) -> list[Path]:
     out = Path(out or folder)
     out.mkdir(parents=True, exist_ok=True)
     df = collect(folder)
-    written = []
-    t1, t2 = table1(df), table2(df)
-    if not t1.empty:
-        write_table(t1, out / "table1")
-        write_table(table1_stuck(df), out / "table1_stuck")
-        written += [out / f"{t}.{e}" for t in ("table1", "table1_stuck") for e in ("md", "csv", "tex")]
-    if not t2.empty:
-        write_table(t2, out / "table2")
-        written += [out / f"table2.{e}" for e in ("md", "csv", "tex")]
-    if table2_figure(df, out / "table2.png"):
-        written.append(out / "table2.png")
+    written, tables = [], {}
+    for kind, jobs in df.groupby("kind"):
+        spec = domain_for(kind).report
+        if spec.layout == "cells":
+            tables[spec.name] = (spec, failure_cells(jobs, spec))
+            written += write_table(tables[spec.name][1], out / spec.name)
+            written += write_table(stuck_cells(jobs, spec), out / f"{spec.name}_stuck")
+        else:
+            for scenario, group in jobs.groupby("scenario"):
+                name = spec.name if scenario == kind else f"{spec.name}_{scenario}"
+                tables[name] = (spec, metrics_table(group, spec))
+                written += write_table(tables[name][1], out / name)
+                if metrics_figure(group, spec, out / f"{name}.png"):
+                    written.append(out / f"{name}.png")
     if figure3(df, out / "figure3.png"):
         written.append(out / "figure3.png")
-    (out / "ours_vs_paper.md").write_text(versus_paper(df, t1, t2))
+    (out / "ours_vs_paper.md").write_text(versus_paper(df, tables))
     written.append(out / "ours_vs_paper.md")
     per_seed = df[["job", "failure", "failure_std", "failure_per_seed", "queries", "reward", "reward_per_seed"]]
     per_seed.to_csv(out / "jobs.csv", index=False)

@@ -15,6 +15,7 @@ the functions that need them, so a run imports only its own domain's.
 from __future__ import annotations
 
 import importlib
+from dataclasses import dataclass, field
 from typing import Any
 
 from tsc.scenarios import ScenarioError
@@ -25,13 +26,44 @@ BUILTIN = {
 }
 
 
+@dataclass(frozen=True)
+class ReportRow:
+    """A row of a metrics table: ``key`` in ``metrics.json`` (with ``<key>_std`` and,
+    for the seeds' dots, ``<key>_per_seed``); ``paper``: the row's key in
+    ``tsc/data/paper_results.json``, if the paper has it; ``plot``: drawn as bars."""
+
+    label: str
+    key: str
+    paper: str | None = None
+    plot: bool = True
+
+
+@dataclass(frozen=True)
+class Report:
+    """How ``tsc.report`` lays out a domain's jobs: ``cells`` (a row per scenario and
+    oracle, a column per heuristic: failure % and the stuck seeds, like Table I) or
+    ``metrics`` (a table per scenario, a row per metric, like Table II); ``name``: the
+    files' stem; ``paper``: the paper's table to compare with. Columns are named by
+    what ran (``tsc.report.column_of``: "No Oracle", "Util Train+Test", ...)."""
+
+    kind: str
+    name: str
+    layout: str = "metrics"
+    title: str = ""
+    rows: tuple[ReportRow, ...] = ()
+    order: tuple[str, ...] = ()  # scenarios first, in this order (cells)
+    columns: tuple[str, ...] = ()  # columns first, in this order
+    paper: str | None = None
+
+
 class Domain:
     """What the experiment code needs from a domain. ``schema`` is the scenario's
     typed config (a dataclass, stored in Hydra's ConfigStore as
-    ``schema/scenario/<kind>`` for the built-in domains)."""
+    ``schema/scenario/<kind>`` for the built-in domains); ``report``: its tables."""
 
     kind: str
     schema: type
+    report: Report
 
     def parse(self, raw: dict[str, Any], name: str, where: str) -> Any:
         """The validated scenario (with a ``name``); bad input raises

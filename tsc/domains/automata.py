@@ -10,7 +10,7 @@ from typing import Any, Callable
 import torch
 from omegaconf import MISSING
 
-from tsc.domains import Domain
+from tsc.domains import Domain, Report
 from tsc.oracles import ORACLES, answer_tables
 from tsc.scenarios import AgreementTables, ScenarioUnion, SharedAutomata, parse_scenario
 from tsc.trainer import RunSpec, Trainer
@@ -94,6 +94,8 @@ class AutomataTrainer(Trainer):
 class AutomataDomain(Domain):
     kind = "automata"
     schema = AutomataScenarioConfig
+    report = Report(kind="automata", name="table1", layout="cells", title="Table I",
+                    order=("cases", "strategy", "combination_lock"), paper="table1")
 
     def parse(self, raw: dict[str, Any], name: str, where: str) -> SharedAutomata:
         return parse_scenario(raw, name=name, where=where)

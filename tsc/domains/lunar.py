@@ -10,7 +10,7 @@ from typing import Any, Dict, List, Optional
 
 import torch
 
-from tsc.domains import Domain
+from tsc.domains import Domain, Report, ReportRow
 from tsc.oracles import ORACLES
 from tsc.rng import derive_keys, stream_id
 from tsc.scenarios import ScenarioError
@@ -169,6 +169,14 @@ class LunarSteps:
 class LunarDomain(Domain):
     kind = "lunar"
     schema = LunarScenario
+    report = Report(kind="lunar", name="table2", title="Lunar Lander, teacher", paper="table2", columns=(
+        "No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy Train", "Util Train", "RL Train"), rows=(
+        ReportRow("Failure rate (%)", "test/failure_pct", paper="failure_pct"),
+        # the paper counts training use (its Always Train has 200)
+        ReportRow("Oracle use (len=200)", "train/queries_per_200_steps", paper="oracle_uses_per_200"),
+        ReportRow("Total reward", "test/total_reward", paper="total_reward"),
+        ReportRow("Oracle use at test (len=200)", "test/queries_per_200_steps", plot=False),
+    ))
 
     def parse(self, raw: dict[str, Any], name: str, where: str) -> LunarScenario:
         from tsc.envs.lunar import checked_edges, operator_p
