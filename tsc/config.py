@@ -96,6 +96,7 @@ class TrainConfig:
     output_dir: Optional[str] = None
     force: bool = False
     rollouts: str = "none"  # none | test | all: save rollouts as memory-mapped TensorDicts
+    checkpoint: bool = True  # write checkpoint.pt: every seed's learner and gate, for tsc.evaluate and tsc.play
 
 
 def config_dir() -> str:

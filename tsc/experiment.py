@@ -271,6 +271,10 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True) -> list[dict
         gifs = domain.gifs(trainer, scenario, first=mine.start == 0)
         if gifs:
             metrics["_gifs"] = gifs
+        if cfg.checkpoint:
+            from tsc import checkpoint
+
+            metrics["_checkpoint"] = (checkpoint.state_of(trainer, mine), scenario.name)
         out.append(metrics)
     return out
 
@@ -291,6 +295,9 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
     output_dir.mkdir(parents=True, exist_ok=True)
     gifs = metrics.pop("_gifs", {})
     rollouts = metrics.pop("_rollouts", None)
+    learned = metrics.pop("_checkpoint", None)
+    if learned is not None:
+        save_checkpoint(cfg, *learned, output_dir)
     if rollouts is not None:
         from tsc.rollouts import save_rollouts
 
@@ -319,6 +326,21 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
         + f" ({metrics['time/total_seconds']:.1f} s) -> {output_dir}"
     )
     return metrics
+
+
+def save_checkpoint(cfg: TrainConfig, state: dict[str, Any], scenario_name: str, output_dir: Path) -> None:
+    """``checkpoint.pt``, with how Hydra composed this job's config when it did."""
+    from hydra.core.hydra_config import HydraConfig
+
+    from tsc import checkpoint
+
+    overrides, config_dirs = None, []
+    if HydraConfig.initialized():
+        hydra = HydraConfig.get()
+        overrides = list(hydra.overrides.task)
+        config_dirs = [s.path for s in hydra.runtime.config_sources if s.provider == "command-line"]
+    config = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
+    checkpoint.save(output_dir / checkpoint.NAME, state, config, scenario_name, overrides, config_dirs)
 
 
 def run_experiment(cfg: DictConfig | TrainConfig, output_dir: str | os.PathLike) -> dict[str, Any]:

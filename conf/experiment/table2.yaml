@@ -8,6 +8,7 @@ defaults:
 
 num_seeds: 5
 progress: true
+checkpoint: false   # 12 MB per job (31,250 input rows per seed); checkpoint=true keeps them
 
 hydra:
   mode: MULTIRUN

@@ -1,0 +1,113 @@
+"""Checkpoints: a run's trained control, kept to be re-tested (``tsc.evaluate``),
+flown with (``tsc.play``) or handed to a person.
+
+``<run folder>/checkpoint.pt`` holds plain containers and tensors only (read with
+``torch.load(..., weights_only=True)``):
+
+- ``format`` ("tsc-checkpoint") and ``version`` (this module's :data:`VERSION`);
+- ``config``: the run's composed config; ``overrides`` and ``config_dirs``: how Hydra
+  composed it (``None`` for a run made without Hydra); ``scenario_name``;
+- ``learner``: every seed's parameters (its own input rows), ``q_table``: the RL
+  gate's Q-table over the run's control states, ``dqn``: the DQN gate's Q-network.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+FORMAT = "tsc-checkpoint"
+VERSION = 1
+NAME = "checkpoint.pt"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used, with what to do about it."""
+
+
+def _rows(trainer, mine: slice) -> tuple[int, int, int]:
+    """A job's control states within the batch: (offset, count) and its input rows."""
+    offset = int(trainer.learner.run_offset[mine.start])
+    states = int(trainer.learner.run_states[mine.start])
+    return offset, states, states * trainer.num_actions
+
+
+def state_of(trainer, mine: slice) -> dict[str, Any]:
+    """What the runs ``mine`` of a batch learned, in the layout of the job alone."""
+    offset, states, rows = _rows(trainer, mine)
+    learner = {k: v[mine].clone() for k, v in trainer.learner.params.items()}
+    learner["w_input"] = learner["w_input"][:, :rows].clone()
+    q_table = trainer.q_table[mine][:, :, offset:offset + states].clone() if trainer.q_table is not None else None
+    dqn = None
+    if trainer.rl_config.variant == "dqn" and "general" in vars(trainer) and "rl" in trainer.gate.heuristics:
+        net = trainer.gate.heuristics["rl"].q_net
+        dqn = {k: v.detach()[mine].clone() for k, v in net.state_dict().items()}
+        dqn["w1"] = dqn["w1"][..., offset:offset + states].clone()
+    return {"learner": learner, "q_table": q_table, "dqn": dqn}
+
+
+def save(path: Path, state: dict[str, Any], config: dict[str, Any], scenario_name: str,
+         overrides: list[str] | None, config_dirs: list[str]) -> None:
+    """Write atomically (a temporary file renamed into place)."""
+    from importlib.metadata import version
+
+    data = {"format": FORMAT, "version": VERSION, "tsc": version("tsc"), "config": config,
+            "scenario_name": scenario_name, "overrides": overrides, "config_dirs": config_dirs, **state}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    os.chmod(tmp, 0o644)
+    try:
+        torch.save(data, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load(run_folder: str | os.PathLike) -> dict[str, Any]:
+    """The checkpoint of a run folder, checked; every failure says what is wrong."""
+    folder = Path(run_folder)
+    path = folder / NAME if folder.is_dir() else folder
+    if not folder.exists():
+        raise CheckpointError(f"{folder} does not exist: pass a run folder (it holds metrics.json and {NAME})")
+    if not path.is_file():
+        raise CheckpointError(f"no {NAME} in {folder}: the run was made with checkpoint=false (or before checkpoints "
+                              "existed); re-run it with checkpoint=true")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - torch raises several kinds for a damaged file
+        kind = "truncated or corrupt" if path.stat().st_size else "empty"
+        raise CheckpointError(f"{path} is {kind}, or not a torch file ({type(err).__name__}: {str(err)[:200]}); "
+                              "re-run the training to write it again") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a tsc checkpoint (no '{FORMAT}' format mark)")
+    if data.get("version", 0) > VERSION:
+        raise CheckpointError(f"{path} has format version {data['version']}, newer than this tsc reads ({VERSION}); "
+                              "upgrade tsc")
+    for key in ("config", "learner"):
+        if key not in data:
+            raise CheckpointError(f"{path} lacks '{key}': it is damaged; re-run the training")
+    return data
+
+
+def restore(trainer, data: dict[str, Any]) -> None:
+    """Load a checkpoint's learned state into a fresh trainer of the same job."""
+    params = trainer.learner.params
+    for name, value in data["learner"].items():
+        if name not in params or params[name].shape != value.shape:
+            raise CheckpointError(f"the checkpoint's learner ({name} {tuple(value.shape)}) does not fit this config's "
+                                  f"({tuple(params[name].shape) if name in params else 'missing'}): keep the run's "
+                                  "learner settings, scenario and num_seeds")
+        params[name].copy_(value)
+    if trainer.q_table is not None:
+        if data.get("q_table") is None:
+            raise CheckpointError("the run trained no RL gate: a test with heuristic=rl needs a run trained with it")
+        trainer.q_table.copy_(data["q_table"])
+    if trainer.rl_config.variant == "dqn" and any(r.heuristic == "rl" for r in trainer.runs):
+        if data.get("dqn") is None:
+            raise CheckpointError("the run trained no DQN gate: heuristic.variant=dqn needs a run trained with it")
+        trainer.gate.heuristics["rl"].q_net.load_state_dict(data["dqn"])
