@@ -54,12 +54,17 @@ class RLGateConfig:
 
 @dataclass
 class OracleConfig:
-    """Who answers a query: ``teacher`` (knows the joint system) or ``expert``
-    (knows the black box only); ``error_rate``: probability of a wrong answer."""
+    """Who answers a query: ``teacher`` (knows the joint system), ``expert`` (knows
+    the black box only) or ``human`` (a person, asked in the terminal);
+    ``error_rate``: probability of a wrong answer. A person: ``sees`` ``all`` (the
+    black box's state too, as the teacher) or ``control`` (what the control sees);
+    ``answers``: a file of answers, one per line, instead of the terminal."""
 
     name: str = "teacher"
     error_rate: float = 0.0
     gamma: float = 0.9
+    sees: str = "all"
+    answers: Optional[str] = None
 
 
 @dataclass

@@ -69,6 +69,12 @@ def validate(cfg: TrainConfig) -> None:
     _check(h.streak_length >= 1, f"heuristic.streak_length={h.streak_length} must be >= 1")
     _check(0.0 <= o.error_rate <= 1.0, f"oracle.error_rate={o.error_rate} is outside [0, 1]")
     _check(0.0 < o.gamma < 1.0, f"oracle.gamma={o.gamma} must be in (0, 1)")
+    _check(o.sees in ("all", "control"), f"oracle.sees='{o.sees}' must be all or control")
+    if o.name == "human":
+        _check(h.name != "always" or h.budget >= 0,
+               "oracle=human with heuristic=always would ask a person at every step (30,400 times in training); "
+               "choose a heuristic that asks less (heuristic=util, entropy or rl) or set heuristic.budget")
+        _check(o.answers is None or Path(o.answers).is_file(), f"oracle.answers={o.answers}: no such file")
     _check(cfg.num_seeds >= 1, f"num_seeds={cfg.num_seeds} must be >= 1")
     _check(cfg.num_threads >= 1, f"num_threads={cfg.num_threads} must be >= 1 (torch threads per process)")
     _check(s.epochs >= 0, f"schedule.epochs={s.epochs} must be >= 0 (0: test the untrained learner)")
@@ -214,12 +220,13 @@ def batch_key(cfg: TrainConfig) -> str:
     return json.dumps(shared, sort_keys=True, default=str)
 
 
-def run_batch(cfgs: list[TrainConfig], progress: bool | str = True) -> list[dict[str, Any]]:
+def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: Path | None = None) -> list[dict[str, Any]]:
     """Train and test several configs sharing a :func:`batch_key` as one batch.
 
     ``progress``: a progress bar, ``"lines"`` (a line every few epochs, for batches
-    running in parallel processes) or False. Returns one metrics dict per config,
-    the same as each gives alone."""
+    running in parallel processes) or False; ``output_dir``: a single job's folder
+    (a person's answers are kept there). Returns one metrics dict per config, the
+    same as each gives alone."""
     for cfg in cfgs:
         validate(cfg)
     if len({batch_key(c) for c in cfgs}) != 1:
@@ -231,6 +238,13 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True) -> list[dict
     specs = [run_specs(c) for c in cfgs]
     runs = [s for group in specs for s in group]
     trainer = domain.make_trainer([s for s, group in zip(scenarios, specs) for _ in group], runs, first)
+    if any(c.oracle.name == "human" for c in cfgs):
+        from tsc.people import LOG, PersonSettings
+
+        _check(len(cfgs) == 1 and output_dir is not None,
+               "oracle=human runs one job at a time, in its own folder (a person answers it, and answers.jsonl keeps "
+               "the answers): not in a batch (hydra/launcher=tsc_batched)")
+        trainer.person = PersonSettings(first.oracle.answers, output_dir / LOG if output_dir else None, first.oracle.sees)
     label = ("+".join(sorted({s.name for s in scenarios})) if len(cfgs) > 1
              else f"{scenarios[0].name}/{first.oracle.name}/{first.heuristic.name}")
     epochs = first.schedule.epochs
@@ -354,5 +368,6 @@ def run_experiment(cfg: DictConfig | TrainConfig, output_dir: str | os.PathLike)
     if done is not None:
         say(f"[tsc] skipping {output_dir}: metrics.json is complete (force=true re-runs it)")
         return done
-    metrics = run_batch([cfg], progress=cfg.progress)[0]
+    Path(output_dir).mkdir(parents=True, exist_ok=True)
+    metrics = run_batch([cfg], progress=cfg.progress, output_dir=Path(output_dir))[0]
     return finish(cfg, metrics, output_dir)

@@ -335,10 +335,14 @@ def unsupported(trainer, on_step) -> str | None:
     """Why this batch cannot run in a fused loop (None: it can)."""
     if not available():
         return "without its native module"
-    if on_step is not None:
-        return "with a per-step callback (rollouts=test|all, scenario.render)"
     for name in {r.heuristic for r in trainer.runs} - set(NATIVE_HEURISTICS):
         return f"heuristic '{name}'"
+    from tsc.oracles import PEOPLE
+
+    for name in {r.oracle for r in trainer.runs} & set(PEOPLE):
+        return f"oracle '{name}' (a person answers)"
+    if on_step is not None:
+        return "with a per-step callback (rollouts=test|all, scenario.render)"
     if trainer.rl_config.variant != "tabular" and any(r.heuristic == "rl" for r in trainer.runs):
         return f"heuristic.variant={trainer.rl_config.variant}"
     if trainer.learner.cfg.grad_mode not in ("history", "truncated"):

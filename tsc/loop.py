@@ -16,6 +16,7 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from tsc.config import HEURISTICS
+from tsc.oracles import PEOPLE
 from tsc.heuristics import ActionSelector, AlwaysQuery, EntropyGate, NeverQuery, QueryGate, UtilityGate
 from tsc.rl_gate import DQNGate, RLGate
 from tsc.rng import CounterRNG
@@ -32,6 +33,12 @@ class GeneralLoop:
         self.gate = QueryGate(modules, kinds, torch.tensor([r.at_test for r in runs]),
                               torch.tensor([r.budget for r in runs]))
         self.selector = ActionSelector(trainer.uniform, CounterRNG(trainer.seeds))
+        self.person = None
+        if any(r.oracle in PEOPLE for r in runs):
+            from tsc.people import PersonOracle, PersonSettings
+
+            self.person = PersonOracle(torch.tensor([r.oracle in PEOPLE for r in runs]), [r.seed for r in runs],
+                                       trainer.names(), getattr(trainer, "person", None) or PersonSettings())
         self.policy = TensorDictSequential(
             TensorDictModule(
                 trainer.learner,
@@ -39,6 +46,7 @@ class GeneralLoop:
                 out_keys=[("learner", "probs"), ("learner", "output"), ("learner", "action")],
             ),
             self.gate,
+            *([self.person] if self.person is not None else []),
             self.selector,
         )
 
@@ -126,6 +134,8 @@ class GeneralLoop:
                 index += 1
                 t.learner.begin(1, train=True)
                 self.gate.begin(1, testing=False)
+                if self.person is not None:
+                    self.person.begin(1, "train", index - 1)
                 annotate = None
                 if on_step is not None:
                     def annotate(td, epoch=epoch, execution=index - 1):
@@ -155,6 +165,8 @@ class GeneralLoop:
         t.learner.begin(copies, train=False)
         self.reseed(env, "test", copies)
         self.gate.begin(copies, testing=True)
+        if self.person is not None:
+            self.person.begin(copies, "test", 0)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             out = self.execute(env, steps, train=False, on_step=on_step)
         t.summarise_test(out, copies)

@@ -12,7 +12,8 @@ import torch
 
 from tsc.scenarios import SharedAutomata
 
-ORACLES = ("teacher", "expert")
+ORACLES = ("teacher", "expert", "human")
+PEOPLE = ("human",)  # oracles that are people: asked only when the gate queries (tsc.people)
 
 
 def teacher_answers(scenario: SharedAutomata, gamma: float = 0.9, tol: float = 1e-10) -> torch.Tensor:
@@ -58,4 +59,5 @@ def answer_tables(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:
     ``[oracle, control_state, black_box_state, action]``."""
     teacher = teacher_answers(scenario, gamma)
     expert = expert_answers(scenario).unsqueeze(0).expand_as(teacher)
-    return torch.stack([teacher, expert])
+    person = torch.ones_like(teacher)  # a person answers when asked (tsc.people); this table is never read
+    return torch.stack([teacher, expert, person])

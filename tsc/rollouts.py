@@ -65,8 +65,8 @@ def step_table(rollout: TensorDict, names: dict, seed: int = 0, execution: int |
     td = td[:steps] if steps else td
     actions = names["actions"]
 
-    def name(values, table):
-        return [table[int(v)] if table else int(v) for v in values]
+    def name(values, table):  # -1: none (a person not asked)
+        return ["–" if int(v) < 0 else table[int(v)] if table else int(v) for v in values]
 
     frame = {
         "control_state": name(td["control_state"], names.get("control_states")),

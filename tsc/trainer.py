@@ -98,6 +98,10 @@ class Trainer:
         self.q_table = torch.zeros(len(runs), 2, self.num_states) if tabular else None
         self.train_results = [RunResult() for _ in runs]
 
+    def names(self) -> dict[str, list[str]]:
+        """Names of actions and states, for people and rollout readers."""
+        return {"actions": [str(a) for a in range(self.num_actions)], "control_states": [], "black_box_states": []}
+
     def per_copy(self, values: list, copies: int) -> torch.Tensor:
         return torch.tensor(values).repeat_interleave(copies)
 

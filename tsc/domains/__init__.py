@@ -88,8 +88,8 @@ class Domain:
         return {}
 
     def names(self, trainer) -> dict[str, list[str]]:
-        """Names of actions and states, for reading rollouts."""
-        return {"actions": [], "control_states": [], "black_box_states": []}
+        """Names of actions and states, for reading rollouts (the trainer's)."""
+        return trainer.names()
 
     def gifs(self, trainer, scenario, first: bool) -> dict[str, list]:
         """Frames to save as GIFs in the run folder (``first``: the job holds the

@@ -71,6 +71,11 @@ class AutomataTrainer(Trainer):
     def oracle_kinds(self) -> torch.Tensor:
         return torch.tensor([ORACLES.index(r.oracle) for r in self.runs])
 
+    def names(self) -> dict[str, list[str]]:
+        s = self.scenario
+        return {"actions": list(s.actions), "control_states": list(s.control.states),
+                "black_box_states": list(s.black_box.states)}
+
     def make_env(self, copies: int, phase: str = "train"):
         from torchrl.envs import Compose, InitTracker, TransformedEnv
 
@@ -109,11 +114,6 @@ class AutomataDomain(Domain):
         scenario = scenarios[0] if len(distinct) == 1 else scenarios
         return AutomataTrainer(scenario, runs, cfg.schedule, cfg.learner, teacher_gamma=cfg.oracle.gamma,
                                rl=cfg.heuristic.rl_config())
-
-    def names(self, trainer: AutomataTrainer) -> dict[str, list[str]]:
-        s = trainer.scenario
-        return {"actions": list(s.actions), "control_states": list(s.control.states),
-                "black_box_states": list(s.black_box.states)}
 
 
 DOMAIN = AutomataDomain()

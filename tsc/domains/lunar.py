@@ -63,6 +63,9 @@ class LunarTrainer(Trainer):
     def oracle_kinds(self) -> torch.Tensor:
         return torch.tensor([ORACLES.index(r.oracle) for r in self.runs])
 
+    def names(self) -> dict[str, list[str]]:
+        return {"actions": ["withhold", "inject"], "black_box_states": ["idle", "fires"], "control_states": []}
+
     def landers(self, copies: int, phase: str):
         from tsc.envs.lunar import LunarSharedEnv, Operator
 
@@ -218,9 +221,6 @@ class LunarDomain(Domain):
             "train/queries_per_200_steps": sum(train_uses) / len(train_uses),
             "train/queries_per_200_steps_std": seed_std(train_uses),
         }
-
-    def names(self, trainer) -> dict[str, list[str]]:
-        return {"actions": ["withhold", "inject"], "black_box_states": ["idle", "fires"], "control_states": []}
 
     def gifs(self, trainer: LunarTrainer, scenario: LunarScenario, first: bool) -> dict[str, list]:
         return {"test_episode.gif": trainer.frames} if scenario.render and first else {}
