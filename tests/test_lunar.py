@@ -12,6 +12,7 @@ from tsc.envs.lunar import (
     DEFAULT_EDGES, DIMENSIONS, INJECT, WITHHOLD, DiscretizeTransform, LunarSharedEnv, Operator, observation_bounds,
     uniform_edges,
 )
+from tsc.oracles import ORACLES
 from tsc.domains.lunar import LunarScenario, LunarTrainer, restriction_oracle_tables
 from tsc.trainer import RunSpec, Schedule
 
@@ -86,7 +87,8 @@ def test_operators():
 
 
 def test_teacher_equals_expert_inject_iff_fires():
-    teacher, expert = restriction_oracle_tables(7)
+    tables = restriction_oracle_tables(7)
+    teacher, expert = tables[ORACLES.index("teacher")], tables[ORACLES.index("expert")]
     assert torch.equal(teacher, expert) and teacher[3].tolist() == [[True, False], [False, True]]
 
 
