@@ -109,15 +109,20 @@ class LunarTrainer(Trainer):
         return self.scenario.test_episodes, self.scenario.episode_steps
 
     def test(self, on_step=None):
-        """Test; with ``render`` also keep the frames of the first lander's episode."""
+        """Test; with ``render`` also keep the frames of the first lander's episode,
+        each with what the pilot and the control did on it."""
         self.frames = []
         if not self.scenario.render:
             return super().test(on_step=on_step)
+        from tsc.envs.lunar import annotate
+
         alive = [True]
 
         def grab(td):
             if alive[0]:
-                self.frames.append(self.render_env.render_first())
+                queried = bool(td["gate", "query"][0])
+                self.frames.append(annotate(self.render_env.render_first(), int(td["black_box", "action"][0]),
+                                            int(td["action"][0]), queried, bool(td["next", "failure"][0])))
                 alive[0] = not bool(td["next", "done"][0])
             if on_step is not None:
                 on_step(td)

@@ -15,7 +15,6 @@ whether the step failed; the operator's intention stays under ``("black_box", ..
 
 from __future__ import annotations
 
-import os
 
 import gymnasium as gym
 import numpy as np
@@ -27,10 +26,10 @@ from torchrl.envs import EnvBase, Transform
 
 from tsc.rng import CounterRNG, derive_keys
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # rendering to rgb arrays needs no display
 
 WITHHOLD, INJECT = 0, 1
 NOOP = 0
+PILOT_ACTIONS = ("noop", "left", "main", "right")  # LunarLander-v3's discrete actions
 OPERATORS = ("heuristic", "laggy", "noisy")
 DIMENSIONS = ("x", "y", "vx", "vy", "angle", "angular_velocity")
 
@@ -215,6 +214,26 @@ class LunarSharedEnv(EnvBase):
     def close(self, *args, **kwargs):
         self.vec.close()
         return super().close(*args, **kwargs)
+
+
+def annotate(frame: np.ndarray, pilot: int, control: int, queried: bool | None, failed: bool) -> np.ndarray:
+    """A frame with what happened on it: the pilot's action, the control's choice,
+    whether it asked the oracle (None: no oracle), "fuel withheld" when the control
+    refused a firing the pilot asked for, and a red border on a failed step."""
+    from PIL import Image, ImageDraw
+
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image)
+    width, height = image.size
+    text = f"pilot: {PILOT_ACTIONS[pilot]}   control: {'inject' if control == INJECT else 'withhold'}"
+    text += "   (asked the oracle)" if queried else ""
+    draw.rectangle([0, 0, width, 20], fill=(0, 0, 0))
+    draw.text((6, 4), text, fill=(255, 255, 255))
+    if control == WITHHOLD and pilot != NOOP:
+        draw.text((width - 110, 4), "FUEL WITHHELD", fill=(255, 80, 80))
+    if failed:
+        draw.rectangle([0, 0, width - 1, height - 1], outline=(220, 0, 0), width=4)
+    return np.asarray(image)
 
 
 class DiscretizeTransform(Transform):

@@ -1,0 +1,209 @@
+"""``python -m tsc.play <run folder of a Lunar run>``: fly the lander with the learned
+control (``tsc-play``).
+
+A pygame window (gymnasium's own ``render_mode="human"``): the person is the pilot —
+the arrow keys (or W/A/D) fire the main (up) and the side engines, nothing pressed is
+noop — and the run's learned control restricts fuel under the restriction protocol:
+a firing goes through only if the control injects. The screen shows the pilot's
+action, the control's choice, and "FUEL WITHHELD" when the control refused a firing
+the pilot asked for. ``--pilot heuristic|laggy|noisy`` watches a simulated pilot with
+the same control; ``--control none`` lets the pilot fly alone, for comparison.
+Escape or closing the window ends the session. Every episode's reward, outcome and
+steps are printed and saved, with the rollout, in ``<run>/play/<time>.json``.
+
+``--keys FILE`` replays scripted key presses (a line per step: the keys held, e.g.
+``up left``; blank: none), so a session runs headless (``SDL_VIDEODRIVER=dummy``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+KEYS = {"up": 2, "w": 2, "left": 1, "a": 1, "right": 3, "d": 3}  # LunarLander-v3: 1 left engine, 2 main, 3 right
+
+
+class Keyboard:
+    """The person's pilot: the engine of the keys held (main first), else noop."""
+
+    def __init__(self, script: Path | None = None):
+        import pygame
+
+        self.pygame = pygame
+        self.held: set[str] = set()
+        self.quit = False
+        self.script = [line.split() for line in script.read_text().splitlines()] if script else None
+
+    def reset(self) -> None:
+        self.held = set()
+
+    def _post_script(self, step: int) -> None:
+        """Scripted keys go through pygame's event queue, as a person's would."""
+        pg = self.pygame
+        wanted = set(self.script[step]) if step < len(self.script) else set()
+        for name in self.held - wanted:
+            pg.event.post(pg.event.Event(pg.KEYUP, key=pg.key.key_code(name)))
+        for name in wanted - self.held:
+            pg.event.post(pg.event.Event(pg.KEYDOWN, key=pg.key.key_code(name)))
+
+    def __call__(self, env, obs: np.ndarray, step: int) -> int:
+        pg = self.pygame
+        if self.script is not None:
+            self._post_script(step)
+        for event in pg.event.get():
+            if event.type == pg.QUIT or (event.type == pg.KEYDOWN and event.key == pg.K_ESCAPE):
+                self.quit = True
+            elif event.type in (pg.KEYDOWN, pg.KEYUP):
+                name = pg.key.name(event.key)
+                if name in KEYS:
+                    (self.held.add if event.type == pg.KEYDOWN else self.held.discard)(name)
+        actions = {KEYS[k] for k in self.held}
+        return 2 if 2 in actions else min(actions, default=0)
+
+
+class Simulated:
+    """A simulated pilot: gymnasium's heuristic lander controller, laggy or noisy."""
+
+    def __init__(self, kind: str, p: float | None, seed: int):
+        from tsc.envs.lunar import Operator
+        from tsc.rng import derive_keys, stream_id
+
+        self.operator = Operator(kind, p, 1)
+        self.operator.rng.reseed(derive_keys(seed, stream_id("play/pilot"), torch.arange(1)))
+        self.quit = False
+
+    def reset(self) -> None:
+        self.operator.reset()
+
+    def __call__(self, env, obs: np.ndarray, step: int) -> int:
+        return int(self.operator([env.unwrapped], obs[None])[0])
+
+
+def control_of(data: dict, index: int):
+    """The learner of the checkpoint's seed ``index``, and the discretisation it saw."""
+    from tsc.config import LearnerConfig
+    from tsc.envs.lunar import DiscretizeTransform, checked_edges
+    from tsc.learner import make_learner
+
+    cfg = data["config"]
+    edges = checked_edges(cfg["scenario"].get("edges"))
+    discretize = DiscretizeTransform(edges)
+    learner_cfg = LearnerConfig(**cfg["learner"])
+    seed = cfg["seed"] + index
+    learner = make_learner(discretize.num_states, 2, [seed], learner_cfg)
+    for name, value in data["learner"].items():
+        learner.params[name].copy_(value[index:index + 1])
+    return learner, discretize, seed
+
+
+def fly(run: Path, pilot_kind: str, control: str, episodes: int, seed_index: int, keys: Path | None,
+        max_steps: int | None) -> dict:
+    import gymnasium as gym
+    import pygame
+
+    from tsc import checkpoint
+    from tsc.envs.lunar import INJECT, NOOP, annotate
+    from tsc.rng import derive_keys, stream_id
+
+    data = checkpoint.load(run)
+    scenario = data["config"]["scenario"]
+    if scenario.get("kind") != "lunar":
+        raise checkpoint.CheckpointError(f"{run} is a '{scenario.get('kind')}' run: tsc.play flies Lunar Lander runs")
+    if not 0 <= seed_index < data["config"]["num_seeds"]:
+        raise checkpoint.CheckpointError(f"--seed-index {seed_index}: the run has {data['config']['num_seeds']} seeds")
+    learner, discretize, seed = control_of(data, seed_index)
+    steps_limit = max_steps or scenario.get("episode_steps", 200)
+    env = gym.make("LunarLander-v3", render_mode="human")
+    pilot = Keyboard(keys) if pilot_kind == "keyboard" else Simulated(pilot_kind, scenario.get("operator_p"), seed)
+    played = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=int(derive_keys(seed, stream_id("play/episode"), episode)) & 0x7FFFFFFF)
+        pilot.reset()
+        learner.begin(1, train=False)
+        learner.rng.reseed(derive_keys(seed, stream_id(f"play/{episode}/learner"), torch.arange(1)))
+        last, failed, rollout = 0, False, {k: [] for k in ("pilot", "control", "executed", "reward", "failure")}
+        outcome = "timed out"
+        for step in range(steps_limit):
+            wanted = pilot(env, obs, step)
+            if pilot.quit:
+                outcome = "stopped"
+                break
+            choice = INJECT
+            if control == "learned":
+                state = discretize.state_of(torch.as_tensor(obs[:6], dtype=torch.float32)).view(1)
+                with torch.no_grad():
+                    _, _, action = learner(state, torch.tensor([last]), torch.tensor([failed]),
+                                           torch.ones(1, 2, dtype=torch.bool), torch.tensor([step == 0]))
+                choice = int(action[0])
+            executed = wanted if choice == INJECT else NOOP
+            failed = (choice == INJECT) != (wanted != NOOP)
+            obs, reward, terminated, truncated, _ = env.step(executed)
+            screen = env.unwrapped.screen
+            frame = annotate(pygame.surfarray.array3d(screen).transpose(1, 0, 2), wanted, choice, None, failed)
+            pygame.surfarray.blit_array(screen, np.ascontiguousarray(frame.transpose(1, 0, 2)))
+            pygame.display.flip()
+            for key, value in zip(rollout, (wanted, choice, executed, float(reward), failed)):
+                rollout[key].append(value)
+            last = choice
+            if terminated or truncated:
+                outcome = "landed" if terminated and not env.unwrapped.lander.awake else "crashed"
+                break
+        result = {"episode": episode, "reward": sum(rollout["reward"]), "outcome": outcome,
+                  "steps": len(rollout["reward"]), "failures": sum(rollout["failure"]),
+                  "fuel_withheld": sum(p != NOOP and c != INJECT for p, c in zip(rollout["pilot"], rollout["control"])),
+                  "rollout": rollout}
+        played.append(result)
+        print(f"[tsc] play episode {episode + 1}: reward {result['reward']:.1f}, {outcome} after {result['steps']} "
+              f"steps, fuel withheld {result['fuel_withheld']} times, {result['failures']} failed steps", flush=True)
+        if pilot.quit:
+            break
+    env.close()
+    out = {"run": str(run), "pilot": pilot_kind, "control": control, "seed": seed, "episodes": played}
+    folder = Path(run) / "play"
+    folder.mkdir(exist_ok=True)
+    stamp = time.strftime("%Y-%m-%d_%H-%M-%S")
+    path = folder / f"{stamp}.json"
+    for n in range(1, 1000):  # two sessions in one second keep their own files
+        if not path.exists():
+            break
+        path = folder / f"{stamp}_{n}.json"
+    path.write_text(json.dumps(out, indent=1))
+    print(f"[tsc] saved {path}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m tsc.play", description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path, help="the run folder of a Lunar Lander run (holds checkpoint.pt)")
+    parser.add_argument("--pilot", choices=["keyboard", "heuristic", "laggy", "noisy"], default="keyboard")
+    parser.add_argument("--control", choices=["learned", "none"], default="learned",
+                        help="none: every firing goes through (the pilot alone)")
+    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("--seed-index", type=int, default=0, help="which of the run's seeds' control to fly with")
+    parser.add_argument("--keys", type=Path, default=None, help="scripted keys, a line per step (headless sessions)")
+    parser.add_argument("--max-steps", type=int, default=None, help="steps per episode (default: the scenario's)")
+    args = parser.parse_args(argv)
+    from tsc.checkpoint import CheckpointError
+
+    if args.keys is not None and not args.keys.is_file():
+        print(f"tsc.play: --keys {args.keys}: no such file", file=sys.stderr)
+        return 2
+    if args.keys is not None:
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    try:
+        fly(args.run, args.pilot, args.control, args.episodes, args.seed_index, args.keys, args.max_steps)
+    except CheckpointError as err:
+        print(f"tsc.play: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
