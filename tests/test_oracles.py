@@ -65,3 +65,27 @@ def test_error_rate_answers_outside_the_set():
     right = td["oracle", "available"].gather(-1, td["oracle", "action"].unsqueeze(-1)).squeeze(-1)
     assert torch.equal(~right, td["oracle", "erred"])
     assert 0.25 < (~right).float().mean() < 0.35
+
+
+def test_adversary_answers_the_executable_action_of_lowest_teacher_value(scenario):
+    from tsc.oracles import adversary_answers, teacher_values
+
+    q = teacher_values(scenario)
+    a = adversary_answers(scenario)
+    enabled = (scenario.control_next >= 0)[:, None, :].expand_as(a)
+    assert (a <= enabled).all() and a.any(-1).all()
+    low = q.masked_fill(~enabled, float("inf")).min(-1).values
+    assert torch.allclose(q.masked_fill(~a, float("inf")).min(-1).values, low)  # an answer is a lowest one
+    assert (q.masked_fill(~a, float("-inf")).max(-1).values <= low + 1e-7).all()  # and only those
+
+
+def test_adversary_hand_checked():
+    from tsc.oracles import adversary_answers
+
+    lock = load_scenario("combination_lock")
+    assert answers("combination_lock", adversary_answers(lock), "g0", "s0") == {"b"}  # into the sink
+    assert answers("combination_lock", adversary_answers(lock), "g1", "s1") == {"a"}
+    strategy = load_scenario("strategy")
+    assert answers("strategy", adversary_answers(strategy), "g2", "e4") == {"c"}  # into the trap
+    cases = load_scenario("cases")
+    assert answers("cases", adversary_answers(cases), "g2", "e4") == {"c"}

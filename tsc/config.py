@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, List, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
@@ -65,6 +65,18 @@ class OracleConfig:
     gamma: float = 0.9
     sees: str = "all"
     answers: Optional[str] = None
+    # a panel (name: panel) of members, or one oracle whose trust is learned (decline: true);
+    # tsc.oracles.PanelSpec says what each field does
+    members: List[str] = field(default_factory=lambda: ["teacher", "expert"])
+    chooser: str = "trust"
+    horizon: int = 5
+    decline: bool = False
+    memory: float = 1.0
+    explore: float = 1.0
+    # drifting (name: drifting, or a panel member): answers as `first`, then after `after` queries as `then`
+    first: str = "teacher"
+    then: str = "adversary"
+    after: int = 300
 
 
 @dataclass

@@ -25,7 +25,7 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 
 from tsc.config import HEURISTICS, TrainConfig
 from tsc.domains import domain_for
-from tsc.oracles import ORACLES
+from tsc.oracles import CHOOSERS, COMPOSITE, MAX_MEMBERS, ORACLES, PEOPLE, TABLES, PanelSpec
 from tsc.stats import seed_mean, seed_std
 from tsc.trainer import RunSpec
 
@@ -58,7 +58,23 @@ def validate(cfg: TrainConfig) -> None:
     """Range and name checks that a schema's types cannot express."""
     h, o, s = cfg.heuristic, cfg.oracle, cfg.schedule
     _check(h.name in HEURISTICS, f"heuristic.name='{h.name}' is unknown; choose one of {list(HEURISTICS)}")
-    _check(o.name in ORACLES, f"oracle.name='{o.name}' is unknown; choose one of {list(ORACLES)}")
+    _check(o.name in ORACLES + COMPOSITE, f"oracle.name='{o.name}' is unknown; choose one of {list(ORACLES + COMPOSITE)}")
+    if o.name in COMPOSITE or o.decline:
+        _check(o.name not in PEOPLE, "oracle.decline: a person's answers are always followed")
+        members = list(o.members) if o.name == "panel" else []
+        _check(1 <= len(members) <= MAX_MEMBERS or o.name != "panel",
+               f"oracle.members={members}: a panel has 1 to {MAX_MEMBERS} members")
+        for member in members:
+            _check(member in TABLES + ("drifting",),
+                   f"oracle.members: '{member}' is not an oracle a panel can ask; choose from {list(TABLES) + ['drifting']}")
+        _check(o.chooser in CHOOSERS, f"oracle.chooser='{o.chooser}' must be one of {list(CHOOSERS)}")
+        _check(1 <= o.horizon <= 32, f"oracle.horizon={o.horizon} must be in [1, 32] steps")
+        _check(0.0 < o.memory <= 1.0, f"oracle.memory={o.memory} must be in (0, 1]")
+        _check(o.explore >= 0.0, f"oracle.explore={o.explore} must be >= 0")
+        for field_name in ("first", "then"):
+            _check(getattr(o, field_name) in TABLES,
+                   f"oracle.{field_name}='{getattr(o, field_name)}' must be one of {list(TABLES)}")
+        _check(o.after >= 0, f"oracle.after={o.after} must be >= 0 (queries before the drift)")
     _check(0.0 <= h.beta <= 1.0, f"heuristic.beta={h.beta} is outside [0, 1]")
     _check(h.budget >= -1, f"heuristic.budget={h.budget} must be >= 0 (or -1 for unlimited)")
     _check(h.query_cost >= 0, f"heuristic.query_cost={h.query_cost} must be >= 0")
@@ -101,12 +117,33 @@ def to_config(cfg: DictConfig | TrainConfig) -> TrainConfig:
     return obj
 
 
+def panel_of(o) -> PanelSpec | None:
+    """The oracle config's panel: a panel, a drifting oracle, or an oracle with decline."""
+    if o.name not in COMPOSITE and not o.decline:
+        return None
+    members = {"panel": tuple(o.members), "drifting": ("drifting",)}.get(o.name, (o.name,))
+    return PanelSpec(members, chooser=o.chooser, horizon=o.horizon, decline=o.decline, memory=o.memory,
+                     explore=o.explore, drift=(o.first, o.then, o.after))
+
+
+def oracle_label(o) -> str:
+    """The oracle, as the report's rows name it: ``panel[teacher+expert] trust``, ``adversary declined``."""
+    panel = panel_of(o)
+    if panel is None:
+        return o.name
+    members = "+".join(f"drifting({o.first}->{o.then}@{o.after})" if m == "drifting" else m for m in panel.members)
+    label = f"panel[{members}] {panel.chooser}" if o.name == "panel" else members
+    return label + (" declining" if panel.decline else "")
+
+
 def run_specs(cfg: TrainConfig) -> list[RunSpec]:
     """The ``num_seeds`` runs of this configuration: seeds ``seed .. seed+num_seeds-1``."""
     h = cfg.heuristic
+    panel = panel_of(cfg.oracle)
     return [
         RunSpec(seed=cfg.seed + k, oracle=cfg.oracle.name, heuristic=h.name, beta=h.beta, at_test=h.at_test,
-                budget=h.budget, query_cost=h.query_cost, error_rate=cfg.oracle.error_rate, epsilon=h.epsilon)
+                budget=h.budget, query_cost=h.query_cost, error_rate=cfg.oracle.error_rate, epsilon=h.epsilon,
+                panel=panel)
         for k in range(cfg.num_seeds)
     ]
 
@@ -132,6 +169,9 @@ def summarise(results, cfg: TrainConfig) -> dict[str, Any]:
         "train/queries_total": sum(map(sum, train_q)) / len(train_q),
         "train/failure_pct_per_epoch": _mean_lists([r.train_failure_pct_per_epoch for r in results])
         if results[0].train_failure_pct_per_epoch else [],
+        **({"train/trust_per_epoch_per_seed": [r.train_trust_per_epoch for r in results],
+            "test/trust_per_seed": [r.train_trust_per_epoch[-1] for r in results]}
+           if results[0].train_trust_per_epoch else {}),
     }
 
 
@@ -169,9 +209,11 @@ def make_logger(kind: str, output_dir: Path):
 
 def describe(cfg: TrainConfig, scenario_name: str) -> dict[str, Any]:
     h = cfg.heuristic
+    panel = panel_of(cfg.oracle)
     return {
         "scenario": scenario_name,
-        "oracle": cfg.oracle.name,
+        "oracle": oracle_label(cfg.oracle),
+        **({"members": list(panel.members)} if panel is not None else {}),
         "heuristic": h.name,
         "at_test": h.at_test,
         "beta": h.beta,

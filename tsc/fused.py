@@ -30,8 +30,8 @@ from tsc.rng import stream_id
 
 log = logging.getLogger("tsc")
 
-ABI_VERSION = 1
-STREAMS = ("learner", "env", "oracle", "random", "rl")  # the order fused.cpp reads them in
+ABI_VERSION = 2
+STREAMS = ("learner", "env", "oracle", "random", "rl", "panel")  # the order fused.cpp reads them in
 
 try:
     from tsc import _fused as native
@@ -134,6 +134,31 @@ class FusedLearner(RNNLearner):
         native.learner_learn({**self._args(), "t": self.t - 1, **{k: _addr(v) for k, v in buffers.items()}})
 
 
+def _panels(trainer) -> dict[str, torch.Tensor]:
+    """The runs' panels (tsc.oracles.PanelSpec) as fused.cpp reads them; the trust
+    and query counts themselves are the trainer's (``_args``)."""
+    from tsc.oracles import CHOOSERS, MAX_MEMBERS
+
+    runs = len(trainer.runs)
+    out = {"panel": torch.zeros(runs, dtype=torch.uint8), "uniform_chooser": torch.zeros(runs, dtype=torch.uint8),
+           "decline": torch.zeros(runs, dtype=torch.uint8), "members": torch.ones(runs, dtype=torch.long),
+           "horizon": torch.ones(runs, dtype=torch.long), "memory": torch.ones(runs),
+           "explore": torch.zeros(runs)}
+    out.update({k: torch.zeros(runs, MAX_MEMBERS, dtype=torch.long) for k in ("member_first", "member_then")})
+    out["member_after"] = torch.full((runs, MAX_MEMBERS), -1, dtype=torch.long)
+    if trainer.trust is None:  # read only where panel[r] is set
+        out.update(trust=torch.zeros(runs, MAX_MEMBERS, 2), asked=torch.zeros(runs, MAX_MEMBERS, dtype=torch.long))
+    for r, spec in enumerate(trainer.panels):
+        if spec is None:
+            continue
+        out["panel"][r], out["uniform_chooser"][r] = 1, CHOOSERS.index(spec.chooser) == 1
+        out["decline"][r], out["members"][r], out["horizon"][r] = spec.decline, len(spec.members), spec.horizon
+        out["memory"][r], out["explore"][r] = spec.memory, spec.explore
+        for i, (first, then, after) in enumerate(spec.tables()):
+            out["member_first"][r, i], out["member_then"][r, i], out["member_after"][r, i] = first, then, after
+    return out
+
+
 def _stream_ids(phase: str) -> list[int]:
     return [stream_id(f"{phase}/{name}") for name in STREAMS]
 
@@ -165,6 +190,7 @@ class _FusedRuns:
             "error_rate": torch.tensor([r.error_rate for r in runs], dtype=torch.float32),
             "epsilon": torch.tensor([r.epsilon for r in runs], dtype=torch.float32),
             "query_cost": torch.tensor([r.query_cost for r in runs], dtype=torch.float32),
+            **_panels(trainer),
             **extra,
         }
         self.keep = {k: v.contiguous() for k, v in keep.items()}  # the tensors whose addresses the calls read
@@ -178,7 +204,9 @@ class _FusedRuns:
 
     def _args(self) -> dict:
         t = self.trainer
+        learned = {"trust": t.trust, "asked": t.asked} if t.trust is not None else {}
         return {**self.static, **_learner_args(t.learner.cfg, t.learner.params, t.learner.num_actions),
+                **{k: _addr(v) for k, v in learned.items()},
                 "q_table": _addr(t.q_table) if t.q_table is not None else None, "threads": torch.get_num_threads()}
 
     def _results(self):
@@ -222,6 +250,7 @@ class FusedAutomataLoop(_FusedRuns):
             native.train_executions({**self._args(), "count": len(lengths), "lengths": _addr(lengths),
                                      "stream_ids": _addr(ids), "counts_out": _addr(counts)})
             self._epoch(results, *counts.T.tolist())
+            trainer.end_epoch(results)
             if progress is not None:
                 progress(epoch)
         return results
@@ -275,8 +304,10 @@ class FusedStepLoop(_FusedRuns):
         terminated = torch.zeros(n, dtype=torch.bool)
         landed = torch.zeros(n, dtype=torch.bool)
         for _ in range(steps):
-            decision = {k: torch.empty(n, dtype=torch.long) for k in ("action", "learned", "answer", "rl_choice", "row")}
+            decision = {k: torch.empty(n, dtype=torch.long)
+                        for k in ("action", "learned", "answer", "rl_choice", "row", "member")}
             decision["query"] = torch.empty(n, dtype=torch.uint8)
+            decision["followed"] = torch.empty(n, dtype=torch.uint8)
             inputs = {"control_state": seen["control_state"], "black_box_state": seen["black_box_state"],
                       "last_action": last, "failure": failure, "mask": seen["mask"].to(torch.uint8)}
             inputs = {k: v.contiguous() for k, v in inputs.items()}
@@ -288,6 +319,7 @@ class FusedStepLoop(_FusedRuns):
                 update = {"recorded": step["recorded"].contiguous(), "next_state": step["control_state"].contiguous(),
                           "failure": failed, "alive": alive.to(torch.uint8), "row": decision["row"],
                           "rl_choice": decision["rl_choice"], "query": decision["query"],
+                          "member": decision["member"], "followed": decision["followed"],
                           "control_state": inputs["control_state"]}
                 native.update_step({**base, **{k: _addr(v) for k, v in update.items()}})
             count["failures"] += (step["failure"] & alive).long()
@@ -300,6 +332,8 @@ class FusedStepLoop(_FusedRuns):
             if not alive.any():
                 break
             seen, last, failure = step, step["recorded"], failed
+        if train:
+            native.copies_end(base)
         return Execution(count["failures"], count["queries"], count["steps"], reward, terminated, landed)
 
     def train(self, progress=None, on_step=None):
@@ -315,6 +349,7 @@ class FusedStepLoop(_FusedRuns):
                 index += 1
                 totals += torch.stack([out.failures, out.queries, out.steps])
             self._epoch(results, *totals.tolist())
+            t.end_epoch(results)
             if progress is not None:
                 progress(epoch)
         env.close()

@@ -82,8 +82,9 @@ class QueryGate(TensorDictModuleBase):
 
 
 class ActionSelector(TensorDictModuleBase):
-    """The executed action: the oracle's answer on a query, else the learned one;
-    runs flagged ``uniform`` (the Random baseline) take a uniform enabled action."""
+    """The executed action: the oracle's answer on a query (unless the control
+    declines it, ``("oracle", "followed")``), else the learned one; runs flagged
+    ``uniform`` (the Random baseline) take a uniform enabled action."""
 
     in_keys = [("learner", "action"), ("oracle", "action"), ("gate", "query"), "action_mask"]
     out_keys = ["action"]
@@ -98,7 +99,9 @@ class ActionSelector(TensorDictModuleBase):
         self.uniform_copy = self.uniform.repeat_interleave(copies)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
-        action = torch.where(td["gate", "query"], td["oracle", "action"], td["learner", "action"])
+        followed = td.get(("oracle", "followed"), None)  # a panel's control may decline an answer
+        query = td["gate", "query"] if followed is None else td["gate", "query"] & followed
+        action = torch.where(query, td["oracle", "action"], td["learner", "action"])
         uniform = self.rng.choice(td["action_mask"])
         action = torch.where(self.uniform_copy, uniform, action)
         td.set("action", action)

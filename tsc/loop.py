@@ -33,6 +33,13 @@ class GeneralLoop:
         self.gate = QueryGate(modules, kinds, torch.tensor([r.at_test for r in runs]),
                               torch.tensor([r.budget for r in runs]))
         self.selector = ActionSelector(trainer.uniform, CounterRNG(trainer.seeds))
+        self.panel = None
+        if trainer.trust is not None:
+            from tsc.panel import PanelOracle
+
+            self.panel = PanelOracle(trainer.panels, trainer.oracle_tables,
+                                     torch.tensor([r.error_rate for r in runs]), trainer.trust, trainer.asked,
+                                     trainer.seeds)
         self.person = None
         if any(r.oracle in PEOPLE for r in runs):
             from tsc.people import PersonOracle, PersonSettings
@@ -46,6 +53,7 @@ class GeneralLoop:
                 out_keys=[("learner", "probs"), ("learner", "output"), ("learner", "action")],
             ),
             self.gate,
+            *([self.panel] if self.panel is not None else []),
             *([self.person] if self.person is not None else []),
             self.selector,
         )
@@ -81,6 +89,8 @@ class GeneralLoop:
         self.selector.set_copies(copies)
         if "rl" in self.gate.heuristics:
             self.gate.heuristics["rl"].explore.rng.reseed(stream(seeds, f"{phase}/rl", copies))
+        if self.panel is not None:
+            self.panel.rng.reseed(stream(seeds, f"{phase}/panel", copies))
 
     def execute(self, env, steps: int, train: bool, on_step: Callable | None = None) -> Execution:
         """One execution of every copy; a copy that reaches ``done`` stops counting."""
@@ -104,6 +114,8 @@ class GeneralLoop:
                               self.trainer.learns & alive)
                 if rl is not None:
                     rl.learn(td, (self.gate.kind == HEURISTICS.index("rl")) & alive)
+                if self.panel is not None:
+                    self.panel.observe(td["next", "failure"], alive)
             failures += (td["next", "failure"] & alive).long()
             queries += (td["gate", "query"] & alive).long()
             taken += alive.long()
@@ -117,6 +129,8 @@ class GeneralLoop:
             if not alive.any():
                 break
             td = td["next"]
+        if train and self.panel is not None:
+            self.panel.end()
         return Execution(failures, queries, taken, reward, terminated, landed)
 
     def train(self, progress: Callable[[int], None] | None = None, on_step: Callable | None = None) -> list[RunResult]:
@@ -134,6 +148,8 @@ class GeneralLoop:
                 index += 1
                 t.learner.begin(1, train=True)
                 self.gate.begin(1, testing=False)
+                if self.panel is not None:
+                    self.panel.begin(1, testing=False)
                 if self.person is not None:
                     self.person.begin(1, "train", index - 1)
                 annotate = None
@@ -151,6 +167,7 @@ class GeneralLoop:
                 result.train_failure_pct_per_epoch.append(100.0 * float(failures[r]) / max(float(steps[r]), 1.0))
                 result.train_queries_per_epoch.append(float(queries[r]))
                 result.train_steps_per_epoch.append(float(steps[r]))
+            t.end_epoch(results)
             if progress is not None:
                 progress(epoch)
         env.close()
@@ -165,6 +182,8 @@ class GeneralLoop:
         t.learner.begin(copies, train=False)
         self.reseed(env, "test", copies)
         self.gate.begin(copies, testing=True)
+        if self.panel is not None:
+            self.panel.begin(copies, testing=True)
         if self.person is not None:
             self.person.begin(copies, "test", 0)
         with set_exploration_type(ExplorationType.DETERMINISTIC):

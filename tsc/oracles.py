@@ -1,27 +1,73 @@
-"""Oracles (SPEC §2.3): who answers a query.
+"""Oracles (SPEC §2.3, §4): who answers a query.
 
 An oracle maps the joint state to a set of actions; the answer is one action drawn
-uniformly from that set. Every oracle here is an answer-set table of the joint
-state, which :class:`tsc.envs.oracle.OracleTransform` reads (the general loop) as
-the fused loop does.
+uniformly from that set. The table oracles are answer-set tables of the joint state,
+which :class:`tsc.envs.oracle.OracleTransform` reads (the general loop) as the fused
+loop does:
+
+- ``teacher``: the actions of highest value on the fully observed joint MDP;
+- ``expert``: the actions the black box accepts now (myopic);
+- ``adversary``: the executable action of *lowest* teacher value (it misleads);
+- ``human``: a person, asked only when the gate queries (:mod:`tsc.people`).
+
+Any of them errs with ``oracle.error_rate`` (a noisy oracle). Beyond one table,
+``drifting`` answers as one table oracle, then, after a number of queries, as another;
+and a ``panel`` asks one of several members chosen by the trust it learned in them
+(:class:`PanelSpec`, :mod:`tsc.panel`).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 
 from tsc.scenarios import SharedAutomata
 
-ORACLES = ("teacher", "expert", "human")
+ORACLES = ("teacher", "expert", "adversary", "human")
+TABLES = ("teacher", "expert", "adversary")  # oracles that are answer tables
 PEOPLE = ("human",)  # oracles that are people: asked only when the gate queries (tsc.people)
+COMPOSITE = ("drifting", "panel")  # oracles made of table oracles (tsc.panel)
+CHOOSERS = ("trust", "uniform")
+MAX_MEMBERS = 4  # as tsc/csrc/fused.cpp
 
 
-def teacher_answers(scenario: SharedAutomata, gamma: float = 0.9, tol: float = 1e-10) -> torch.Tensor:
-    """Teacher: control actions maximising the joint system's discounted return.
+@dataclass(frozen=True)
+class PanelSpec:
+    """Several oracles and how the control deals with them (one member: a single
+    oracle whose trust is learned, e.g. to decline it).
+
+    ``members``: table oracles or ``drifting`` (``drift``: answer as ``first`` for the
+    first ``after`` queries to it, then as ``then``). When the gate queries, the
+    ``chooser`` picks whom to ask: ``trust`` — the member with the highest trust, plus
+    an exploration bonus in training (UCB, weight ``explore``) — or ``uniform``.
+    Trust is learned from what happens after following a member: the steps
+    succeeded and failed among the ``horizon`` steps from its answer on, added to a
+    Beta(1, 1) prior, older evidence weighed by ``memory`` per new judgement; frozen at
+    test. With ``decline``, the control does not follow a member whose trust is below
+    one half (it acts on its own, and the query still counts)."""
+
+    members: tuple[str, ...]
+    chooser: str = "trust"
+    horizon: int = 5
+    decline: bool = False
+    memory: float = 1.0
+    explore: float = 1.0
+    drift: tuple[str, str, int] = ("teacher", "adversary", 300)
+
+    def tables(self) -> list[tuple[int, int, int]]:
+        """Per member: (its first table, its table after the drift, queries before it; -1: never)."""
+        first, then, after = self.drift
+        return [(TABLES.index(first), TABLES.index(then), after) if m == "drifting" else (TABLES.index(m), TABLES.index(m), -1)
+                for m in self.members]
+
+
+def teacher_values(scenario: SharedAutomata, gamma: float = 0.9, tol: float = 1e-10) -> torch.Tensor:
+    """The joint MDP's action values ``[control_state, black_box_state, action]``
+    (``-inf`` where the control cannot execute the action).
 
     Value iteration on the fully observed joint MDP: reward 1 per successful step,
-    on a failure the black box moves uniformly among its enabled actions. Returns a
-    boolean tensor ``[control_state, black_box_state, action]`` of optimal actions.
+    on a failure the black box moves uniformly among its enabled actions.
     """
     control_next = scenario.control_next
     black_box_next = scenario.black_box_next
@@ -46,7 +92,21 @@ def teacher_answers(scenario: SharedAutomata, gamma: float = 0.9, tol: float = 1
             value = new_value
             break
         value = new_value
+    return q
+
+
+def teacher_answers(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:
+    """Teacher: the control actions maximising the joint system's discounted return,
+    ``[control_state, black_box_state, action]``."""
+    q = teacher_values(scenario, gamma)
     return q >= q.max(-1, keepdim=True).values - 1e-7
+
+
+def adversary_answers(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:
+    """Adversary: the executable control actions of lowest teacher value."""
+    q = teacher_values(scenario, gamma)
+    low = q.masked_fill(q == float("-inf"), float("inf")).min(-1, keepdim=True).values
+    return (q <= low + 1e-7) & (q > float("-inf"))
 
 
 def expert_answers(scenario: SharedAutomata) -> torch.Tensor:
@@ -58,6 +118,7 @@ def answer_tables(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:
     """Every oracle of :data:`ORACLES` as an answer-set table of the joint state,
     ``[oracle, control_state, black_box_state, action]``."""
     teacher = teacher_answers(scenario, gamma)
-    expert = expert_answers(scenario).unsqueeze(0).expand_as(teacher)
-    person = torch.ones_like(teacher)  # a person answers when asked (tsc.people); this table is never read
-    return torch.stack([teacher, expert, person])
+    tables = {"teacher": teacher, "expert": expert_answers(scenario).unsqueeze(0).expand_as(teacher),
+              "adversary": adversary_answers(scenario, gamma),
+              "human": torch.ones_like(teacher)}  # a person answers when asked (tsc.people); never read
+    return torch.stack([tables[name] for name in ORACLES])

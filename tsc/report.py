@@ -103,8 +103,11 @@ def cells_table(df: pd.DataFrame, report: Report, cell) -> pd.DataFrame:
     for (scenario, oracle), group in df.groupby(["scenario", "oracle"]):
         table[f"{scenario}/{oracle}"] = {r.column: cell(r) for r in group.itertuples()}
     scenarios = [s for s in report.order if s in set(df.scenario)] + sorted(set(df.scenario) - set(report.order))
-    order = [f"{s}/{o}" for s in scenarios for o in ("teacher", "expert") if f"{s}/{o}" in table]
-    order += sorted(set(table) - set(order))
+    order = []
+    for scenario in scenarios:  # the paper's oracles first, then any others (panels, ...)
+        rows = sorted(r for r in table if r.rsplit("/", 1)[0] == scenario)
+        order += [f"{scenario}/{o}" for o in ("teacher", "expert") if f"{scenario}/{o}" in rows]
+        order += [r for r in rows if r not in order]
     out = pd.DataFrame.from_dict(table, orient="index").reindex(order)
     return out[_ordered(out.columns, report)]
 
@@ -219,6 +222,41 @@ def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", ep
     return True
 
 
+def trust_figure(df: pd.DataFrame, path: Path) -> bool:
+    """Each panel member's learned trust over training (mean over seeds, seeds thin),
+    one plot per use case and panel (training only: one job per oracle)."""
+    sub = df[df.metrics.map(lambda m: "train/trust_per_epoch_per_seed" in m)]
+    if sub.empty:
+        return False
+    sub = sub.sort_values("at_test").drop_duplicates(["scenario", "oracle"])
+    plt = _pyplot()
+    scenarios, oracles = sorted(set(sub.scenario)), sorted(set(sub.oracle))
+    fig, axes = plt.subplots(len(scenarios), len(oracles), figsize=(3.3 * len(oracles), 2.6 * len(scenarios)),
+                             squeeze=False, sharey=True)
+    for ax in axes.flat:
+        ax.set_visible(False)
+    for r in sub.itertuples():
+        ax = axes[scenarios.index(r.scenario)][oracles.index(r.oracle)]
+        ax.set_visible(True)
+        seeds = r.metrics["train/trust_per_epoch_per_seed"]
+        for k, member in enumerate(r.metrics["config"]["members"]):
+            curves = [[epoch[k] for epoch in seed] for seed in seeds]
+            epochs = range(1, len(curves[0]) + 1)
+            for curve in curves:
+                ax.plot(epochs, curve, color=f"C{k}", alpha=0.25, lw=0.8)
+            ax.plot(epochs, [sum(c) / len(c) for c in zip(*curves)], color=f"C{k}", lw=2, label=member)
+        ax.set_title(f"{r.scenario}\n{r.oracle}", fontsize=8)
+        ax.set_ylim(0, 1.02)
+        ax.legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("training epoch")
+    fig.suptitle("Learned trust in each oracle over training (mean over seeds; thin: seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return True
+
+
 def metrics_figure(df: pd.DataFrame, report: Report, path: Path) -> bool:
     """A metrics table as bars (mean ± std over seeds, seeds as dots), with the
     paper's values as marks where it has them."""
@@ -282,8 +320,9 @@ def report(folder: Path, out: Path | None = None) -> list[Path]:
                 written += write_table(tables[name][1], out / name)
                 if metrics_figure(group, spec, out / f"{name}.png"):
                     written.append(out / f"{name}.png")
-    if figure3(df, out / "figure3.png"):
-        written.append(out / "figure3.png")
+    for name, draw in (("figure3.png", figure3), ("trust.png", trust_figure)):
+        if draw(df, out / name):
+            written.append(out / name)
     (out / "ours_vs_paper.md").write_text(versus_paper(df, tables))
     written.append(out / "ours_vs_paper.md")
     per_seed = df[["job", "failure", "failure_std", "failure_per_seed", "queries", "reward", "reward_per_seed"]]

@@ -21,7 +21,7 @@ import torch
 
 from tsc.config import HEURISTICS, RLGateConfig, Schedule
 from tsc.learner import LearnerConfig, make_learner
-from tsc.oracles import ORACLES
+from tsc.oracles import COMPOSITE, MAX_MEMBERS, ORACLES, PanelSpec
 from tsc.rng import derive_keys, stream_id
 
 __all__ = ["Execution", "RunResult", "RunSpec", "Schedule", "Trainer", "stream"]
@@ -40,6 +40,7 @@ class RunSpec:
     query_cost: float = 0.0
     error_rate: float = 0.0
     epsilon: float = 0.05
+    panel: PanelSpec | None = None  # a panel of oracles, or one whose trust is learned
 
 
 @dataclass
@@ -52,6 +53,7 @@ class RunResult:
     test_queries_per_200_steps: float = 0.0
     test_total_reward: float = 0.0
     test_outcomes: dict[str, int] = field(default_factory=dict)
+    train_trust_per_epoch: list[list[float]] = field(default_factory=list)  # per epoch, each member's trust
 
 
 def stream(seeds: torch.Tensor, name: str, copies: int = 1) -> torch.Tensor:
@@ -83,8 +85,8 @@ class Trainer:
         for run in runs:
             if run.heuristic not in HEURISTICS:
                 raise ValueError(f"unknown heuristic '{run.heuristic}'; choose one of {HEURISTICS}")
-            if run.oracle not in ORACLES:
-                raise ValueError(f"unknown oracle '{run.oracle}'; choose one of {ORACLES}")
+            if run.oracle not in ORACLES + COMPOSITE:
+                raise ValueError(f"unknown oracle '{run.oracle}'; choose one of {ORACLES + COMPOSITE}")
         self.runs = runs
         self.schedule = schedule or Schedule()
         self.seeds = torch.tensor([r.seed for r in runs], dtype=torch.int64)
@@ -96,11 +98,30 @@ class Trainer:
         # the RL gate's Q-table [run, {learned, query}, control state], shared by both loops
         tabular = self.rl_config.variant == "tabular" and any(r.heuristic == "rl" for r in runs)
         self.q_table = torch.zeros(len(runs), 2, self.num_states) if tabular else None
+        # each panel member's trust (successes, failures after following it) and queries, shared by both loops
+        self.panels = [r.panel for r in runs]
+        panels = any(p is not None for p in self.panels)
+        self.trust = torch.zeros(len(runs), MAX_MEMBERS, 2) if panels else None
+        self.asked = torch.zeros(len(runs), MAX_MEMBERS, dtype=torch.long) if panels else None
         self.train_results = [RunResult() for _ in runs]
 
     def names(self) -> dict[str, list[str]]:
         """Names of actions and states, for people and rollout readers."""
         return {"actions": [str(a) for a in range(self.num_actions)], "control_states": [], "black_box_states": []}
+
+    def oracle_kinds(self) -> torch.Tensor:
+        """Each run's oracle table (a panel's: its first member's, never read)."""
+        return torch.tensor([p.tables()[0][0] if p is not None else ORACLES.index(r.oracle)
+                             for r, p in zip(self.runs, self.panels)])
+
+    def end_epoch(self, results: list[RunResult]) -> None:
+        """After each training epoch, in both loops: the panels' trust so far."""
+        if self.trust is not None:
+            from tsc.panel import trust_means
+
+            for r, result in enumerate(results):
+                if self.panels[r] is not None:
+                    result.train_trust_per_epoch.append(trust_means(self.trust[r, :len(self.panels[r].members)]).tolist())
 
     def per_copy(self, values: list, copies: int) -> torch.Tensor:
         return torch.tensor(values).repeat_interleave(copies)

@@ -30,9 +30,11 @@
 
 namespace {
 
-constexpr int ABI_VERSION = 1;
+constexpr int ABI_VERSION = 2;
 constexpr int MAX_HIDDEN = 64;
 constexpr int MAX_ACTIONS = 16;
+constexpr int MAX_MEMBERS = 4;   // oracles in a panel
+constexpr int MAX_HORIZON = 32;  // steps a followed answer is judged over
 
 // ------------------------------------------------------------ random streams
 constexpr uint64_t GOLDEN = 0x9E3779B97F4A7C15ULL;
@@ -110,7 +112,7 @@ int categorical(const float* probs, int n, float u) {
 }
 
 // The per-execution streams, in the order tsc/fused.py names them.
-enum StreamName { LEARNER = 0, ENV = 1, ORACLE = 2, RANDOM = 3, RL = 4, NUM_STREAMS = 5 };
+enum StreamName { LEARNER = 0, ENV = 1, ORACLE = 2, RANDOM = 3, RL = 4, PANEL = 5, NUM_STREAMS = 6 };
 // tsc.heuristics.HEURISTICS
 enum Heuristic { NONE = 0, RANDOM_BASELINE = 1, ALWAYS = 2, ENTROPY = 3, UTIL = 4, RL_GATE = 5 };
 
@@ -425,8 +427,21 @@ struct Runs {
   float* q;  // [R, 2, SC]: the RL gate's Q-table, or null
   float rl_alpha = 0.5f, rl_gamma = 0.9f, reward_success = 50.0f, reward_failure = -0.3f, reward_streak = 50.0f;
   int64_t streak_length = 5;
+  // panels of oracles (tsc.oracles.PanelSpec), per run; panel[r] = 0: the table oracle_table[r]
+  const uint8_t *panel, *uniform_chooser, *decline;
+  const int64_t *members, *horizon;           // [R]
+  const int64_t *first, *then, *after;        // [R, MAX_MEMBERS]: a member's table, after `after` queries `then`
+  const float *memory, *explore;              // [R]
+  float* trust;                               // [R, MAX_MEMBERS, 2]: successes, failures after following (learned)
+  int64_t* asked;                             // [R, MAX_MEMBERS]: queries a member answered in training
 
   Params params(int64_t r) const { return params_of(w_in, w_h, b, w_out, b_out, cfg, r); }
+};
+
+// A followed answer, judged by the outcomes of the next `horizon` steps.
+struct Window {
+  int64_t member;
+  int32_t steps, failures;
 };
 
 // One copy's state through an execution.
@@ -434,6 +449,8 @@ struct Copy {
   Stream st[NUM_STREAMS];
   float h[MAX_HIDDEN], c[MAX_HIDDEN];
   int64_t used, streak, t;
+  Window windows[MAX_HORIZON];  // open windows, oldest first
+  int open;
 
   // Trainer.reseed + learner.begin + gate.begin: the streams of (run seed, phase, copy)
   void begin(uint64_t seed, const int64_t* sids, int64_t copy) {
@@ -441,13 +458,14 @@ struct Copy {
     std::fill(h, h + MAX_HIDDEN, 0.0f);
     std::fill(c, c + MAX_HIDDEN, 0.0f);
     used = streak = t = 0;
+    open = 0;
   }
 };
 
-// OracleTransform._inject: one answer drawn from the oracle's set (3 draws).
-int64_t oracle_answer(const Runs& m, int64_t r, int64_t c, int64_t e, Stream& rng) {
+// OracleTransform._inject: one answer drawn from an oracle's set (3 draws).
+int64_t table_answer(const Runs& m, int64_t r, int64_t table, int64_t c, int64_t e, Stream& rng) {
   const int A = m.cfg.A;
-  const uint8_t* available = m.oracle + ((m.oracle_table[r] * m.SC + c) * m.SE + e) * A;
+  const uint8_t* available = m.oracle + ((table * m.SC + c) * m.SE + e) * A;
   uint8_t wrong[MAX_ACTIONS];
   bool any_wrong = false;
   for (int a = 0; a < A; ++a) any_wrong |= (wrong[a] = !available[a]) != 0;
@@ -457,9 +475,68 @@ int64_t oracle_answer(const Runs& m, int64_t r, int64_t c, int64_t e, Stream& rn
   return errs ? other : answer;
 }
 
+int64_t oracle_answer(const Runs& m, int64_t r, int64_t c, int64_t e, Stream& rng) {
+  return table_answer(m, r, m.oracle_table[r], c, e, rng);
+}
+
+// tsc.panel: a member's trust, the mean of a Beta(1 + successes, 1 + failures)
+double trust_of(const Runs& m, int64_t r, int64_t i) {
+  const float* t = m.trust + (r * MAX_MEMBERS + i) * 2;
+  return (static_cast<double>(t[0]) + 1.0) / (static_cast<double>(t[0]) + static_cast<double>(t[1]) + 2.0);
+}
+
+// The member to ask: the highest trust with an exploration bonus in training (UCB),
+// or a uniform draw; both draw from the panel stream at every step (lock-step).
+int64_t choose(const Runs& m, int64_t r, Stream& rng, bool train) {
+  const int64_t n = m.members[r];
+  uint8_t all[MAX_MEMBERS] = {1, 1, 1, 1};
+  const int64_t drawn = rng.choice(all, static_cast<int>(n));
+  if (m.uniform_chooser[r]) return drawn;
+  double total = 0.0;
+  for (int64_t i = 0; i < n; ++i) {
+    const float* t = m.trust + (r * MAX_MEMBERS + i) * 2;
+    total += static_cast<double>(t[0]) + static_cast<double>(t[1]);
+  }
+  int64_t best = 0;
+  double best_score = -INFINITY;
+  for (int64_t i = 0; i < n; ++i) {
+    const float* t = m.trust + (r * MAX_MEMBERS + i) * 2;
+    const double judged = static_cast<double>(t[0]) + static_cast<double>(t[1]);
+    double score = trust_of(m, r, i);
+    if (train) score += static_cast<double>(m.explore[r]) * std::sqrt(2.0 * std::log(1.0 + total) / (1.0 + judged));
+    if (score > best_score) best = i, best_score = score;
+  }
+  return best;
+}
+
+// A closed window updates its member's trust (older evidence discounted by `memory`).
+void judge(const Runs& m, int64_t r, const Window& w) {
+  float* t = m.trust + (r * MAX_MEMBERS + w.member) * 2;
+  t[0] = m.memory[r] * t[0] + static_cast<float>(w.steps - w.failures);
+  t[1] = m.memory[r] * t[1] + static_cast<float>(w.failures);
+}
+
+// The step's outcome goes to every open window; the full ones close, oldest first.
+void observe(const Runs& m, int64_t r, Copy& k, bool success) {
+  for (int i = 0; i < k.open; ++i) {
+    k.windows[i].steps += 1;
+    k.windows[i].failures += success ? 0 : 1;
+  }
+  int closed = 0;
+  while (closed < k.open && k.windows[closed].steps >= m.horizon[r]) judge(m, r, k.windows[closed++]);
+  for (int i = closed; i < k.open; ++i) k.windows[i - closed] = k.windows[i];
+  k.open -= closed;
+}
+
+// An execution's end closes its open windows, judged on the steps they saw.
+void close_windows(const Runs& m, int64_t r, Copy& k) {
+  for (int i = 0; i < k.open; ++i) judge(m, r, k.windows[i]);
+  k.open = 0;
+}
+
 struct Decision {
-  int64_t action = 0, learned = 0, answer = 0, rl_choice = 0, row = 0, control = 0;
-  bool query = false;
+  int64_t action = 0, learned = 0, answer = 0, rl_choice = 0, row = 0, control = 0, member = -1;
+  bool query = false, followed = true;
 };
 
 // The general loop's policy on one copy, before the env step: the learner's
@@ -515,8 +592,23 @@ Decision decide(const Runs& m, const Layout& L, int64_t r, Copy& k, int64_t cont
   }
   d.query = wants && (train || m.at_test[r]) && (m.budget[r] < 0 || k.used < m.budget[r]);
   k.used += d.query;
+  if (m.panel[r]) {  // tsc.panel.PanelOracle: whom to ask, its answer, whether to follow it
+    const int64_t member = choose(m, r, k.st[PANEL], train);
+    int64_t* asked = m.asked + r * MAX_MEMBERS + member;
+    const int64_t slot = r * MAX_MEMBERS + member;
+    const int64_t table = (m.after[slot] >= 0 && *asked >= m.after[slot]) ? m.then[slot] : m.first[slot];
+    const int64_t answer = table_answer(m, r, table, control, black_box, k.st[PANEL]);
+    if (d.query) {
+      d.member = member, d.answer = answer;
+      d.followed = !(m.decline[r] && trust_of(m, r, member) < 0.5);
+      if (train) {
+        *asked += 1;
+        if (d.followed && k.open < MAX_HORIZON) k.windows[k.open++] = {member, 0, 0};
+      }
+    }
+  }
   const int64_t uniform = k.st[RANDOM].choice(mask, A);  // ActionSelector
-  d.action = m.uniform[r] ? uniform : (d.query ? d.answer : d.learned);
+  d.action = m.uniform[r] ? uniform : ((d.query && d.followed) ? d.answer : d.learned);
   return d;
 }
 
@@ -539,6 +631,7 @@ void update(const Runs& m, const Layout& L, int64_t r, Copy& k, const Decision& 
       value += m.rl_alpha * (target - value);
     }
   }
+  if (m.panel[r] && alive) observe(m, r, k, success);
 }
 // ------------------------------------------------------------ the automata loop
 // The agreement protocol's tables (SPEC §2.1; a disjoint union in mixed batches).
@@ -599,6 +692,7 @@ Counts execute(const Runs& m, const Agreement& g, int64_t r, int64_t length, con
     n.steps += 1;
     control = tr.control, black_box = tr.black_box, last = tr.recorded, failed = !tr.success;
   }
+  if (train && m.panel[r]) close_windows(m, r, k);
   return n;
 }
 
@@ -688,8 +782,23 @@ Runs runs_of(const Args& a) {
   m.reward_failure = a.f("reward_failure");
   m.reward_streak = a.f("reward_streak");
   m.streak_length = a.i("streak_length");
-  for (int64_t r = 0; r < m.R; ++r)
+  m.panel = a.ptr<uint8_t>("panel");
+  m.uniform_chooser = a.ptr<uint8_t>("uniform_chooser");
+  m.decline = a.ptr<uint8_t>("decline");
+  m.members = a.ptr<int64_t>("members");
+  m.horizon = a.ptr<int64_t>("horizon");
+  m.first = a.ptr<int64_t>("member_first");
+  m.then = a.ptr<int64_t>("member_then");
+  m.after = a.ptr<int64_t>("member_after");
+  m.memory = a.ptr<float>("memory");
+  m.explore = a.ptr<float>("explore");
+  m.trust = a.ptr<float>("trust");
+  m.asked = a.ptr<int64_t>("asked");
+  for (int64_t r = 0; r < m.R; ++r) {
     if (m.heuristic[r] == RL_GATE && !m.q) throw std::invalid_argument("fused engine: an rl run needs q_table");
+    if (m.panel[r] && (m.members[r] < 1 || m.members[r] > MAX_MEMBERS || m.horizon[r] < 1 || m.horizon[r] > MAX_HORIZON))
+      throw std::invalid_argument("fused engine: a panel has 1 to 4 members and a horizon of 1 to 32 steps");
+  }
   return m;
 }
 
@@ -791,6 +900,15 @@ PyObject* copies_begin(PyObject*, PyObject* args) {
   });
 }
 
+// copies_end(args): an execution's end (training): open windows are judged.
+PyObject* copies_end(PyObject*, PyObject* args) {
+  return guarded(args, [](const Args& a) {
+    const Batch b = batch_of(a);
+    for (int64_t n = 0; n < b.m.R * b.C; ++n)
+      if (b.m.panel[n / b.C]) close_windows(b.m, n / b.C, b.copies[n]);
+  });
+}
+
 // policy_step(args): control_state, black_box_state, last_action [N] (int64),
 // failure [N], mask [N, A] (uint8), train -> action, learned, answer, rl_choice,
 // row [N] (int64), query [N] (uint8).
@@ -806,7 +924,9 @@ PyObject* policy_step(PyObject*, PyObject* args) {
     int64_t *action = a.ptr<int64_t>("action_out"), *learned = a.ptr<int64_t>("learned_out");
     int64_t *answer = a.ptr<int64_t>("answer_out"), *rl_choice = a.ptr<int64_t>("rl_choice_out");
     int64_t* row = a.ptr<int64_t>("row_out");
+    int64_t* member = a.ptr<int64_t>("member_out");
     uint8_t* query = a.ptr<uint8_t>("query_out");
+    uint8_t* followed = a.ptr<uint8_t>("followed_out");
     for (int64_t n = 0; n < b.m.R * b.C; ++n) {
       Copy& k = b.copies[n];
       if (train && k.t >= b.T) throw std::invalid_argument("fused engine: execution longer than its record buffers");
@@ -814,7 +934,7 @@ PyObject* policy_step(PyObject*, PyObject* args) {
       const Decision d = decide(b.m, L, n / b.C, k, control[n], black_box[n], last[n], failure[n] != 0,
                                 mask + n * b.m.cfg.A, train, rt);
       action[n] = d.action, learned[n] = d.learned, answer[n] = d.answer, rl_choice[n] = d.rl_choice;
-      row[n] = d.row, query[n] = d.query;
+      row[n] = d.row, query[n] = d.query, member[n] = d.member, followed[n] = d.followed;
       if (!train) ++k.t;
     }
   });
@@ -832,11 +952,14 @@ PyObject* update_step(PyObject*, PyObject* args) {
     const int64_t *row = a.ptr<int64_t>("row"), *rl_choice = a.ptr<int64_t>("rl_choice");
     const int64_t* control = a.ptr<int64_t>("control_state");
     const uint8_t *failure = a.ptr<uint8_t>("failure"), *alive = a.ptr<uint8_t>("alive"), *query = a.ptr<uint8_t>("query");
+    const int64_t* member = a.ptr<int64_t>("member");
+    const uint8_t* followed = a.ptr<uint8_t>("followed");
     Scratch s(b.m.cfg);
     for (int64_t r = 0; r < b.m.R; ++r) {
       Copy& k = b.copies[r];
       Decision d;
       d.row = row[r], d.rl_choice = rl_choice[r], d.query = query[r] != 0, d.control = control[r];
+      d.member = member[r], d.followed = followed[r] != 0;
       update(b.m, L, r, k, d, recorded[r], failure[r] == 0, next_state[r], alive[r] != 0, b.rec + r * b.T * L.size,
              b.irec + r * b.T * IREC, s);
       ++k.t;
@@ -970,6 +1093,7 @@ PyMethodDef methods[] = {
     {"test_executions", test_executions, METH_VARARGS, "Test every run of a batch."},
     {"copies_begin", copies_begin, METH_VARARGS, "A new execution of every copy of a Python-stepped env."},
     {"policy_step", policy_step, METH_VARARGS, "Learner, oracle, gate and action for every copy."},
+    {"copies_end", copies_end, METH_VARARGS, "The end of an execution of every copy (training)."},
     {"update_step", update_step, METH_VARARGS, "Learner and Q-table updates for every run."},
     {"copy_size", copy_size, METH_NOARGS, "Bytes of one copy's state."},
     {"agreement_step", agreement_step, METH_VARARGS, "One agreement-protocol step of N copies."},

@@ -11,7 +11,7 @@ import torch
 from omegaconf import MISSING
 
 from tsc.domains import Domain, Report
-from tsc.oracles import ORACLES, answer_tables
+from tsc.oracles import answer_tables
 from tsc.scenarios import AgreementTables, ScenarioUnion, SharedAutomata, parse_scenario
 from tsc.trainer import RunSpec, Trainer
 
@@ -67,9 +67,6 @@ class AutomataTrainer(Trainer):
         n = len(self.runs)
         return (torch.full((n,), s.control.states.index(s.control.initial)),
                 torch.full((n,), s.black_box.states.index(s.black_box.initial)))
-
-    def oracle_kinds(self) -> torch.Tensor:
-        return torch.tensor([ORACLES.index(r.oracle) for r in self.runs])
 
     def names(self) -> dict[str, list[str]]:
         s = self.scenario

@@ -37,11 +37,13 @@ class LunarScenario:
 
 
 def restriction_oracle_tables(num_states: int) -> torch.Tensor:
-    """Teacher = expert here (SPEC §2.6): inject iff the operator fires. The black
-    box's state is 1 when the operator fires an engine, 0 when it idles. One
-    answer table per oracle of ``ORACLES``: ``[oracle, control_state, black_box_state, action]``."""
+    """Teacher = expert here (SPEC §2.6): inject iff the operator fires; the adversary
+    answers the opposite. The black box's state is 1 when the operator fires an engine,
+    0 when it idles. One answer table per oracle of ``ORACLES``:
+    ``[oracle, control_state, black_box_state, action]``."""
     fires = torch.eye(2, dtype=torch.bool)  # [black_box_state, control_action]: inject iff fires
-    return fires.expand(len(ORACLES), num_states, 2, 2)
+    tables = {"teacher": fires, "expert": fires, "adversary": ~fires, "human": torch.ones(2, 2, dtype=torch.bool)}
+    return torch.stack([tables[name] for name in ORACLES]).unsqueeze(1).expand(len(ORACLES), num_states, 2, 2)
 
 
 class LunarTrainer(Trainer):
@@ -59,9 +61,6 @@ class LunarTrainer(Trainer):
     @property
     def oracle_tables(self) -> torch.Tensor:
         return restriction_oracle_tables(self.num_states)
-
-    def oracle_kinds(self) -> torch.Tensor:
-        return torch.tensor([ORACLES.index(r.oracle) for r in self.runs])
 
     def names(self) -> dict[str, list[str]]:
         return {"actions": ["withhold", "inject"], "black_box_states": ["idle", "fires"], "control_states": []}

@@ -1,0 +1,5 @@
+defaults: [/schema/oracle@_here_, _self_]
+# The teacher and an adversary, chosen by learned trust.
+name: panel
+members: [teacher, adversary]
+chooser: trust

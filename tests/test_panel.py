@@ -1,0 +1,132 @@
+"""Panels of oracles, drifting oracles and trust learned online (tsc/panel.py and
+its native twin in tsc/csrc/fused.cpp)."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from tests.conftest import load_scenario
+from tsc import fused
+from tsc.domains.automata import AutomataTrainer
+from tsc.learner import LearnerConfig
+from tsc.oracles import MAX_MEMBERS, ORACLES, PanelSpec, answer_tables
+from tsc.panel import PanelOracle, trust_means
+from tsc.stats import wilson
+from tsc.trainer import RunSpec, Schedule, stream
+
+SCHEDULE = Schedule(epochs=3, max_length=6, repeats=2, test_executions=5, test_steps=20)
+PANEL_RUNS = [
+    RunSpec(seed=1, heuristic="always", at_test=True, oracle="panel", panel=PanelSpec(("teacher", "expert"))),
+    RunSpec(seed=2, heuristic="util", beta=0.9, oracle="panel",
+            panel=PanelSpec(("teacher", "adversary"), chooser="uniform", horizon=3)),
+    RunSpec(seed=3, heuristic="always", at_test=True, oracle="adversary", panel=PanelSpec(("adversary",), decline=True)),
+    RunSpec(seed=4, heuristic="rl", at_test=True, oracle="drifting",
+            panel=PanelSpec(("drifting",), drift=("teacher", "adversary", 20), memory=0.9)),
+    RunSpec(seed=5, heuristic="entropy", beta=0.2, oracle="expert"),  # a single oracle beside panels
+    RunSpec(seed=6, heuristic="always", oracle="panel", error_rate=0.2,
+            panel=PanelSpec(("teacher", "drifting", "expert"), drift=("expert", "adversary", 5), explore=0.5)),
+]
+
+
+def _run(scenario, runs, engine="fused", general=False):
+    trainer = AutomataTrainer(scenario, runs, SCHEDULE, LearnerConfig(engine=engine))
+    if general:
+        trainer.fused_loop = lambda on_step: None
+    trainer.train()
+    results = trainer.test()
+    numbers = [(r.test_failure_pct, r.train_queries_per_epoch, r.train_failure_pct_per_epoch, r.train_trust_per_epoch)
+               for r in results]
+    return numbers, trainer.trust.clone(), trainer.asked.clone()
+
+
+@pytest.mark.skipif(fused.native is None, reason="the native module is not built")
+def test_panels_fused_equal_the_general_loop_with_autograd(scenario):
+    a, trust_a, asked_a = _run(scenario, PANEL_RUNS, "autograd", general=True)
+    b, trust_b, asked_b = _run(scenario, PANEL_RUNS)
+    assert a == b
+    assert torch.equal(trust_a, trust_b) and torch.equal(asked_a, asked_b)
+
+
+def test_a_panel_run_inside_a_batch_equals_it_alone():
+    s = load_scenario("strategy")
+    batch, trust, asked = _run(s, PANEL_RUNS)
+    for i in (0, 3, 5):
+        alone, trust_alone, asked_alone = _run(s, [PANEL_RUNS[i]])
+        assert alone[0] == batch[i]
+        assert torch.equal(trust_alone[0], trust[i]) and torch.equal(asked_alone[0], asked[i])
+
+
+def _panel(spec, copies=1, runs=1):
+    s = load_scenario("strategy")
+    tables = answer_tables(s)
+    module = PanelOracle([spec] * runs, tables, torch.zeros(runs), torch.zeros(runs, MAX_MEMBERS, 2),
+                         torch.zeros(runs, MAX_MEMBERS, dtype=torch.long), torch.arange(runs) + 11)
+    module.begin(copies, testing=False)
+    module.rng.reseed(stream(torch.arange(runs) + 11, "train/0/panel", copies))  # per copy, as the loop does
+    return s, tables, module
+
+
+def _td(s, control, black_box, n=1, query=True):
+    return TensorDict({"gate": {"query": torch.full((n,), query)},
+                       "control_state": torch.full((n,), s.control.states.index(control)),
+                       "black_box": {"state": torch.full((n,), s.black_box.states.index(black_box))},
+                       "oracle": {"action": torch.zeros(n, dtype=torch.long)}}, [n])
+
+
+def test_trust_credits_the_outcome_over_its_horizon():
+    """A followed answer is judged by the successes and failures of the horizon's
+    steps from it on, added to a Beta(1, 1) prior; an execution's end judges what
+    an open window saw."""
+    s, _, panel = _panel(PanelSpec(("teacher",), horizon=3))
+    for failed in (True, False, False):  # the teacher's answer at g2: one failure, then successes
+        panel(_td(s, "g2", "e4"))
+        panel.observe(torch.tensor([failed]), torch.tensor([True]))
+    # windows opened at steps 0, 1, 2; the first closed after 3 steps: 2 successes, 1 failure
+    assert panel.trust[0, 0].tolist() == [2.0, 1.0]
+    panel.end()  # the others saw 2 and 1 steps, all successes
+    assert panel.trust[0, 0].tolist() == [5.0, 1.0]
+    assert float(trust_means(panel.trust[0, :1])) == pytest.approx(6 / 8)
+
+
+def test_the_uniform_chooser_asks_members_alike_and_trust_picks_the_trusted_at_test():
+    s, _, panel = _panel(PanelSpec(("teacher", "expert", "adversary"), chooser="uniform"), copies=600)
+    members = panel(_td(s, "g2", "e4", 600))["oracle", "member"]
+    for m in range(3):
+        lo, hi = wilson(int((members == m).sum()), 600)
+        assert lo < 1 / 3 < hi
+    s, _, panel = _panel(PanelSpec(("teacher", "expert")), copies=4)
+    panel.trust[0, :2] = torch.tensor([[9.0, 1.0], [2.0, 8.0]])
+    panel.begin(4, testing=True)
+    assert panel(_td(s, "g2", "e4", 4))["oracle", "member"].tolist() == [0] * 4
+    s, _, panel = _panel(PanelSpec(("teacher", "expert")))  # in training an untried member gets the bonus
+    panel.trust[0, :2] = torch.tensor([[3.0, 1.0], [0.0, 0.0]])
+    assert panel(_td(s, "g2", "e4"))["oracle", "member"].tolist() == [1]
+
+
+def test_a_drifting_member_turns_after_its_queries_and_a_distrusted_one_is_declined():
+    s, tables, panel = _panel(PanelSpec(("drifting",), drift=("teacher", "adversary", 3), decline=True))
+    teacher, adversary = (tables[ORACLES.index(k)] for k in ("teacher", "adversary"))
+    g2, e4 = s.control.states.index("g2"), s.black_box.states.index("e4")
+    answers = [int(panel(_td(s, "g2", "e4"))["oracle", "action"]) for _ in range(6)]
+    assert all(teacher[g2, e4, a] for a in answers[:3]) and all(adversary[g2, e4, a] for a in answers[3:])
+    panel.trust[0, 0] = torch.tensor([1.0, 9.0])  # trusted below one half: the control acts on its own
+    td = panel(_td(s, "g2", "e4"))
+    assert not td["oracle", "followed"].item() and td["oracle", "member"].item() == 0
+
+
+def test_bad_panel_configs_are_refused(tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    from tests.conftest import ROOT, TINY_OVERRIDES
+    from tsc.config import register_configs
+    from tsc.experiment import ConfigError, run_experiment
+
+    register_configs()
+    for override, message in (("oracle.members=[teacher,psychic]", "'psychic' is not an oracle a panel can ask"),
+                              ("oracle.horizon=0", r"oracle.horizon=0 must be in \[1, 32\]"),
+                              ("oracle.chooser=vote", "oracle.chooser='vote'"),
+                              ("oracle.members=[teacher,expert,adversary,drifting,teacher]", "1 to 4 members")):
+        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+            cfg = compose(config_name="config", overrides=["oracle=panel", override, *TINY_OVERRIDES])
+        with pytest.raises(ConfigError, match=message):
+            run_experiment(cfg, tmp_path)
