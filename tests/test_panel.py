@@ -56,8 +56,8 @@ def test_a_panel_run_inside_a_batch_equals_it_alone():
         assert torch.equal(trust_alone[0], trust[i]) and torch.equal(asked_alone[0], asked[i])
 
 
-def _panel(spec, copies=1, runs=1):
-    s = load_scenario("strategy")
+def _panel(spec, copies=1, runs=1, name="strategy"):
+    s = load_scenario(name)
     tables = answer_tables(s)
     module = PanelOracle([spec] * runs, tables, torch.zeros(runs), torch.zeros(runs, MAX_MEMBERS, 2),
                          torch.zeros(runs, MAX_MEMBERS, dtype=torch.long), torch.arange(runs) + 11)
@@ -103,15 +103,35 @@ def test_the_uniform_chooser_asks_members_alike_and_trust_picks_the_trusted_at_t
     assert panel(_td(s, "g2", "e4"))["oracle", "member"].tolist() == [1]
 
 
-def test_a_drifting_member_turns_after_its_queries_and_a_distrusted_one_is_declined():
-    s, tables, panel = _panel(PanelSpec(("drifting",), drift=("teacher", "adversary", 3), decline=True))
+@pytest.mark.parametrize("name,state", [("cases", ("g2", "e4")), ("strategy", ("g2", "e4")),
+                                        ("combination_lock", ("g0", "s0"))])
+def test_a_drifting_member_turns_after_its_queries_and_a_distrusted_one_is_declined(name, state):
+    s, tables, panel = _panel(PanelSpec(("drifting",), drift=("teacher", "adversary", 3), decline=True), name=name)
     teacher, adversary = (tables[ORACLES.index(k)] for k in ("teacher", "adversary"))
-    g2, e4 = s.control.states.index("g2"), s.black_box.states.index("e4")
-    answers = [int(panel(_td(s, "g2", "e4"))["oracle", "action"]) for _ in range(6)]
-    assert all(teacher[g2, e4, a] for a in answers[:3]) and all(adversary[g2, e4, a] for a in answers[3:])
+    c, e = s.control.states.index(state[0]), s.black_box.states.index(state[1])
+    assert not (teacher[c, e] & adversary[c, e]).any()  # a state where they disagree
+    answers = [int(panel(_td(s, *state))["oracle", "action"]) for _ in range(6)]
+    assert all(teacher[c, e, a] for a in answers[:3]) and all(adversary[c, e, a] for a in answers[3:])
     panel.trust[0, 0] = torch.tensor([1.0, 9.0])  # trusted below one half: the control acts on its own
-    td = panel(_td(s, "g2", "e4"))
+    td = panel(_td(s, *state))
     assert not td["oracle", "followed"].item() and td["oracle", "member"].item() == 0
+
+
+def test_a_noisy_member_errs_at_its_rate(scenario):
+    tables = answer_tables(scenario)
+    n = 3000
+    module = PanelOracle([PanelSpec(("teacher",))], tables, torch.full((1,), 0.25), torch.zeros(1, MAX_MEMBERS, 2),
+                         torch.zeros(1, MAX_MEMBERS, dtype=torch.long), torch.tensor([5]))
+    module.begin(n, testing=True)
+    module.rng.reseed(stream(torch.tensor([5]), "test/panel", n))
+    td = TensorDict({"gate": {"query": torch.ones(n, dtype=torch.bool)}, "control_state": torch.zeros(n, dtype=torch.long),
+                     "black_box": {"state": torch.zeros(n, dtype=torch.long)},
+                     "oracle": {"action": torch.zeros(n, dtype=torch.long)}}, [n])
+    answer = module(td)["oracle", "action"]
+    right = tables[ORACLES.index("teacher"), 0, 0][answer]
+    if (~tables[ORACLES.index("teacher"), 0, 0]).any():  # an error needs a wrong action to name
+        lo, hi = wilson(int((~right).sum()), n)
+        assert lo < 0.25 < hi
 
 
 def test_bad_panel_configs_are_refused(tmp_path):
