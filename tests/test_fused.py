@@ -176,3 +176,17 @@ def test_without_the_native_module_fused_falls_back_with_one_warning(monkeypatch
     warnings = [r for r in caplog.records if "native module" in r.message]
     assert len(warnings) == 1 and "learner.engine=forward" in warnings[0].message
     assert _numbers(a)[0] == _numbers(_automata(s, "forward"))[0] == _numbers(b)[0]
+
+
+def test_native_streams_are_the_python_streams():
+    from tsc.rng import CounterRNG, derive_keys, stream_id
+
+    for seed, name, copy in ((0, "train/0/env", 0), (7, "test/learner", 99), (-3, "train/3039/panel", 1)):
+        assert fused.native.derive_key(seed, stream_id(name), copy) == int(derive_keys(seed, stream_id(name), copy))
+    keys = derive_keys(5, stream_id("test/oracle"), torch.arange(4))
+    rng = CounterRNG(keys)
+    first = torch.stack([rng.uniform() for _ in range(3)])
+    start = rng.advance(2)  # two draws handed to native code, then Python's stream goes on
+    assert start == 3 and torch.equal(CounterRNG(keys).uniform(), first[0])
+    again = CounterRNG(keys)
+    assert torch.equal(torch.stack([again.uniform() for _ in range(6)])[5], rng.uniform())

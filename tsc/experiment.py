@@ -290,7 +290,8 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
     label = ("+".join(sorted({s.name for s in scenarios})) if len(cfgs) > 1
              else f"{scenarios[0].name}/{first.oracle.name}/{first.heuristic.name}")
     epochs = first.schedule.epochs
-    bar = tqdm(total=epochs, desc=f"{label} ({len(runs)} runs)", disable=progress is not True)
+    person = any(c.oracle.name in PEOPLE for c in cfgs)  # a bar would be redrawn through the person's questions
+    bar = tqdm(total=epochs, desc=f"{label} ({len(runs)} runs)", disable=progress is not True or person)
     said = [0.0]
 
     def on_epoch(epoch: int) -> None:
