@@ -166,7 +166,7 @@ def versus_paper(df: pd.DataFrame, tables: dict[str, tuple[Report, pd.DataFrame]
         else:
             lines += [f"## Table II ({report.title})", "", "| metric | " + " | ".join(cols) + " |",
                       "|---|" + "---|" * len(cols)]
-            by_column = jobs.set_index("column")
+            by_column = jobs[jobs.oracle == "teacher"].set_index("column")
             for row in report.rows:
                 if row.paper is None or row.label not in table.index:
                     continue
@@ -276,10 +276,15 @@ def report(folder: Path, out: Path | None = None) -> list[Path]:
             written += write_table(tables[spec.name][1], out / spec.name)
             written += write_table(stuck_cells(jobs, spec), out / f"{spec.name}_stuck")
         else:
-            for scenario, group in jobs.groupby("scenario"):
+            # a table per scenario and oracle (its columns are heuristics); the paper's is the teacher's
+            for (scenario, oracle), group in jobs.groupby(["scenario", "oracle"]):
                 name = spec.name if scenario == kind else f"{spec.name}_{scenario}"
-                tables[name] = (spec, metrics_table(group, spec))
-                written += write_table(tables[name][1], out / name)
+                table = metrics_table(group, spec)
+                if oracle == "teacher":
+                    tables[name] = (spec, table)
+                else:
+                    name = f"{name}_{oracle}"
+                written += write_table(table, out / name)
                 if metrics_figure(group, spec, out / f"{name}.png"):
                     written.append(out / f"{name}.png")
     if figure3(df, out / "figure3.png"):

@@ -23,6 +23,7 @@ from tsc.scenarios import ScenarioError
 BUILTIN = {
     "automata": "tsc.domains.automata",
     "lunar": "tsc.domains.lunar",
+    "highway": "tsc.domains.highway",
 }
 
 

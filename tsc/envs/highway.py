@@ -1,0 +1,440 @@
+"""Lane changes on the real ``highway-env`` (the paper's Example 1), restriction protocol.
+
+``N`` copies of highway-env's ``highway-fast-v0`` (a straight road of a few lanes,
+IDM/MOBIL traffic, ``DiscreteMetaAction``) in a gymnasium ``SyncVectorEnv``. The
+**black box** is the driver of the ego vehicle (:class:`Driver`): each step it picks
+the meta-action it wants, keeping its speed by a headway rule and changing lanes
+at its own times. The **control** is the vehicle's lane-change assistant,
+{restrict, allow}: a restricted lane change becomes "keep lane" (IDLE); speed
+actions always pass. A step succeeds iff the control's choice is the safe one:
+restrict exactly when the driver wants a lane change into an unsafe gap
+(:class:`SafetyCriterion`, which sees the whole traffic state).
+
+The control sees highway-env's kinematics observation of the nearest vehicles and
+the driver's turn signal (``"observation"``, ``"signal"``), made a discrete
+``control_state`` by :class:`GapTransform`, its last action and whether the step
+failed; the driver's wanted action and whether it is unsafe stay under
+``("black_box", ...)``.
+
+highway-env is imported inside the functions that build roads and drivers, so
+importing this module needs only gymnasium.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase, Transform
+
+from tsc.rng import CounterRNG, derive_keys
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # rendering to rgb arrays needs no display
+
+RESTRICT, ALLOW = 0, 1
+LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = 0, 1, 2, 3, 4  # highway-env's DiscreteMetaAction
+NO_SIGNAL, SIGNAL_LEFT, SIGNAL_RIGHT = 0, 1, 2
+DRIVERS = ("cautious", "impatient", "careless")
+LANE_WIDTH = 4.0  # highway-env's AbstractLane.DEFAULT_WIDTH: straight lanes are centred at y = 4 k
+VEHICLE_LENGTH = 5.0  # highway-env's Vehicle.LENGTH
+OBSERVED_VEHICLES = 8  # rows of the kinematics observation: the ego and its 7 nearest vehicles
+FEATURES = ("presence", "x", "y", "vx", "vy")  # the ego row absolute, the others relative to the ego
+TARGET_SPEEDS = (15.0, 20.0, 25.0, 30.0)  # the ego's cruise set-points [m/s]; 15 lets it follow slow traffic
+
+
+def road_config(lanes: int, vehicles: int, density: float, episode_steps: int) -> dict:
+    """highway-env's config: ``highway-fast-v0`` with our lanes and traffic, an
+    unnormalised kinematics observation that sees behind (mirrors), and one decision
+    per second for ``episode_steps`` seconds."""
+    return {
+        "lanes_count": lanes, "vehicles_count": vehicles, "vehicles_density": density, "duration": episode_steps,
+        "observation": {"type": "Kinematics", "vehicles_count": OBSERVED_VEHICLES, "features": list(FEATURES),
+                        "normalize": False, "absolute": False, "see_behind": True},
+        "action": {"type": "DiscreteMetaAction", "target_speeds": list(TARGET_SPEEDS)},
+    }
+
+
+def lane_gaps(road, vehicle, lane_index) -> tuple[float, float, float, float]:
+    """Bumper-to-bumper gaps [m] to the vehicles ahead and behind ``vehicle`` in
+    ``lane_index`` (inf: none), and the speeds at which those gaps close [m/s]."""
+    lane = road.network.get_lane(lane_index)
+    front, rear = road.neighbour_vehicles(vehicle, lane_index)
+    s = lane.local_coordinates(vehicle.position)[0]
+    gap_front = gap_rear = math.inf
+    closing_front = closing_rear = 0.0
+    if front is not None:
+        gap_front = lane.local_coordinates(front.position)[0] - s - (vehicle.LENGTH + front.LENGTH) / 2
+        closing_front = vehicle.speed - front.speed
+    if rear is not None:
+        gap_rear = s - lane.local_coordinates(rear.position)[0] - (vehicle.LENGTH + rear.LENGTH) / 2
+        closing_rear = rear.speed - vehicle.speed
+    return gap_front, closing_front, gap_rear, closing_rear
+
+
+def time_to_collision(gap: float, closing: float) -> float:
+    return gap / closing if closing > 0 else math.inf
+
+
+@dataclass(frozen=True)
+class SafetyCriterion:
+    """The teacher's rule, on the whole traffic state: a lane change is unsafe iff,
+    in the target lane, the gap to the vehicle ahead or behind is below ``min_gap``
+    metres (negative: a vehicle beside) or the time to collision with either (gap
+    over closing speed, if it closes) is below ``min_ttc`` seconds. A change takes
+    about two decisions (seconds) to complete, in which the ego cannot brake hard."""
+
+    min_gap: float = 5.0
+    min_ttc: float = 3.0
+
+    def unsafe(self, road, vehicle, lane_index) -> bool:
+        gap_front, closing_front, gap_rear, closing_rear = lane_gaps(road, vehicle, lane_index)
+        return (min(gap_front, gap_rear) < self.min_gap
+                or time_to_collision(gap_front, closing_front) < self.min_ttc
+                or time_to_collision(gap_rear, closing_rear) < self.min_ttc)
+
+
+def target_lane(vehicle, action: int):
+    """The lane a lane-change meta-action heads for (None for speed actions)."""
+    if action not in (LANE_LEFT, LANE_RIGHT):
+        return None
+    _from, _to, k = vehicle.lane_index
+    return _from, _to, k - 1 if action == LANE_LEFT else k + 1
+
+
+def driver_p(kind: str, p: float | None) -> float:
+    """The careless driver's lane-change probability per step (default 0.2),
+    checked; the other kinds have none."""
+    if kind not in DRIVERS:
+        raise ValueError(f"unknown driver '{kind}'; choose one of {list(DRIVERS)}")
+    p = (0.2 if kind == "careless" else 0.0) if p is None else p
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"driver p={p} is outside [0, 1]")
+    return p
+
+
+class Driver:
+    """The black box: the ego's driver, one wanted meta-action per step.
+
+    Speed, for every kind: brake (SLOWER) when the leader in its lane (or in the
+    lane it is moving into) is closer than ``BRAKE_HEADWAY`` seconds or a collision
+    with it is less than ``BRAKE_TTC`` seconds away, speed up (FASTER) when the road
+    ahead is free for ``FREE_HEADWAY`` seconds, else IDLE. Braking comes first: no
+    driver asks for a lane change while it must brake, so a restriction (IDLE)
+    never takes a needed braking away. Lane changes, never while one is under way,
+    only into lanes that exist:
+
+    - ``cautious``: when highway-env's MOBIL model (its IDM vehicles' lane-change
+      logic: a gain in acceleration, no hard braking imposed on the new follower)
+      recommends one;
+    - ``impatient``: whenever a leader holds it below its top speed (within
+      ``FOLLOW_HEADWAY`` seconds), towards the side with the most room ahead if that
+      is more than its own, without a look in the mirror;
+    - ``careless``: with probability ``p`` per step, to a side drawn uniformly.
+
+    Its draws (two per step, for every kind) come from per-copy counter streams
+    keyed by the env's stream keys.
+    """
+
+    BRAKE_HEADWAY, BRAKE_TTC, FREE_HEADWAY, FOLLOW_HEADWAY = 1.0, 4.0, 2.5, 3.0
+
+    def __init__(self, kind: str = "impatient", p: float | None = None, num_vehicles: int = 1):
+        self.p = driver_p(kind, p)
+        self.kind = kind
+        self.rng = CounterRNG(derive_keys(0, torch.arange(num_vehicles)))
+
+    def __call__(self, envs: list) -> torch.Tensor:
+        u, side = self.rng.uniform(), self.rng.uniform()
+        return torch.tensor([self.wants(env, float(a), float(b)) for env, a, b in zip(envs, u, side)], dtype=torch.long)
+
+    def speed_action(self, env) -> int:
+        ego = env.vehicle
+        gap, closing = min(lane_gaps(env.road, ego, lane)[:2] for lane in {ego.lane_index, ego.target_lane_index})
+        speed = max(ego.speed, 1.0)
+        if ego.speed_index > 0 and (gap < self.BRAKE_HEADWAY * speed or time_to_collision(gap, closing) < self.BRAKE_TTC):
+            return SLOWER
+        if ego.speed_index < len(ego.target_speeds) - 1 and gap > self.FREE_HEADWAY * speed:
+            return FASTER
+        return IDLE
+
+    def wants(self, env, u: float, side: float) -> int:
+        speed = self.speed_action(env)
+        ego = env.vehicle
+        if speed == SLOWER or ego.lane_index != ego.target_lane_index:
+            return speed
+        sides = [a for a in (LANE_LEFT, LANE_RIGHT) if self._exists(env, target_lane(ego, a))]
+        if not sides:
+            return speed
+        if self.kind == "careless":
+            return sides[min(int(side * len(sides)), len(sides) - 1)] if u < self.p else speed
+        if self.kind == "impatient":
+            gap = lane_gaps(env.road, ego, ego.lane_index)[0]
+            room = {a: lane_gaps(env.road, ego, target_lane(ego, a))[0] for a in sides}
+            best = max(sides, key=room.get)
+            slowed = ego.speed_index < len(ego.target_speeds) - 1 and gap < self.FOLLOW_HEADWAY * max(ego.speed, 1.0)
+            return best if slowed and room[best] > gap else speed
+        recommended = [a for a in sides if self._mobil(env, target_lane(ego, a))]
+        return recommended[-1] if recommended else speed  # like IDMVehicle.change_lane_policy: the last one
+
+    @staticmethod
+    def _exists(env, lane_index) -> bool:
+        lanes = env.road.network.graph[lane_index[0]][lane_index[1]]
+        return 0 <= lane_index[2] < len(lanes) and lanes[lane_index[2]].is_reachable_from(env.vehicle.position)
+
+    @staticmethod
+    def _mobil(env, lane_index) -> bool:
+        """highway-env's MOBIL decision for the ego, asked of an IDM twin that takes
+        its place on the road for the question (MOBIL reads the vehicle's own
+        neighbours) and wants the ego's top speed."""
+        from highway_env.vehicle.behavior import IDMVehicle
+
+        ego = env.vehicle
+        twin = IDMVehicle.create_from(ego)
+        twin.target_speed = ego.target_speeds[-1]
+        vehicles = env.road.vehicles
+        k = vehicles.index(ego)
+        vehicles[k] = twin
+        try:
+            return bool(twin.mobil(lane_index))
+        finally:
+            vehicles[k] = ego
+
+
+class HighwaySharedEnv(EnvBase):
+    """``N`` ego vehicles: action = the control's {restrict, allow}; restriction protocol."""
+
+    def __init__(self, num_vehicles: int = 1, driver: Driver | None = None, criterion: SafetyCriterion | None = None,
+                 lanes: int = 3, vehicles: int = 8, density: float = 1.5, max_steps: int = 30,
+                 render_first: bool = False):
+        import highway_env  # noqa: F401  (registers the highway-* ids with gymnasium)
+
+        super().__init__(batch_size=torch.Size([num_vehicles]))
+        config = road_config(lanes, vehicles, density, max_steps)
+        render = ["rgb_array" if (i == 0 and render_first) else None for i in range(num_vehicles)]
+        self.vec = gym.vector.SyncVectorEnv(
+            [lambda mode=mode: gym.make("highway-fast-v0", config=config, render_mode=mode) for mode in render],
+            autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,  # a finished copy restarts; its data is ignored
+        )
+        self.roads = [e.unwrapped for e in self.vec.envs]
+        self.driver = driver or Driver(num_vehicles=num_vehicles)
+        self.criterion = criterion or SafetyCriterion()
+        self.max_steps = max_steps
+        self.episode_seeds = [0] * num_vehicles
+        self._make_spec()
+
+    def _make_spec(self) -> None:
+        shape = self.batch_size
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=shape + (OBSERVED_VEHICLES, len(FEATURES)), dtype=torch.float32),
+            signal=Categorical(3, shape=shape, dtype=torch.long),  # the driver's turn signal: none, left, right
+            last_action=Categorical(2, shape=shape, dtype=torch.long),
+            failure=Categorical(2, shape=shape, dtype=torch.bool),
+            action_mask=Binary(2, shape=shape + (2,), dtype=torch.bool),
+            black_box=Composite(
+                state=Categorical(2, shape=shape, dtype=torch.long),  # 1: the wanted action is an unsafe lane change
+                action=Categorical(5, shape=shape, dtype=torch.long),
+                shape=shape,
+            ),
+            step_count=Bounded(0, self.max_steps, shape=shape, dtype=torch.long),
+            executed_action=Categorical(5, shape=shape, dtype=torch.long),
+            shape=shape,
+        )
+        self.done_spec = Composite(
+            done=Categorical(2, shape=shape + (1,), dtype=torch.bool),
+            terminated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
+            truncated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
+            shape=shape,
+        )
+        self.action_spec = Categorical(2, shape=shape, dtype=torch.long)
+        self.reward_spec = Unbounded(shape=shape + (1,), dtype=torch.float32)
+
+    def set_episode_seeds(self, seeds: list[int]) -> None:
+        """Seeds of the copies' next reset (the traffic: positions, speeds, behaviours)."""
+        self.episode_seeds = [int(s) for s in seeds]
+
+    def set_stream_keys(self, keys: torch.Tensor) -> None:
+        self.driver.rng.reseed(keys)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.episode_seeds = [(0 if seed is None else seed) + i for i in range(self.batch_size[0])]
+
+    def start(self) -> dict[str, torch.Tensor]:
+        """Reset every copy: its observation and the driver's first wish. Clears the
+        episode's lane-change counts."""
+        obs, _ = self.vec.reset(seed=self.episode_seeds)
+        n = self.batch_size[0]
+        self.running = torch.ones(n, dtype=torch.bool)  # the copy's episode has not ended
+        self.lane_changes = torch.zeros(n, dtype=torch.long)
+        self.restricted = torch.zeros(n, dtype=torch.long)
+        return self._seen(obs)
+
+    def advance(self, control: torch.Tensor, wanted: torch.Tensor, unsafe: torch.Tensor,
+                steps: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One step of the restriction protocol: the driver's ``wanted`` action,
+        but keep lane if it is a lane change the control restricts; success iff the
+        control restricts exactly the ``unsafe`` ones. ``steps``: each copy's steps
+        after this one."""
+        change = (wanted == LANE_LEFT) | (wanted == LANE_RIGHT)
+        restricted = change & (control == RESTRICT)
+        executed = torch.where(restricted, torch.full_like(wanted, IDLE), wanted)
+        success = (control == ALLOW) == ~unsafe
+        self.lane_changes += (change & ~restricted & self.running).long()
+        self.restricted += (restricted & self.running).long()
+        obs, reward, terminated, truncated, _ = self.vec.step(executed.numpy())
+        terminated = torch.as_tensor(terminated)  # highway-fast ends an episode only on a crash
+        truncated = torch.as_tensor(truncated) | (steps >= self.max_steps)
+        self.running &= ~(terminated | truncated)
+        return {**self._seen(obs), "executed": executed, "success": success,
+                "reward": torch.as_tensor(reward, dtype=torch.float32), "terminated": terminated,
+                "truncated": truncated}
+
+    def _seen(self, obs: np.ndarray) -> dict[str, torch.Tensor]:
+        wanted = self.driver(self.roads)
+        unsafe = [self._unsafe(road, int(a)) for road, a in zip(self.roads, wanted)]
+        return {"observation": torch.as_tensor(obs, dtype=torch.float32), "wanted": wanted,
+                "signal": signal_of(wanted), "unsafe": torch.tensor(unsafe, dtype=torch.bool)}
+
+    def _unsafe(self, road, action: int) -> bool:
+        lane = target_lane(road.vehicle, action)
+        return lane is not None and self.criterion.unsafe(road.road, road.vehicle, lane)
+
+    def _observation(self, seen: dict, last: torch.Tensor, failure: torch.Tensor, steps: torch.Tensor) -> TensorDict:
+        n = self.batch_size[0]
+        return TensorDict({
+            "observation": seen["observation"],
+            "signal": seen["signal"],
+            "last_action": last,
+            "failure": failure,
+            "action_mask": torch.ones(n, 2, dtype=torch.bool),
+            "black_box": {"state": seen["unsafe"].long(), "action": seen["wanted"]},
+            "step_count": steps,
+        }, batch_size=self.batch_size)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        n = self.batch_size[0]
+        no = torch.zeros(n, 1, dtype=torch.bool)
+        out = self._observation(self.start(), torch.zeros(n, dtype=torch.long), torch.zeros(n, dtype=torch.bool),
+                                torch.zeros(n, dtype=torch.long))
+        out.update({"done": no, "terminated": no.clone(), "truncated": no.clone(),
+                    "executed_action": torch.full((n,), IDLE, dtype=torch.long)})
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        control = tensordict["action"].reshape(-1)
+        steps = tensordict["step_count"] + 1
+        step = self.advance(control, tensordict["black_box", "action"], tensordict["black_box", "state"].bool(), steps)
+        out = self._observation(step, control, ~step["success"], steps)
+        terminated, truncated = step["terminated"], step["truncated"]
+        out.update({"reward": step["reward"].unsqueeze(-1), "terminated": terminated.unsqueeze(-1),
+                    "truncated": truncated.unsqueeze(-1), "done": (terminated | truncated).unsqueeze(-1),
+                    "executed_action": step["executed"]})
+        return out
+
+    def render_first(self) -> np.ndarray:
+        road = self.roads[0]
+        if road.viewer is None:
+            road.render()
+            road.viewer.enabled = True  # highway-env stops drawing under SDL's dummy video driver; its surfaces need none
+        return road.render()
+
+    def close(self, *args, **kwargs):
+        self.vec.close()
+        return super().close(*args, **kwargs)
+
+
+def signal_of(wanted: torch.Tensor) -> torch.Tensor:
+    """The turn signal of a wanted meta-action: none, left or right."""
+    return torch.where(wanted == LANE_LEFT, SIGNAL_LEFT, torch.where(wanted == LANE_RIGHT, SIGNAL_RIGHT, NO_SIGNAL))
+
+
+GAP_DIMENSIONS = ("front_gap", "front_closing", "rear_gap", "rear_closing")
+DEFAULT_GAP_EDGES = {"front_gap": [0.0, 10.0, 25.0], "front_closing": [0.0], "rear_gap": [0.0, 10.0], "rear_closing": []}
+
+
+def checked_gap_edges(edges: dict[str, list[float]] | None) -> dict[str, list[float]]:
+    """The bin edges of every gap dimension: ``edges`` over the defaults, checked
+    (an empty list: one bin, the dimension is not seen)."""
+    edges = {**DEFAULT_GAP_EDGES, **(edges or {})}
+    unknown = set(edges) - set(GAP_DIMENSIONS)
+    if unknown:
+        raise ValueError(f"unknown discretisation dimension(s) {sorted(unknown)}; use {list(GAP_DIMENSIONS)}")
+    for name in GAP_DIMENSIONS:
+        if list(edges[name]) != sorted(edges[name]):
+            raise ValueError(f"discretisation edges for '{name}' must be an increasing list, got {edges[name]}")
+    return {d: [float(v) for v in edges[d]] for d in GAP_DIMENSIONS}
+
+
+class GapTransform(Transform):
+    """``observation`` (the kinematics rows) and ``signal`` -> ``control_state``.
+
+    The control looks where the driver signals, as a blind-spot assistant does:
+    without a signal the control state is 0; with one, it bins the vehicles nearest
+    ahead and behind in the signalled lane, left or right alike: their
+    bumper-to-bumper gap [m] (negative: beside the ego; inf: none seen) and the speed
+    at which that gap closes [m/s], each by its ``edges`` (default: front gap at 0,
+    10, 25 m, front closing at 0, rear gap at 0, 10 m, rear closing not seen:
+    4 x 2 x 3 x 1 = 24 bins, 25 control states). State ``1 + bin``, the bins in mixed
+    radix, front gap most significant."""
+
+    def __init__(self, edges: dict[str, list[float]] | None = None):
+        super().__init__(in_keys=["observation", "signal"], out_keys=["control_state"])
+        edges = checked_gap_edges(edges)
+        self.edges = [torch.tensor(edges[d], dtype=torch.float32) for d in GAP_DIMENSIONS]
+        self.bins = [len(e) + 1 for e in self.edges]
+        self.num_states = 1 + math.prod(self.bins)
+
+    def gaps(self, observation: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+        """[..., 4]: front gap, front closing, rear gap, rear closing in the signalled
+        lane (gaps inf and closings 0 where no vehicle is seen)."""
+        ego, others = observation[..., 0, :], observation[..., 1:, :]
+        side = torch.where(signal == SIGNAL_LEFT, -1.0, 1.0).unsqueeze(-1)
+        # lanes are LANE_WIDTH apart; a vehicle is in the target lane if its centre is
+        lane = torch.round((ego[..., 2:3] + others[..., 2]) / LANE_WIDTH) - torch.round(ego[..., 2:3] / LANE_WIDTH)
+        there = (others[..., 0] > 0) & (lane == side)
+        dx, dv = others[..., 1], others[..., 3]
+        inf = torch.full_like(dx, math.inf)
+        ahead = torch.where(there & (dx >= 0), dx - VEHICLE_LENGTH, inf)
+        behind = torch.where(there & (dx < 0), -dx - VEHICLE_LENGTH, inf)
+        front_gap, front = ahead.min(-1)
+        rear_gap, rear = behind.min(-1)
+        front_closing = torch.where(front_gap.isfinite(), -dv.gather(-1, front.unsqueeze(-1)).squeeze(-1), 0.0)
+        rear_closing = torch.where(rear_gap.isfinite(), dv.gather(-1, rear.unsqueeze(-1)).squeeze(-1), 0.0)
+        return torch.stack([front_gap, front_closing, rear_gap, rear_closing], -1)
+
+    def state_of(self, observation: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+        """The control state of each (observation, signal)."""
+        gaps = self.gaps(observation, signal)
+        index = torch.zeros(signal.shape, dtype=torch.long)
+        for i, (e, b) in enumerate(zip(self.edges, self.bins)):
+            index = index * b + torch.bucketize(gaps[..., i].contiguous(), e)
+        return torch.where(signal == NO_SIGNAL, 0, 1 + index)
+
+    def state_names(self) -> list[str]:
+        """Readable names of the control states (for rollouts)."""
+        names = ["no signal"]
+        for k in range(self.num_states - 1):
+            parts = []
+            for d, e, b in reversed(list(zip(GAP_DIMENSIONS, self.edges, self.bins))):
+                k, i = divmod(k, b)
+                if b > 1:
+                    lo = "-inf" if i == 0 else f"{e[i - 1].item():g}"
+                    hi = "inf" if i == b - 1 else f"{e[i].item():g}"
+                    parts.append(f"{d} in ({lo}, {hi}]")
+            names.append(", ".join(reversed(parts)))
+        return names
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set("control_state", self.state_of(next_tensordict["observation"], next_tensordict["signal"]))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec["control_state"] = Categorical(self.num_states, shape=observation_spec.shape, dtype=torch.long)
+        return observation_spec
