@@ -212,8 +212,8 @@ class HighwayDomain(Domain):
         ReportRow("Lane changes made per 100 steps", "test/lane_changes_per_100_steps"),
         ReportRow("Lane changes restricted per 100 steps", "test/restricted_per_100_steps"),
         ReportRow("Oracle use (len=200)", "train/queries_per_200_steps"),
-        ReportRow("Oracle use at test (len=200)", "test/queries_per_200_steps"),
         ReportRow("Return", "test/total_reward"),
+        ReportRow("Oracle use at test (len=200)", "test/queries_per_200_steps", plot=False),
     ))
 
     def parse(self, raw: dict[str, Any], name: str, where: str) -> HighwayScenario:
