@@ -18,7 +18,7 @@ from tsc.config import register_configs  # noqa: E402
 from tsc.domains.highway import DOMAIN, HighwayScenario, HighwayTrainer, restriction_oracle_tables  # noqa: E402
 from tsc.envs.highway import (  # noqa: E402
     ALLOW, FASTER, IDLE, LANE_LEFT, LANE_RIGHT, RESTRICT, SIGNAL_LEFT, SIGNAL_RIGHT, Driver, GapTransform,
-    HighwaySharedEnv, SafetyCriterion,
+    HighwaySharedEnv, SafetyCriterion, target_lane,
 )
 from tsc.experiment import run_experiment  # noqa: E402
 from tsc.learner import LearnerConfig  # noqa: E402
@@ -35,22 +35,22 @@ def _free_side(ego) -> int:
 
 
 def _alone_on_the_road(env):
-    """The first copy's road with every other vehicle removed."""
-    road = env.roads[0]
-    road.road.vehicles = [road.vehicle]
-    return road
+    """The first copy's highway with every other vehicle removed."""
+    highway = env.highways[0]
+    highway.road.vehicles = [highway.vehicle]
+    return highway
 
 
-def _put_beside(road, action: int, ahead: float = 0.0, speed: float | None = None):
+def _put_beside(highway, action: int, ahead: float = 0.0, speed: float | None = None):
     """A vehicle in the lane ``action`` heads for, ``ahead`` metres ahead of the ego."""
     from highway_env.vehicle.behavior import IDMVehicle
 
-    ego = road.vehicle
+    ego = highway.vehicle
     _from, _to, k = ego.lane_index
-    lane = road.road.network.get_lane((_from, _to, k - 1 if action == LANE_LEFT else k + 1))
+    lane = highway.road.network.get_lane((_from, _to, k - 1 if action == LANE_LEFT else k + 1))
     s = lane.local_coordinates(ego.position)[0] + ahead
-    other = IDMVehicle(road.road, lane.position(s, 0), lane.heading_at(s), ego.speed if speed is None else speed)
-    road.road.vehicles.append(other)
+    other = IDMVehicle(highway.road, lane.position(s, 0), lane.heading_at(s), ego.speed if speed is None else speed)
+    highway.road.vehicles.append(other)
     return other
 
 
@@ -65,15 +65,15 @@ def test_specs():
 def test_a_restricted_lane_change_keeps_the_lane(control):
     env = HighwaySharedEnv(1, max_steps=4)
     td = env.reset()
-    road = _alone_on_the_road(env)
-    lane = road.vehicle.lane_index
-    change = _free_side(road.vehicle)
+    highway = _alone_on_the_road(env)
+    lane = highway.vehicle.lane_index
+    change = _free_side(highway.vehicle)
     td["black_box", "action"] = torch.tensor([change])
     td["black_box", "state"] = torch.tensor([0])  # the change is safe: restricting it fails
     td["action"] = torch.tensor([control])
     nxt = env.step(td)["next"]
     assert nxt["executed_action"].item() == (IDLE if control == RESTRICT else change)
-    assert (road.vehicle.target_lane_index == lane) is (control == RESTRICT)
+    assert (highway.vehicle.target_lane_index == lane) is (control == RESTRICT)
     assert nxt["failure"].item() is (control == RESTRICT)
     assert nxt["last_action"].item() == control
 
@@ -93,13 +93,13 @@ def test_speed_actions_always_pass(control, failure):
 def test_teacher_restricts_a_change_into_a_vehicle_beside_and_the_expert_allows_it():
     env = HighwaySharedEnv(1)
     env.start()
-    road = _alone_on_the_road(env)
-    change = _free_side(road.vehicle)
+    highway = _alone_on_the_road(env)
+    change = _free_side(highway.vehicle)
     teacher, expert = (restriction_oracle_tables(GapTransform().num_states)[ORACLES.index(o)] for o in ("teacher", "expert"))
-    assert not env._unsafe(road, change)  # an empty target lane: both allow
+    assert not env._unsafe(highway, change)  # an empty target lane: both allow
     assert teacher[3, 0].tolist() == [False, True] and expert[3, 0].tolist() == [False, True]
-    _put_beside(road, change)
-    assert env._unsafe(road, change) and not env._unsafe(road, FASTER)
+    _put_beside(highway, change)
+    assert env._unsafe(highway, change) and not env._unsafe(highway, FASTER)
     assert teacher[3, 1].tolist() == [True, False] and expert[3, 1].tolist() == [False, True]
 
 
@@ -113,20 +113,21 @@ def test_teacher_restricts_a_change_into_a_vehicle_beside_and_the_expert_allows_
 def test_safety_criterion_gaps_and_time_to_collision(ahead, speed, unsafe):
     env = HighwaySharedEnv(1)
     env.start()
-    road = _alone_on_the_road(env)
-    change = _free_side(road.vehicle)
-    _put_beside(road, change, ahead=ahead, speed=speed)
-    assert env._unsafe(road, change) is unsafe
-    assert SafetyCriterion(min_gap=-10.0, min_ttc=0.1).unsafe(road.road, road.vehicle, road.vehicle.lane_index) is False
+    highway = _alone_on_the_road(env)
+    change = _free_side(highway.vehicle)
+    _put_beside(highway, change, ahead=ahead, speed=speed)
+    assert env._unsafe(highway, change) is unsafe
+    looser = SafetyCriterion(min_gap=2.0, min_ttc=1.0)  # the scenario's thresholds: a 3 m gap, 1.7 s to collision pass
+    assert looser.unsafe(highway.road, highway.vehicle, target_lane(highway.vehicle, change)) is False
 
 
 def test_gap_transform_sees_the_signalled_lane():
     env = HighwaySharedEnv(1)
     env.start()
-    road = _alone_on_the_road(env)
-    change = _free_side(road.vehicle)
-    _put_beside(road, change, ahead=12.0, speed=road.vehicle.speed - 5.0)
-    obs = torch.as_tensor(road.observation_type.observe()).unsqueeze(0)
+    highway = _alone_on_the_road(env)
+    change = _free_side(highway.vehicle)
+    _put_beside(highway, change, ahead=12.0, speed=highway.vehicle.speed - 5.0)
+    obs = torch.as_tensor(highway.observation_type.observe()).unsqueeze(0)
     toward, away = (SIGNAL_LEFT, SIGNAL_RIGHT) if change == LANE_LEFT else (SIGNAL_RIGHT, SIGNAL_LEFT)
     t = GapTransform()
     front_gap, front_closing, rear_gap, rear_closing = t.gaps(obs, torch.tensor([toward]))[0].tolist()

@@ -31,11 +31,12 @@ class HighwayScenario:
     """Lane changes on highway-env's ``highway-fast-v0``. ``driver``: the black box,
     ``impatient`` (changes lanes whenever a leader slows it, without a look in the
     mirror), ``cautious`` (MOBIL) or ``careless`` (a random lane change with
-    probability ``driver_p``, default 0.2);
-    ``lanes``, ``vehicles``, ``density``: the traffic; ``min_gap`` [m], ``min_ttc``
-    [s]: the teacher's safety criterion; ``edges``: the bins of the control's view of
-    the signalled lane (``front_gap``, ``front_closing``, ``rear_gap``,
-    ``rear_closing``); ``render``: save a test episode as a GIF."""
+    probability ``driver_p``, default 0.2); ``lanes``, ``vehicles``, ``density``: the
+    traffic (highway-env's ``lanes_count``, ``vehicles_count``, ``vehicles_density``);
+    ``min_gap`` [m], ``min_ttc`` [s]: the teacher's safety criterion; ``edges``: the
+    bins of the control's view of the signalled lane (``front_gap``,
+    ``front_closing``, ``rear_gap``, ``rear_closing``); ``render``: save a test
+    episode as a GIF."""
 
     kind: str = "highway"
     name: str = "highway"
@@ -74,7 +75,7 @@ class HighwayTrainer(Trainer):
         from tsc.envs.highway import GapTransform, driver_p
 
         self.scenario = scenario
-        self.driver_p = driver_p(scenario.driver, scenario.driver_p)  # fails early on a bad driver
+        driver_p(scenario.driver, scenario.driver_p)  # fails early on a bad driver
         self.transform = GapTransform(scenario.edges)
         self.num_states = self.transform.num_states
         self.num_actions = 2
@@ -88,9 +89,9 @@ class HighwayTrainer(Trainer):
     def oracle_kinds(self) -> torch.Tensor:
         return torch.tensor([ORACLES.index(r.oracle) for r in self.runs])
 
-    def roads(self, copies: int, phase: str):
-        """The base env of ``copies`` ego vehicles per run; the test's is kept for its
-        lane-change counts and frames."""
+    def highways(self, copies: int, phase: str):
+        """The base env: ``copies`` highways per run, each with its ego vehicle; the
+        test's is kept for its lane-change counts and frames."""
         from tsc.envs.highway import Driver, HighwaySharedEnv, SafetyCriterion
 
         s = self.scenario
@@ -111,10 +112,10 @@ class HighwayTrainer(Trainer):
 
         oracle = OracleTransform(self.oracle_tables, kind=self.oracle_kinds().repeat_interleave(copies),
                                  error_rate=self.per_copy([r.error_rate for r in self.runs], copies))
-        return TransformedEnv(self.roads(copies, phase), Compose(InitTracker(), GapTransform(self.scenario.edges), oracle))
+        return TransformedEnv(self.highways(copies, phase), Compose(InitTracker(), GapTransform(self.scenario.edges), oracle))
 
     def plain_env(self, copies: int, phase: str) -> "HighwaySteps":
-        return HighwaySteps(self.roads(copies, phase), self.transform)
+        return HighwaySteps(self.highways(copies, phase), self.transform)
 
     def fused_loop(self, on_step):
         from tsc import fused
@@ -168,7 +169,7 @@ class HighwayTrainer(Trainer):
 
 
 class HighwaySteps:
-    """The roads for the fused loop: the same env, stepped with plain tensors (the
+    """The highways for the fused loop: the same env, stepped with plain tensors (the
     discretised state, whether the wanted action is unsafe) instead of TensorDicts."""
 
     def __init__(self, env, transform):

@@ -16,8 +16,8 @@ the driver's turn signal (``"observation"``, ``"signal"``), made a discrete
 failed; the driver's wanted action and whether it is unsafe stay under
 ``("black_box", ...)``.
 
-highway-env is imported inside the functions that build roads and drivers, so
-importing this module needs only gymnasium.
+highway-env is imported inside the functions that build the roads and ask MOBIL,
+so importing this module does not need it.
 """
 
 from __future__ import annotations
@@ -220,7 +220,7 @@ class HighwaySharedEnv(EnvBase):
             [lambda mode=mode: gym.make("highway-fast-v0", config=config, render_mode=mode) for mode in render],
             autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,  # a finished copy restarts; its data is ignored
         )
-        self.roads = [e.unwrapped for e in self.vec.envs]
+        self.highways = [e.unwrapped for e in self.vec.envs]
         self.driver = driver or Driver(num_vehicles=num_vehicles)
         self.criterion = criterion or SafetyCriterion()
         self.max_steps = max_steps
@@ -294,14 +294,15 @@ class HighwaySharedEnv(EnvBase):
                 "truncated": truncated}
 
     def _seen(self, obs: np.ndarray) -> dict[str, torch.Tensor]:
-        wanted = self.driver(self.roads)
-        unsafe = [self._unsafe(road, int(a)) for road, a in zip(self.roads, wanted)]
+        wanted = self.driver(self.highways)
+        unsafe = [self._unsafe(highway, int(a)) for highway, a in zip(self.highways, wanted)]
         return {"observation": torch.as_tensor(obs, dtype=torch.float32), "wanted": wanted,
                 "signal": signal_of(wanted), "unsafe": torch.tensor(unsafe, dtype=torch.bool)}
 
-    def _unsafe(self, road, action: int) -> bool:
-        lane = target_lane(road.vehicle, action)
-        return lane is not None and self.criterion.unsafe(road.road, road.vehicle, lane)
+    def _unsafe(self, highway, action: int) -> bool:
+        """Whether ``action`` is a lane change the criterion calls unsafe on ``highway``."""
+        lane = target_lane(highway.vehicle, action)
+        return lane is not None and self.criterion.unsafe(highway.road, highway.vehicle, lane)
 
     def _observation(self, seen: dict, last: torch.Tensor, failure: torch.Tensor, steps: torch.Tensor) -> TensorDict:
         n = self.batch_size[0]
@@ -336,11 +337,11 @@ class HighwaySharedEnv(EnvBase):
         return out
 
     def render_first(self) -> np.ndarray:
-        road = self.roads[0]
-        if road.viewer is None:
-            road.render()
-            road.viewer.enabled = True  # highway-env stops drawing under SDL's dummy video driver; its surfaces need none
-        return road.render()
+        highway = self.highways[0]
+        if highway.viewer is None:
+            highway.render()
+            highway.viewer.enabled = True  # highway-env stops drawing under SDL's dummy video driver; its surfaces need none
+        return highway.render()
 
     def close(self, *args, **kwargs):
         self.vec.close()
