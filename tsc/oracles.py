@@ -122,3 +122,13 @@ def answer_tables(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:
               "adversary": adversary_answers(scenario, gamma),
               "human": torch.ones_like(teacher)}  # a person answers when asked (tsc.people); never read
     return torch.stack([tables[name] for name in ORACLES])
+
+
+def restriction_answer_tables(teacher: torch.Tensor, expert: torch.Tensor, num_states: int) -> torch.Tensor:
+    """The tables of a restriction domain whose answers do not depend on the control's
+    state (Lunar Lander, lane changes): ``teacher`` and ``expert`` are
+    ``[black_box_state, action]``; the adversary answers the opposite of the teacher.
+    Returns ``[oracle, control_state, black_box_state, action]`` over :data:`ORACLES`."""
+    tables = {"teacher": teacher, "expert": expert, "adversary": ~teacher, "human": torch.ones_like(teacher)}
+    return torch.stack([tables[name] for name in ORACLES]).unsqueeze(1).expand(len(ORACLES), num_states,
+                                                                                *teacher.shape)

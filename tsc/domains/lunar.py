@@ -11,7 +11,7 @@ from typing import Any, Dict, List, Optional
 import torch
 
 from tsc.domains import Domain, Report, ReportRow
-from tsc.oracles import ORACLES
+from tsc.oracles import restriction_answer_tables
 from tsc.rng import derive_keys, stream_id
 from tsc.scenarios import ScenarioError
 from tsc.stats import seed_std
@@ -42,8 +42,7 @@ def restriction_oracle_tables(num_states: int) -> torch.Tensor:
     0 when it idles. One answer table per oracle of ``ORACLES``:
     ``[oracle, control_state, black_box_state, action]``."""
     fires = torch.eye(2, dtype=torch.bool)  # [black_box_state, control_action]: inject iff fires
-    tables = {"teacher": fires, "expert": fires, "adversary": ~fires, "human": torch.ones(2, 2, dtype=torch.bool)}
-    return torch.stack([tables[name] for name in ORACLES]).unsqueeze(1).expand(len(ORACLES), num_states, 2, 2)
+    return restriction_answer_tables(fires, fires, num_states)
 
 
 class LunarTrainer(Trainer):
