@@ -15,9 +15,9 @@ from tsc.report import ReportError, report
 register_configs()
 
 
-def _sweep(*args, timeout=600):
+def _sweep(*args, timeout=600, cwd=ROOT):
     return subprocess.run([sys.executable, "-m", "tsc.train", "-m", *args, "logger=none", "num_seeds=2"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+                          cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
 def _jobs(folder):
@@ -55,6 +55,14 @@ def test_tiny_sweep_with_each_launcher(tmp_path, launcher):
     assert proc.returncode == 0, proc.stderr[-3000:]
     jobs = _jobs(tmp_path)
     assert len(jobs) == 2 and {m["config"]["heuristic"] for m in jobs.values()} == {"none", "always"}
+
+
+def test_the_batched_launcher_is_found_from_outside_the_checkout(tmp_path):
+    # an editable install's hydra_plugins namespace lists nothing outside the checkout
+    proc = _sweep("+experiment=table1", "scenario=cases", "oracle=teacher", "heuristic=none,always", "hydra.sweep.dir=out",
+                  *TINY_OVERRIDES, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(_jobs(tmp_path / "out")) == 2
 
 
 def test_batched_launcher_sends_its_batches_to_submitit(tmp_path):

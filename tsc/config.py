@@ -152,3 +152,17 @@ def register_configs() -> None:
         cs.store(group="schema/scenario", name=domain.kind, node=domain.schema)
     cs.store(group="schema", name="oracle", node=OracleConfig)
     cs.store(group="schema", name="heuristic", node=HeuristicConfig)
+    _find_our_plugins()
+
+
+def _find_our_plugins() -> None:
+    """Hydra finds launchers by listing the ``hydra_plugins`` namespace package, and
+    an editable install's namespace lists nothing outside the checkout (setuptools'
+    import hook finds modules but cannot list them): add our plugins' folder to it so
+    ``hydra/launcher=tsc_batched`` works from any folder."""
+    import hydra_plugins
+    import hydra_plugins.tsc_launcher as ours
+
+    folder = str(Path(ours.__file__).resolve().parent.parent)
+    if folder not in list(hydra_plugins.__path__):
+        hydra_plugins.__path__.append(folder)
