@@ -55,6 +55,8 @@ def test_tiny_sweep_with_each_launcher(tmp_path, launcher):
     assert proc.returncode == 0, proc.stderr[-3000:]
     jobs = _jobs(tmp_path)
     assert len(jobs) == 2 and {m["config"]["heuristic"] for m in jobs.values()} == {"none", "always"}
+    if launcher == "tsc_batched":  # its two batches, in two worker processes, say how far they are
+        assert proc.stdout.count("epoch 2/2") == 2, proc.stdout[-3000:]
 
 
 def test_the_batched_launcher_is_found_from_outside_the_checkout(tmp_path):

@@ -13,6 +13,7 @@ import importlib.util
 import json
 import logging
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -37,11 +38,15 @@ PROGRESS_EVERY = 5.0  # seconds between progress lines
 
 def say(line: str) -> None:
     """A progress or summary line: through logging when logging is set up (under
-    Hydra: the console and the run folder's log file), else printed."""
+    Hydra: the console and the run folder's log file), else printed; around a
+    progress bar either way. (Asked before ``logging_redirect_tqdm``, which adds a
+    handler of its own.)"""
     if logging.getLogger().hasHandlers():
-        log.info(line)
+        with logging_redirect_tqdm():
+            log.info(line)
     else:
-        print(line, flush=True)
+        tqdm.write(line)
+        sys.stdout.flush()
 ROLLOUT_MODES = ("none", "test", "all")
 
 
@@ -299,8 +304,7 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
         now = time.perf_counter() - start
         if progress and (epoch + 1 == epochs or now - said[0] >= PROGRESS_EVERY):
             said[0] = now
-            with logging_redirect_tqdm():
-                say(f"[tsc] {label} ({len(runs)} runs): epoch {epoch + 1}/{epochs}, {now:.1f} s")
+            say(f"[tsc] {label} ({len(runs)} runs): epoch {epoch + 1}/{epochs}, {now:.1f} s")
 
     modes = {c.rollouts for c in cfgs}
     if modes != {"none"}:
