@@ -95,12 +95,14 @@ def test_teacher_restricts_a_change_into_a_vehicle_beside_and_the_expert_allows_
     env.start()
     highway = _alone_on_the_road(env)
     change = _free_side(highway.vehicle)
-    teacher, expert = (restriction_oracle_tables(GapTransform().num_states)[ORACLES.index(o)] for o in ("teacher", "expert"))
+    teacher, expert, adversary = (restriction_oracle_tables(GapTransform().num_states)[ORACLES.index(o)]
+                                  for o in ("teacher", "expert", "adversary"))
     assert not env._unsafe(highway, change)  # an empty target lane: both allow
     assert teacher[3, 0].tolist() == [False, True] and expert[3, 0].tolist() == [False, True]
     _put_beside(highway, change)
     assert env._unsafe(highway, change) and not env._unsafe(highway, FASTER)
     assert teacher[3, 1].tolist() == [True, False] and expert[3, 1].tolist() == [False, True]
+    assert torch.equal(adversary, ~teacher)  # the adversary: the teacher's opposite
 
 
 @pytest.mark.parametrize("ahead,speed,unsafe", [
