@@ -15,7 +15,7 @@ the functions that need them, so a run imports only its own domain's.
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from tsc.scenarios import ScenarioError

@@ -29,10 +29,11 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase, Transform
+from torchrl.envs import Transform
 
+from tsc.envs.episodes import EpisodeEnv
 from tsc.rng import CounterRNG, derive_keys
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # rendering to rgb arrays needs no display
@@ -205,26 +206,22 @@ class Driver:
             vehicles[k] = ego
 
 
-class HighwaySharedEnv(EnvBase):
+class HighwaySharedEnv(EpisodeEnv):
     """``N`` ego vehicles: action = the control's {restrict, allow}; restriction protocol."""
+
+    observation_keys = ("signal",)
 
     def __init__(self, num_vehicles: int = 1, driver: Driver | None = None, criterion: SafetyCriterion | None = None,
                  lanes: int = 3, vehicles: int = 8, density: float = 1.5, max_steps: int = 30,
                  render_first: bool = False):
         import highway_env  # noqa: F401  (registers the highway-* ids with gymnasium)
 
-        super().__init__(batch_size=torch.Size([num_vehicles]))
         config = road_config(lanes, vehicles, density, max_steps)
-        render = ["rgb_array" if (i == 0 and render_first) else None for i in range(num_vehicles)]
-        self.vec = gym.vector.SyncVectorEnv(
-            [lambda mode=mode: gym.make("highway-fast-v0", config=config, render_mode=mode) for mode in render],
-            autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,  # a finished copy restarts; its data is ignored
-        )
-        self.highways = [e.unwrapped for e in self.vec.envs]
-        self.driver = driver or Driver(num_vehicles=num_vehicles)
+        super().__init__(num_vehicles, lambda mode: gym.make("highway-fast-v0", config=config, render_mode=mode),
+                         driver or Driver(num_vehicles=num_vehicles), max_steps, render_first)
+        self.highways = self.copies
+        self.driver = self.black_box
         self.criterion = criterion or SafetyCriterion()
-        self.max_steps = max_steps
-        self.episode_seeds = [0] * num_vehicles
         self._make_spec()
 
     def _make_spec(self) -> None:
@@ -244,24 +241,7 @@ class HighwaySharedEnv(EnvBase):
             executed_action=Categorical(5, shape=shape, dtype=torch.long),
             shape=shape,
         )
-        self.done_spec = Composite(
-            done=Categorical(2, shape=shape + (1,), dtype=torch.bool),
-            terminated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
-            truncated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
-            shape=shape,
-        )
-        self.action_spec = Categorical(2, shape=shape, dtype=torch.long)
-        self.reward_spec = Unbounded(shape=shape + (1,), dtype=torch.float32)
-
-    def set_episode_seeds(self, seeds: list[int]) -> None:
-        """Seeds of the copies' next reset (the traffic: positions, speeds, behaviours)."""
-        self.episode_seeds = [int(s) for s in seeds]
-
-    def set_stream_keys(self, keys: torch.Tensor) -> None:
-        self.driver.rng.reseed(keys)
-
-    def _set_seed(self, seed: int | None) -> None:
-        self.episode_seeds = [(0 if seed is None else seed) + i for i in range(self.batch_size[0])]
+        self._set_episode_specs()
 
     def start(self) -> dict[str, torch.Tensor]:
         """Reset every copy: its observation and the driver's first wish. Clears the
@@ -273,12 +253,12 @@ class HighwaySharedEnv(EnvBase):
         self.restricted = torch.zeros(n, dtype=torch.long)
         return self._seen(obs)
 
-    def advance(self, control: torch.Tensor, wanted: torch.Tensor, unsafe: torch.Tensor,
-                steps: torch.Tensor) -> dict[str, torch.Tensor]:
-        """One step of the restriction protocol: the driver's ``wanted`` action,
-        but keep lane if it is a lane change the control restricts; success iff the
-        control restricts exactly the ``unsafe`` ones. ``steps``: each copy's steps
+    def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One step of the restriction protocol: the driver's wanted action, but
+        keep lane if it is a lane change the control restricts; success iff the
+        control restricts exactly the unsafe ones. ``steps``: each copy's steps
         after this one."""
+        wanted, unsafe = seen["wanted"], seen["unsafe"]
         change = (wanted == LANE_LEFT) | (wanted == LANE_RIGHT)
         restricted = change & (control == RESTRICT)
         executed = torch.where(restricted, torch.full_like(wanted, IDLE), wanted)
@@ -293,6 +273,9 @@ class HighwaySharedEnv(EnvBase):
                 "reward": torch.as_tensor(reward, dtype=torch.float32), "terminated": terminated,
                 "truncated": truncated}
 
+    def seen_from(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
+        return {"wanted": tensordict["black_box", "action"], "unsafe": tensordict["black_box", "state"].bool()}
+
     def _seen(self, obs: np.ndarray) -> dict[str, torch.Tensor]:
         wanted = self.driver(self.highways)
         unsafe = [self._unsafe(highway, int(a)) for highway, a in zip(self.highways, wanted)]
@@ -304,37 +287,11 @@ class HighwaySharedEnv(EnvBase):
         lane = target_lane(highway.vehicle, action)
         return lane is not None and self.criterion.unsafe(highway.road, highway.vehicle, lane)
 
-    def _observation(self, seen: dict, last: torch.Tensor, failure: torch.Tensor, steps: torch.Tensor) -> TensorDict:
-        n = self.batch_size[0]
-        return TensorDict({
-            "observation": seen["observation"],
-            "signal": seen["signal"],
-            "last_action": last,
-            "failure": failure,
-            "action_mask": torch.ones(n, 2, dtype=torch.bool),
-            "black_box": {"state": seen["unsafe"].long(), "action": seen["wanted"]},
-            "step_count": steps,
-        }, batch_size=self.batch_size)
+    def black_box_state(self, seen: dict) -> torch.Tensor:
+        return seen["unsafe"].long()
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        n = self.batch_size[0]
-        no = torch.zeros(n, 1, dtype=torch.bool)
-        out = self._observation(self.start(), torch.zeros(n, dtype=torch.long), torch.zeros(n, dtype=torch.bool),
-                                torch.zeros(n, dtype=torch.long))
-        out.update({"done": no, "terminated": no.clone(), "truncated": no.clone(),
-                    "executed_action": torch.full((n,), IDLE, dtype=torch.long)})
-        return out
-
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        control = tensordict["action"].reshape(-1)
-        steps = tensordict["step_count"] + 1
-        step = self.advance(control, tensordict["black_box", "action"], tensordict["black_box", "state"].bool(), steps)
-        out = self._observation(step, control, ~step["success"], steps)
-        terminated, truncated = step["terminated"], step["truncated"]
-        out.update({"reward": step["reward"].unsqueeze(-1), "terminated": terminated.unsqueeze(-1),
-                    "truncated": truncated.unsqueeze(-1), "done": (terminated | truncated).unsqueeze(-1),
-                    "executed_action": step["executed"]})
-        return out
+    def reset_extras(self, n: int) -> dict[str, torch.Tensor]:
+        return {"executed_action": torch.full((n,), IDLE, dtype=torch.long)}
 
     def render_first(self) -> np.ndarray:
         highway = self.highways[0]
@@ -342,10 +299,6 @@ class HighwaySharedEnv(EnvBase):
             highway.render()
             highway.viewer.enabled = True  # highway-env stops drawing under SDL's dummy video driver; its surfaces need none
         return highway.render()
-
-    def close(self, *args, **kwargs):
-        self.vec.close()
-        return super().close(*args, **kwargs)
 
 
 def signal_of(wanted: torch.Tensor) -> torch.Tensor:

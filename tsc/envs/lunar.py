@@ -20,10 +20,11 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium.envs.box2d.lunar_lander import LunarLander, heuristic
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase, Transform
+from torchrl.envs import Transform
 
+from tsc.envs.episodes import EpisodeEnv
 from tsc.rng import CounterRNG, derive_keys
 
 
@@ -99,21 +100,17 @@ class Operator:
         return wanted
 
 
-class LunarSharedEnv(EnvBase):
+class LunarSharedEnv(EpisodeEnv):
     """``N`` landers: action = the control's {withhold, inject}; restriction protocol."""
+
+    step_keys = ("landed",)
 
     def __init__(self, num_landers: int = 1, operator: Operator | None = None, max_steps: int = 200,
                  render_first: bool = False):
-        super().__init__(batch_size=torch.Size([num_landers]))
-        render = ["rgb_array" if (i == 0 and render_first) else None for i in range(num_landers)]
-        self.vec = gym.vector.SyncVectorEnv(
-            [lambda mode=mode: gym.make("LunarLander-v3", render_mode=mode) for mode in render],
-            autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,  # a finished lander restarts; its data is ignored
-        )
-        self.landers = [e.unwrapped for e in self.vec.envs]
-        self.operator = operator or Operator(num_landers=num_landers)
-        self.max_steps = max_steps
-        self.episode_seeds = [0] * num_landers
+        super().__init__(num_landers, lambda mode: gym.make("LunarLander-v3", render_mode=mode),
+                         operator or Operator(num_landers=num_landers), max_steps, render_first)
+        self.landers = self.copies
+        self.operator = self.black_box
         self._make_spec()
 
     def _make_spec(self) -> None:
@@ -133,24 +130,7 @@ class LunarSharedEnv(EnvBase):
             landed=Categorical(2, shape=shape, dtype=torch.bool),
             shape=shape,
         )
-        self.done_spec = Composite(
-            done=Categorical(2, shape=shape + (1,), dtype=torch.bool),
-            terminated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
-            truncated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
-            shape=shape,
-        )
-        self.action_spec = Categorical(2, shape=shape, dtype=torch.long)
-        self.reward_spec = Unbounded(shape=shape + (1,), dtype=torch.float32)
-
-    def set_episode_seeds(self, seeds: list[int]) -> None:
-        """Seeds of the landers' next reset (terrain, initial push, engine dispersion)."""
-        self.episode_seeds = [int(s) for s in seeds]
-
-    def set_stream_keys(self, keys: torch.Tensor) -> None:
-        self.operator.rng.reseed(keys)
-
-    def _set_seed(self, seed: int | None) -> None:
-        self.episode_seeds = [(0 if seed is None else seed) + i for i in range(self.batch_size[0])]
+        self._set_episode_specs()
 
     def start(self) -> dict[str, torch.Tensor]:
         """Reset every lander: its observation and the operator's first action."""
@@ -158,10 +138,11 @@ class LunarSharedEnv(EnvBase):
         self.operator.reset()
         return self._seen(obs)
 
-    def advance(self, control: torch.Tensor, wanted: torch.Tensor, steps: torch.Tensor) -> dict[str, torch.Tensor]:
-        """One step of the restriction protocol: the operator's ``wanted`` action if
+    def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One step of the restriction protocol: the operator's wanted action if
         the control injects, else noop; success iff the control injects exactly
         when the operator fires. ``steps``: each lander's steps after this one."""
+        wanted = seen["wanted"]
         executed = torch.where(control == INJECT, wanted, torch.full_like(wanted, NOOP))
         success = (control == INJECT) == (wanted != NOOP)
         obs, reward, terminated, truncated, _ = self.vec.step(executed.numpy())
@@ -172,48 +153,18 @@ class LunarSharedEnv(EnvBase):
                 "reward": torch.as_tensor(reward, dtype=torch.float32), "terminated": terminated,
                 "truncated": torch.as_tensor(truncated) | (steps >= self.max_steps), "landed": landed}
 
+    def seen_from(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
+        return {"wanted": tensordict["black_box", "action"]}
+
     def _seen(self, obs: np.ndarray) -> dict[str, torch.Tensor]:
         return {"observation": torch.as_tensor(obs[:, :6], dtype=torch.float32),
                 "wanted": self.operator(self.landers, obs)}
 
-    def _observation(self, seen: dict, last: torch.Tensor, failure: torch.Tensor, steps: torch.Tensor) -> TensorDict:
-        n = self.batch_size[0]
-        wanted = seen["wanted"]
-        return TensorDict({
-            "observation": seen["observation"],
-            "last_action": last,
-            "failure": failure,
-            "action_mask": torch.ones(n, 2, dtype=torch.bool),
-            "black_box": {"state": (wanted != NOOP).long(), "action": wanted},
-            "step_count": steps,
-        }, batch_size=self.batch_size)
+    def black_box_state(self, seen: dict) -> torch.Tensor:
+        return (seen["wanted"] != NOOP).long()
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        n = self.batch_size[0]
-        no = torch.zeros(n, 1, dtype=torch.bool)
-        out = self._observation(self.start(), torch.zeros(n, dtype=torch.long), torch.zeros(n, dtype=torch.bool),
-                                torch.zeros(n, dtype=torch.long))
-        out.update({"done": no, "terminated": no.clone(), "truncated": no.clone(),
-                    "executed_action": torch.zeros(n, dtype=torch.long), "landed": torch.zeros(n, dtype=torch.bool)})
-        return out
-
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        control = tensordict["action"].reshape(-1)
-        steps = tensordict["step_count"] + 1
-        step = self.advance(control, tensordict["black_box", "action"], steps)
-        out = self._observation(step, control, ~step["success"], steps)
-        terminated, truncated = step["terminated"], step["truncated"]
-        out.update({"reward": step["reward"].unsqueeze(-1), "terminated": terminated.unsqueeze(-1),
-                    "truncated": truncated.unsqueeze(-1), "done": (terminated | truncated).unsqueeze(-1),
-                    "executed_action": step["executed"], "landed": step["landed"]})
-        return out
-
-    def render_first(self) -> np.ndarray:
-        return self.vec.envs[0].render()
-
-    def close(self, *args, **kwargs):
-        self.vec.close()
-        return super().close(*args, **kwargs)
+    def reset_extras(self, n: int) -> dict[str, torch.Tensor]:
+        return {"executed_action": torch.zeros(n, dtype=torch.long), "landed": torch.zeros(n, dtype=torch.bool)}
 
 
 def annotate(frame: np.ndarray, pilot: int, control: int, queried: bool | None, failed: bool) -> np.ndarray:

@@ -1,0 +1,171 @@
+"""What the gymnasium domains' trainers share (Lunar Lander, lane changes): one
+episode of up to ``scenario.episode_steps`` steps per epoch, ``scenario.test_episodes``
+test episodes per seed, each copy's episode seeded from its run's seed, the phase and
+the episode; the TorchRL env for the general loop and plain tensors for the fused
+one; with ``scenario.render`` the first copy's test episode kept as frames.
+
+A subclass gives ``episodes(n, phase)`` (its :class:`~tsc.envs.episodes.EpisodeEnv`
+of ``n`` copies), ``view()`` (the TorchRL Transform from the env's observation to
+``control_state``) and ``control_state(seen)`` (the same on the env's plain dicts);
+its :class:`EpisodeDomain` the scenario's checks and the extra metrics.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import torch
+
+from tsc.domains import Domain
+from tsc.rng import derive_keys, stream_id
+from tsc.scenarios import ScenarioError
+from tsc.stats import seed_std
+from tsc.trainer import Trainer
+
+
+class EpisodeTrainer(Trainer):
+    frame_repeat = 1  # GIF frames per step
+
+    def episodes(self, n: int, phase: str):
+        raise NotImplementedError
+
+    def view(self):
+        raise NotImplementedError
+
+    def control_state(self, seen: dict) -> torch.Tensor:
+        raise NotImplementedError
+
+    def frame(self, td) -> object:
+        """The first copy's frame after the step ``td`` (the test's rollout step)."""
+        return self.test_env.render_first()
+
+    def base_env(self, copies: int, phase: str):
+        """``copies`` copies per run; the test's is kept (its counts, its frames)."""
+        env = self.episodes(len(self.runs) * copies, phase)
+        if phase == "test":
+            self.test_env = env
+        return env
+
+    def make_env(self, copies: int, phase: str):
+        from torchrl.envs import Compose, InitTracker, TransformedEnv
+
+        from tsc.envs.oracle import OracleTransform
+
+        oracle = OracleTransform(self.oracle_tables, kind=self.oracle_kinds().repeat_interleave(copies),
+                                 error_rate=self.per_copy([r.error_rate for r in self.runs], copies))
+        return TransformedEnv(self.base_env(copies, phase), Compose(InitTracker(), self.view(), oracle))
+
+    def plain_env(self, copies: int, phase: str) -> "EpisodeSteps":
+        return EpisodeSteps(self.base_env(copies, phase), self.control_state)
+
+    def fused_loop(self, on_step):
+        from tsc import fused
+
+        return fused.fused_loop(self, fused.FusedStepLoop, on_step)
+
+    def begin_execution(self, env, phase: str, index: int) -> None:
+        """Seed every copy's episode from its run's seed, the phase and the episode."""
+        copies = env.batch_size[0] // len(self.runs)
+        keys = derive_keys(self.seeds.repeat_interleave(copies), stream_id(f"{phase}/episode"), index,
+                           torch.arange(copies).repeat(len(self.runs)))
+        env.set_episode_seeds((keys & 0x7FFFFFFF).tolist())
+
+    def train_lengths(self) -> list[int]:
+        return [self.scenario.episode_steps]
+
+    def test_size(self) -> tuple[int, int]:
+        return self.scenario.test_episodes, self.scenario.episode_steps
+
+    def test(self, on_step=None):
+        """Test; with ``render`` also keep the frames of the first copy's episode."""
+        self.frames = []
+        if not self.scenario.render:
+            return super().test(on_step=on_step)
+        alive = [True]
+
+        def grab(td):
+            if alive[0]:
+                self.frames += [self.frame(td)] * self.frame_repeat
+                alive[0] = not bool(td["next", "done"][0])
+            if on_step is not None:
+                on_step(td)
+
+        return super().test(on_step=grab)
+
+
+class EpisodeSteps:
+    """The copies for the fused loop: the same env, stepped with plain tensors (the
+    control's state, the black box's) instead of TensorDicts."""
+
+    def __init__(self, env, control_state: Callable[[dict], torch.Tensor]):
+        self.env = env
+        self.control_state = control_state
+        self.batch_size = env.batch_size
+        self.set_stream_keys = env.set_stream_keys
+        self.set_episode_seeds = env.set_episode_seeds
+
+    def _seen(self, seen: dict) -> dict[str, torch.Tensor]:
+        self.seen = seen
+        return {"control_state": self.control_state(seen), "black_box_state": self.env.black_box_state(seen),
+                "mask": torch.ones(self.batch_size[0], 2, dtype=torch.bool)}
+
+    def reset(self) -> dict[str, torch.Tensor]:
+        self.steps = torch.zeros(self.batch_size[0], dtype=torch.long)
+        return self._seen(self.env.start())
+
+    def step(self, action: torch.Tensor) -> dict[str, torch.Tensor]:
+        self.steps = self.steps + 1
+        out = self.env.advance(action, self.seen, self.steps)
+        return {**self._seen(out), "recorded": action, "failure": ~out["success"], "reward": out["reward"],
+                "terminated": out["terminated"], "done": out["terminated"] | out["truncated"],
+                "landed": out.get("landed", torch.zeros_like(out["terminated"]))}
+
+    def close(self) -> None:
+        self.env.close()
+
+
+class EpisodeDomain(Domain):
+    """A gymnasium domain: its scenario's counts checked, its trainer built, the
+    test's return and oracle use per seed (mean, sample std, the seeds' values), the
+    test episodes' outcomes summed over seeds, the first run's GIF."""
+
+    trainer: type  # an EpisodeTrainer
+    counts: tuple[str, ...] = ("episode_steps", "test_episodes")  # fields that must be >= 1
+
+    def check(self, scenario) -> None:
+        """The domain's own checks; a ValueError says what is wrong."""
+
+    def parse(self, raw: dict[str, Any], name: str, where: str):
+        known = set(self.schema.__dataclass_fields__)
+        scenario = self.schema(**{k: v for k, v in raw.items() if k in known})
+        for field_name in self.counts:
+            if getattr(scenario, field_name) < 1:
+                raise ScenarioError(f"{where}: scenario.{field_name}={getattr(scenario, field_name)} must be >= 1")
+        try:
+            self.check(scenario)
+        except ValueError as err:
+            raise ScenarioError(f"{where}: {err}") from None
+        return scenario
+
+    def make_trainer(self, scenarios: list, runs: list, cfg):
+        return self.trainer(scenarios[0], runs, cfg.schedule, cfg.learner, rl=cfg.heuristic.rl_config())
+
+    def per_seed(self, results: list, scenario) -> dict[str, list[float]]:
+        """The metrics with a value per seed."""
+        return {
+            "test/total_reward": [r.test_total_reward for r in results],
+            "test/queries_per_200_steps": [r.test_queries_per_200_steps for r in results],
+            "train/queries_per_200_steps": [200.0 * sum(r.train_queries_per_epoch) / max(sum(r.train_steps_per_epoch), 1.0)
+                                            for r in results],
+        }
+
+    def metrics(self, results: list, scenario) -> dict[str, Any]:
+        counts = [r.test_outcomes for r in results]
+        out: dict[str, Any] = {"test/outcomes": {k: sum(c[k] for c in counts) for k in counts[0]},
+                               "test/queries_per_execution_std": seed_std([r.test_queries_per_execution for r in results])}
+        for key, values in self.per_seed(results, scenario).items():
+            out.update({key: sum(values) / len(values), f"{key}_std": seed_std(values), f"{key}_per_seed": values})
+        return out
+
+    def gifs(self, trainer, scenario, first: bool) -> dict[str, list]:
+        return {"test_episode.gif": trainer.frames} if scenario.render and first else {}

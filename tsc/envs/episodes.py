@@ -1,0 +1,118 @@
+"""What the gymnasium domains' envs share (Lunar Lander, lane changes): ``N`` copies
+of a gymnasium env stepped together in a ``SyncVectorEnv`` under the restriction
+protocol, the first copy rendering on request.
+
+A subclass builds the copies (``make(render_mode)``), gives its black box (with a
+counter-stream ``rng``), its ``start()`` (reset every copy: a dict with at least
+``observation`` and ``wanted``) and ``advance(control, seen, steps)`` (one step from
+what the last reset or step saw: the same, plus ``executed``, ``success``,
+``reward``, ``terminated``, ``truncated``), ``seen_from(tensordict)`` (what a TorchRL
+step's input says the last one saw), the
+black box's state (``black_box_state(seen)``) and the extra keys of its
+observation spec; this class turns them into TorchRL resets and steps.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+
+class EpisodeEnv(EnvBase):
+    observation_keys: tuple[str, ...] = ()  # the seen keys the observation carries besides "observation"
+    step_keys: tuple[str, ...] = ()  # the step's keys it carries besides "executed"
+
+    def __init__(self, num_copies: int, make: Callable[[str | None], gym.Env], black_box: Any, max_steps: int,
+                 render_first: bool = False):
+        super().__init__(batch_size=torch.Size([num_copies]))
+        render = ["rgb_array" if (i == 0 and render_first) else None for i in range(num_copies)]
+        self.vec = gym.vector.SyncVectorEnv(
+            [lambda mode=mode: make(mode) for mode in render],
+            autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,  # a finished copy restarts; its data is ignored
+        )
+        self.copies = [e.unwrapped for e in self.vec.envs]
+        self.black_box = black_box
+        self.max_steps = max_steps
+        self.episode_seeds = [0] * num_copies
+
+    def _set_episode_specs(self) -> None:
+        """The done, action (the control's two choices) and reward specs."""
+        shape = self.batch_size
+        self.done_spec = Composite(
+            done=Categorical(2, shape=shape + (1,), dtype=torch.bool),
+            terminated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
+            truncated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
+            shape=shape,
+        )
+        self.action_spec = Categorical(2, shape=shape, dtype=torch.long)
+        self.reward_spec = Unbounded(shape=shape + (1,), dtype=torch.float32)
+
+    def set_episode_seeds(self, seeds: list[int]) -> None:
+        """Seeds of the copies' next reset."""
+        self.episode_seeds = [int(s) for s in seeds]
+
+    def set_stream_keys(self, keys: torch.Tensor) -> None:
+        self.black_box.rng.reseed(keys)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.episode_seeds = [(0 if seed is None else seed) + i for i in range(self.batch_size[0])]
+
+    def start(self) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def seen_from(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def black_box_state(self, seen: dict) -> torch.Tensor:
+        raise NotImplementedError
+
+    def reset_extras(self, n: int) -> dict[str, torch.Tensor]:
+        """The reset's values of ``executed_action`` and of ``step_keys``."""
+        return {"executed_action": torch.zeros(n, dtype=torch.long)}
+
+    def _observation(self, seen: dict, last: torch.Tensor, failure: torch.Tensor, steps: torch.Tensor) -> TensorDict:
+        n = self.batch_size[0]
+        return TensorDict({
+            "observation": seen["observation"],
+            **{key: seen[key] for key in self.observation_keys},
+            "last_action": last,
+            "failure": failure,
+            "action_mask": torch.ones(n, 2, dtype=torch.bool),
+            "black_box": {"state": self.black_box_state(seen), "action": seen["wanted"]},
+            "step_count": steps,
+        }, batch_size=self.batch_size)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        n = self.batch_size[0]
+        no = torch.zeros(n, 1, dtype=torch.bool)
+        out = self._observation(self.start(), torch.zeros(n, dtype=torch.long), torch.zeros(n, dtype=torch.bool),
+                                torch.zeros(n, dtype=torch.long))
+        out.update({"done": no, "terminated": no.clone(), "truncated": no.clone(), **self.reset_extras(n)})
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        control = tensordict["action"].reshape(-1)
+        steps = tensordict["step_count"] + 1
+        step = self.advance(control, self.seen_from(tensordict), steps)
+        out = self._observation(step, control, ~step["success"], steps)
+        terminated, truncated = step["terminated"], step["truncated"]
+        out.update({"reward": step["reward"].unsqueeze(-1), "terminated": terminated.unsqueeze(-1),
+                    "truncated": truncated.unsqueeze(-1), "done": (terminated | truncated).unsqueeze(-1),
+                    "executed_action": step["executed"], **{key: step[key] for key in self.step_keys}})
+        return out
+
+    def render_first(self) -> np.ndarray:
+        return self.vec.envs[0].render()
+
+    def close(self, *args, **kwargs):
+        self.vec.close()
+        return super().close(*args, **kwargs)
