@@ -167,3 +167,16 @@ def test_a_domain_of_one_module_and_one_yaml(tmp_path):
         cfg = compose(config_name="config", overrides=["scenario=cases", "scenario.kind=nowhere.domain"])
     with pytest.raises(ScenarioError, match="unknown scenario kind 'nowhere.domain'"):
         run_experiment(cfg, tmp_path / "unknown")
+
+
+def test_progress_lines_say_the_epochs_and_the_test(tmp_path, monkeypatch, capsys, caplog):
+    import logging
+
+    import tsc.experiment
+
+    caplog.set_level(logging.INFO, logger="tsc")
+    monkeypatch.setattr(tsc.experiment, "PROGRESS_EVERY", 0.0)  # every epoch, and the test counts as long
+    cfg = _compose(["scenario=cases", "heuristic=none", "num_seeds=1", "logger=none"] + TINY_OVERRIDES)
+    run_experiment(cfg, tmp_path)
+    out = capsys.readouterr().out + caplog.text  # printed, or logged where logging is set up
+    assert "epoch 1/2" in out and "epoch 2/2" in out and "(1 runs): testing" in out

@@ -315,6 +315,8 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
     trainer.train(progress=on_epoch, on_step=train_rec)
     train_seconds = time.perf_counter() - start
     bar.close()
+    if progress and train_seconds >= PROGRESS_EVERY:  # a long training has a long test too
+        say(f"[tsc] {label} ({len(runs)} runs): testing")
     results = trainer.test(on_step=test_rec)
     rollouts = {phase: rec.stacked(len(runs)) for phase, rec in (("train", train_rec), ("test", test_rec)) if rec}
     timing = {"time/train_seconds": train_seconds, "time/total_seconds": time.perf_counter() - start,
