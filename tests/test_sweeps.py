@@ -98,6 +98,21 @@ def test_batched_jobs_equal_jobs_alone(tmp_path):
             assert metrics[key] == twin[key], (name, key)
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_scenario_files_without_a_name_are_named_by_their_file_in_a_batch(tmp_path, workers):
+    configs = tmp_path / "configs" / "scenario"
+    configs.mkdir(parents=True)
+    for case in ("cases", "strategy"):
+        text = (ROOT / "conf" / "scenario" / f"{case}.yaml").read_text()
+        (configs / f"my{case}.yaml").write_text(text.replace(f"name: {case}\n", ""))
+    proc = _sweep("--config-dir", str(tmp_path / "configs"), "scenario=mycases,mystrategy", "hydra/launcher=tsc_batched",
+                  f"hydra.launcher.n_jobs={workers}", f"hydra.sweep.dir={tmp_path}/out", *TINY_OVERRIDES)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    names = {folder.split("scenario=")[1].split(",")[0]: m["config"]["scenario"]
+             for folder, m in _jobs(tmp_path / "out").items()}
+    assert names == {"mycases": "mycases", "mystrategy": "mystrategy"}
+
+
 def test_a_failing_job_fails_alone(tmp_path):
     proc = _sweep("scenario=cases", "heuristic.beta=0.5,7", "heuristic=util", "hydra/launcher=tsc_batched",
                   f"hydra.sweep.dir={tmp_path}", *TINY_OVERRIDES)

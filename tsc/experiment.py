@@ -119,6 +119,12 @@ def to_config(cfg: DictConfig | TrainConfig) -> TrainConfig:
         raise ConfigError(str(err)) from err
     if not isinstance(obj, TrainConfig):
         raise ConfigError("the config does not follow the train schema")
+    choice = _scenario_file()
+    if choice and not _raw_scenario(obj).get("name"):  # named now: a worker parses it where Hydra says nothing
+        if isinstance(obj.scenario, dict):
+            obj.scenario["name"] = choice
+        else:
+            obj.scenario.name = choice
     return obj
 
 
