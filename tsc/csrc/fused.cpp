@@ -23,6 +23,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -257,6 +258,19 @@ struct Scratch {
     g_bout.assign(cfg.A, 0.0f);
   }
 };
+
+// One calling thread's scratch, kept between calls of the step-wise entry points:
+// learn() leaves its input gradient zeroed and `seen` cleared, so it is reused as it
+// is (a fresh one costs an n_in x 4H zero fill per step: 2.5 MB for Lunar Lander).
+Scratch& reused_scratch(const LearnerConfig& cfg) {
+  static thread_local std::unique_ptr<Scratch> kept;
+  static thread_local int64_t n_in = -1, H = -1, A = -1;
+  if (!kept || n_in != cfg.n_in || H != cfg.H || A != cfg.A) {
+    kept = std::make_unique<Scratch>(cfg);
+    n_in = cfg.n_in, H = cfg.H, A = cfg.A;
+  }
+  return *kept;
+}
 
 // sum of squares in 8 lanes (a vectorised reduction's order)
 inline float squares(const float* v, int n) {
@@ -954,7 +968,7 @@ PyObject* update_step(PyObject*, PyObject* args) {
     const uint8_t *failure = a.ptr<uint8_t>("failure"), *alive = a.ptr<uint8_t>("alive"), *query = a.ptr<uint8_t>("query");
     const int64_t* member = a.ptr<int64_t>("member");
     const uint8_t* followed = a.ptr<uint8_t>("followed");
-    Scratch s(b.m.cfg);
+    Scratch& s = reused_scratch(b.m.cfg);
     for (int64_t r = 0; r < b.m.R; ++r) {
       Copy& k = b.copies[r];
       Decision d;
@@ -1034,7 +1048,7 @@ PyObject* learner_learn(PyObject*, PyObject* args) {
     const int64_t* chosen = a.ptr<int64_t>("chosen");
     const uint8_t* failure = a.ptr<uint8_t>("failure");
     const uint8_t* active = a.ptr<uint8_t>("active");
-    Scratch s(m.cfg);
+    Scratch& s = reused_scratch(m.cfg);
     for (int64_t r = 0; r < m.R; ++r) {
       int32_t* it = m.irec + (r * m.T + t) * IREC;
       it[0] = static_cast<int32_t>(rows[r]), it[1] = static_cast<int32_t>(chosen[r]), it[2] = failure[r] ? 1 : 0;
