@@ -215,13 +215,6 @@ class _FusedRuns:
         results = self.trainer.train_results = [RunResult() for _ in self.trainer.runs]
         return results
 
-    @staticmethod
-    def _epoch(results, failures, queries, steps) -> None:
-        for result, f, q, n in zip(results, failures, queries, steps):
-            result.train_failure_pct_per_epoch.append(100.0 * f / max(n, 1))
-            result.train_queries_per_epoch.append(float(q))
-            result.train_steps_per_epoch.append(float(n))
-
 
 class FusedAutomataLoop(_FusedRuns):
     """The automata trainer's training and test loops, all native: one call per
@@ -249,8 +242,7 @@ class FusedAutomataLoop(_FusedRuns):
             counts = torch.zeros(len(trainer.runs), 3, dtype=torch.long)
             native.train_executions({**self._args(), "count": len(lengths), "lengths": _addr(lengths),
                                      "stream_ids": _addr(ids), "counts_out": _addr(counts)})
-            self._epoch(results, *counts.T.tolist())
-            trainer.end_epoch(results)
+            trainer.end_epoch(results, *counts.T.tolist())
             if progress is not None:
                 progress(epoch)
         return results
@@ -348,8 +340,7 @@ class FusedStepLoop(_FusedRuns):
                 out = self.execute(env, length, 1, f"train/{index}", train=True)
                 index += 1
                 totals += torch.stack([out.failures, out.queries, out.steps])
-            self._epoch(results, *totals.tolist())
-            t.end_epoch(results)
+            t.end_epoch(results, *totals.tolist())
             if progress is not None:
                 progress(epoch)
         env.close()

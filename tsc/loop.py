@@ -163,11 +163,7 @@ class GeneralLoop:
                 failures += out.failures
                 queries += out.queries
                 steps += out.steps
-            for r, result in enumerate(results):
-                result.train_failure_pct_per_epoch.append(100.0 * float(failures[r]) / max(float(steps[r]), 1.0))
-                result.train_queries_per_epoch.append(float(queries[r]))
-                result.train_steps_per_epoch.append(float(steps[r]))
-            t.end_epoch(results)
+            t.end_epoch(results, failures.tolist(), queries.tolist(), steps.tolist())
             if progress is not None:
                 progress(epoch)
         env.close()

@@ -98,13 +98,19 @@ def teacher_values(scenario: SharedAutomata, gamma: float = 0.9, tol: float = 1e
 def teacher_answers(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:
     """Teacher: the control actions maximising the joint system's discounted return,
     ``[control_state, black_box_state, action]``."""
-    q = teacher_values(scenario, gamma)
-    return q >= q.max(-1, keepdim=True).values - 1e-7
+    return _best(teacher_values(scenario, gamma))
 
 
 def adversary_answers(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:
     """Adversary: the executable control actions of lowest teacher value."""
-    q = teacher_values(scenario, gamma)
+    return _worst(teacher_values(scenario, gamma))
+
+
+def _best(q: torch.Tensor) -> torch.Tensor:
+    return q >= q.max(-1, keepdim=True).values - 1e-7
+
+
+def _worst(q: torch.Tensor) -> torch.Tensor:
     low = q.masked_fill(q == float("-inf"), float("inf")).min(-1, keepdim=True).values
     return (q <= low + 1e-7) & (q > float("-inf"))
 
@@ -117,9 +123,10 @@ def expert_answers(scenario: SharedAutomata) -> torch.Tensor:
 def answer_tables(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:
     """Every oracle of :data:`ORACLES` as an answer-set table of the joint state,
     ``[oracle, control_state, black_box_state, action]``."""
-    teacher = teacher_answers(scenario, gamma)
+    q = teacher_values(scenario, gamma)  # value iteration once, for the teacher and the adversary
+    teacher = _best(q)
     tables = {"teacher": teacher, "expert": expert_answers(scenario).unsqueeze(0).expand_as(teacher),
-              "adversary": adversary_answers(scenario, gamma),
+              "adversary": _worst(q),
               "human": torch.ones_like(teacher)}  # a person answers when asked (tsc.people); never read
     return torch.stack([tables[name] for name in ORACLES])
 

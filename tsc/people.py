@@ -26,7 +26,6 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-SEES = ("all", "control")
 LOG = "answers.jsonl"
 
 

@@ -114,8 +114,13 @@ class Trainer:
         return torch.tensor([p.tables()[0][0] if p is not None else ORACLES.index(r.oracle)
                              for r, p in zip(self.runs, self.panels)])
 
-    def end_epoch(self, results: list[RunResult]) -> None:
-        """After each training epoch, in both loops: the panels' trust so far."""
+    def end_epoch(self, results: list[RunResult], failures: list, queries: list, steps: list) -> None:
+        """After each training epoch, in every loop: each run's failures, queries and
+        steps in it, and the panels' trust so far."""
+        for result, f, q, n in zip(results, failures, queries, steps):
+            result.train_failure_pct_per_epoch.append(100.0 * f / max(n, 1))
+            result.train_queries_per_epoch.append(float(q))
+            result.train_steps_per_epoch.append(float(n))
         if self.trust is not None:
             from tsc.panel import trust_means
 
@@ -125,6 +130,13 @@ class Trainer:
 
     def per_copy(self, values: list, copies: int) -> torch.Tensor:
         return torch.tensor(values).repeat_interleave(copies)
+
+    def oracle_transform(self, copies: int):
+        """The runs' oracles as a TorchRL transform over ``copies`` copies per run."""
+        from tsc.envs.oracle import OracleTransform
+
+        return OracleTransform(self.oracle_tables, kind=self.oracle_kinds().repeat_interleave(copies),
+                               error_rate=self.per_copy([r.error_rate for r in self.runs], copies))
 
     # -- domain hooks ---------------------------------------------------------
     def make_env(self, copies: int, phase: str):

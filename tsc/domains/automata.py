@@ -77,15 +77,12 @@ class AutomataTrainer(Trainer):
         from torchrl.envs import Compose, InitTracker, TransformedEnv
 
         from tsc.envs.automata import SharedAutomataEnv
-        from tsc.envs.oracle import OracleTransform
 
         control, black_box = self.initial_states()
         base = SharedAutomataEnv(self.scenario, batch_size=len(self.runs) * copies,
                                  initial_control=control.repeat_interleave(copies),
                                  initial_black_box=black_box.repeat_interleave(copies))
-        oracle = OracleTransform(self.oracle_tables, kind=self.oracle_kinds().repeat_interleave(copies),
-                                 error_rate=self.per_copy([r.error_rate for r in self.runs], copies))
-        return TransformedEnv(base, Compose(InitTracker(), oracle))
+        return TransformedEnv(base, Compose(InitTracker(), self.oracle_transform(copies)))
 
     def fused_loop(self, on_step: Callable | None):
         from tsc import fused

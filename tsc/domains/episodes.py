@@ -5,8 +5,8 @@ the episode; the TorchRL env for the general loop and plain tensors for the fuse
 one; with ``scenario.render`` the first copy's test episode kept as frames.
 
 A subclass gives ``episodes(n, phase)`` (its :class:`~tsc.envs.episodes.EpisodeEnv`
-of ``n`` copies), ``view()`` (the TorchRL Transform from the env's observation to
-``control_state``) and ``control_state(seen)`` (the same on the env's plain dicts);
+of ``n`` copies) and ``transform`` (its
+:class:`~tsc.envs.episodes.ControlStateTransform`, the control's view);
 its :class:`EpisodeDomain` the scenario's checks and the extra metrics.
 """
 
@@ -25,14 +25,15 @@ from tsc.trainer import Trainer
 
 class EpisodeTrainer(Trainer):
     frame_repeat = 1  # GIF frames per step
+    num_actions = 2  # the control restricts or lets through
+
+    def __init__(self, transform, runs, schedule=None, learner=None, rl=None):
+        self.transform = transform
+        self.num_states = transform.num_states
+        self.frames: list = []
+        super().__init__(runs, schedule, learner, rl)
 
     def episodes(self, n: int, phase: str):
-        raise NotImplementedError
-
-    def view(self):
-        raise NotImplementedError
-
-    def control_state(self, seen: dict) -> torch.Tensor:
         raise NotImplementedError
 
     def frame(self, td) -> object:
@@ -49,14 +50,11 @@ class EpisodeTrainer(Trainer):
     def make_env(self, copies: int, phase: str):
         from torchrl.envs import Compose, InitTracker, TransformedEnv
 
-        from tsc.envs.oracle import OracleTransform
-
-        oracle = OracleTransform(self.oracle_tables, kind=self.oracle_kinds().repeat_interleave(copies),
-                                 error_rate=self.per_copy([r.error_rate for r in self.runs], copies))
-        return TransformedEnv(self.base_env(copies, phase), Compose(InitTracker(), self.view(), oracle))
+        return TransformedEnv(self.base_env(copies, phase),
+                              Compose(InitTracker(), self.transform.clone(), self.oracle_transform(copies)))
 
     def plain_env(self, copies: int, phase: str) -> "EpisodeSteps":
-        return EpisodeSteps(self.base_env(copies, phase), self.control_state)
+        return EpisodeSteps(self.base_env(copies, phase), self.transform.of)
 
     def fused_loop(self, on_step):
         from tsc import fused

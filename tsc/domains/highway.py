@@ -78,11 +78,7 @@ class HighwayTrainer(EpisodeTrainer):
 
         self.scenario = scenario
         driver_p(scenario.driver, scenario.driver_p)  # fails early on a bad driver
-        self.transform = GapTransform(scenario.edges)
-        self.num_states = self.transform.num_states
-        self.num_actions = 2
-        self.frames: list = []
-        super().__init__(runs, schedule, learner, rl)
+        super().__init__(GapTransform(scenario.edges), runs, schedule, learner, rl)
 
     @property
     def oracle_tables(self) -> torch.Tensor:
@@ -100,14 +96,6 @@ class HighwayTrainer(EpisodeTrainer):
         return HighwaySharedEnv(n, Driver(s.driver, s.driver_p, n), SafetyCriterion(s.min_gap, s.min_ttc),
                                 lanes=s.lanes, vehicles=s.vehicles, density=s.density, max_steps=s.episode_steps,
                                 render_first=phase == "test" and s.render)
-
-    def view(self):
-        from tsc.envs.highway import GapTransform
-
-        return GapTransform(self.scenario.edges)
-
-    def control_state(self, seen: dict) -> torch.Tensor:
-        return self.transform.state_of(seen["observation"], seen["signal"])
 
     def summarise_test(self, out: Execution, copies: int) -> None:
         """Adds, per run, the test's counts: episodes that crashed or ran to the step

@@ -4,7 +4,6 @@ per epoch, test episodes with the frozen learner, rewards and outcomes."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional
 
@@ -45,16 +44,11 @@ def restriction_oracle_tables(num_states: int) -> torch.Tensor:
 
 class LunarTrainer(EpisodeTrainer):
     def __init__(self, scenario: LunarScenario, runs: list[RunSpec], schedule=None, learner=None, rl=None):
-        from tsc.envs.lunar import DiscretizeTransform, checked_edges, operator_p
+        from tsc.envs.lunar import DiscretizeTransform, operator_p
 
         self.scenario = scenario
-        self.edges = checked_edges(scenario.edges)
-        self.operator_p = operator_p(scenario.operator, scenario.operator_p)  # fails early on a bad operator
-        self.discretize = DiscretizeTransform(self.edges)
-        self.num_states = math.prod(len(e) + 1 for e in self.edges.values())
-        self.num_actions = 2
-        self.frames: list = []
-        super().__init__(runs, schedule, learner, rl)
+        operator_p(scenario.operator, scenario.operator_p)  # fails early on a bad operator
+        super().__init__(DiscretizeTransform(scenario.edges), runs, schedule, learner, rl)
 
     @property
     def oracle_tables(self) -> torch.Tensor:
@@ -68,14 +62,6 @@ class LunarTrainer(EpisodeTrainer):
 
         return LunarSharedEnv(n, Operator(self.scenario.operator, self.scenario.operator_p, n),
                               max_steps=self.scenario.episode_steps, render_first=phase == "test" and self.scenario.render)
-
-    def view(self):
-        from tsc.envs.lunar import DiscretizeTransform
-
-        return DiscretizeTransform(self.edges)
-
-    def control_state(self, seen: dict) -> torch.Tensor:
-        return self.discretize.state_of(seen["observation"])
 
     def frame(self, td):
         """The frame with what the pilot and the control did on it."""

@@ -50,6 +50,9 @@ class SharedAutomataEnv(EnvBase):
         self.control_enabled, self.control_count = tables.control_enabled.to(self.device), tables.control_count.to(self.device)
         self.black_box_enabled = tables.black_box_enabled.to(self.device)
         self.black_box_count = tables.black_box_count.to(self.device)
+        self._table_addresses = {k: getattr(self, k).data_ptr() for k in (  # the native step's
+            "control_next", "black_box_next", "control_enabled", "black_box_enabled", "control_count",
+            "black_box_count", "control_mask")} if self.native else {}
         # per copy, so the copies of a disjoint union of scenarios start in their own part
         full = torch.full((batch_size,), 0, dtype=torch.long)
         self.control_initial = (full + scenario.control.states.index(scenario.control.initial)
@@ -150,13 +153,9 @@ class SharedAutomataEnv(EnvBase):
         mask = torch.empty(n, self.num_actions, dtype=torch.bool)
         inputs = {"control_state": control.contiguous(), "black_box_state": black_box.contiguous(),
                   "action": action.contiguous(), "keys": self.rng.keys.contiguous()}
-        tables = {"control_next": self.control_next, "black_box_next": self.black_box_next,
-                  "control_enabled": self.control_enabled, "black_box_enabled": self.black_box_enabled,
-                  "control_count": self.control_count, "black_box_count": self.black_box_count,
-                  "control_mask": self.control_mask}
         fused.native.agreement_step({
-            "copies": n, "num_actions": self.num_actions, "counter": self.rng.advance(2),
-            **{k: v.data_ptr() for k, v in {**inputs, **tables}.items()},
+            "copies": n, "num_actions": self.num_actions, "counter": self.rng.advance(2), **self._table_addresses,
+            **{k: v.data_ptr() for k, v in inputs.items()},
             **{f"{k}_out": v.data_ptr() for k, v in out.items()}, "success_out": success.data_ptr(),
             "reward_out": reward.data_ptr(), "mask_out": mask.data_ptr()})
         return out["next_control"], out["next_black_box"], out["recorded"], success, reward, mask

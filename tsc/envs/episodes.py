@@ -14,14 +14,14 @@ observation spec; this class turns them into TorchRL resets and steps.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import gymnasium as gym
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, Transform
 
 
 class EpisodeEnv(EnvBase):
@@ -116,3 +116,34 @@ class EpisodeEnv(EnvBase):
     def close(self, *args, **kwargs):
         self.vec.close()
         return super().close(*args, **kwargs)
+
+
+class ControlStateTransform(Transform):
+    """The control's view: ``state_of(*in_keys)`` of the env's observation as a
+    discrete ``control_state`` of ``num_states``, declared in the observation spec."""
+
+    num_states: int
+
+    def __init__(self, in_keys: list[str]):
+        super().__init__(in_keys=in_keys, out_keys=["control_state"])
+
+    def state_of(self, *values: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def of(self, values: Mapping) -> torch.Tensor:
+        """The control state of a TensorDict or a plain dict holding ``in_keys``."""
+        return self.state_of(*(values[key] for key in self.in_keys))
+
+    def _apply_transform(self, value: torch.Tensor) -> torch.Tensor:  # TorchRL's hook, for a view of one key
+        return self.state_of(value)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set("control_state", self.of(next_tensordict))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec["control_state"] = Categorical(self.num_states, shape=observation_spec.shape, dtype=torch.long)
+        return observation_spec

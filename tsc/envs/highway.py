@@ -31,9 +31,8 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import Transform
 
-from tsc.envs.episodes import EpisodeEnv
+from tsc.envs.episodes import ControlStateTransform, EpisodeEnv
 from tsc.rng import CounterRNG, derive_keys
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # rendering to rgb arrays needs no display
@@ -323,7 +322,7 @@ def checked_gap_edges(edges: dict[str, list[float]] | None) -> dict[str, list[fl
     return {d: [float(v) for v in edges[d]] for d in GAP_DIMENSIONS}
 
 
-class GapTransform(Transform):
+class GapTransform(ControlStateTransform):
     """``observation`` (the kinematics rows) and ``signal`` -> ``control_state``.
 
     The control looks where the driver signals, as a blind-spot assistant does:
@@ -336,7 +335,7 @@ class GapTransform(Transform):
     radix, front gap most significant."""
 
     def __init__(self, edges: dict[str, list[float]] | None = None):
-        super().__init__(in_keys=["observation", "signal"], out_keys=["control_state"])
+        super().__init__(in_keys=["observation", "signal"])
         edges = checked_gap_edges(edges)
         self.edges = [torch.tensor(edges[d], dtype=torch.float32) for d in GAP_DIMENSIONS]
         self.bins = [len(e) + 1 for e in self.edges]
@@ -381,14 +380,3 @@ class GapTransform(Transform):
                     parts.append(f"{d} in ({lo}, {hi}]")
             names.append(", ".join(reversed(parts)))
         return names
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        next_tensordict.set("control_state", self.state_of(next_tensordict["observation"], next_tensordict["signal"]))
-        return next_tensordict
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._call(tensordict_reset)
-
-    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        observation_spec["control_state"] = Categorical(self.num_states, shape=observation_spec.shape, dtype=torch.long)
-        return observation_spec

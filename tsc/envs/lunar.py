@@ -15,16 +15,14 @@ whether the step failed; the operator's intention stays under ``("black_box", ..
 
 from __future__ import annotations
 
-
 import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium.envs.box2d.lunar_lander import LunarLander, heuristic
 from tensordict import TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import Transform
 
-from tsc.envs.episodes import EpisodeEnv
+from tsc.envs.episodes import ControlStateTransform, EpisodeEnv
 from tsc.rng import CounterRNG, derive_keys
 
 
@@ -187,7 +185,7 @@ def annotate(frame: np.ndarray, pilot: int, control: int, queried: bool | None, 
     return np.asarray(image)
 
 
-class DiscretizeTransform(Transform):
+class DiscretizeTransform(ControlStateTransform):
     """``observation`` (x, y, vx, vy, angle, angular velocity) -> ``control_state``:
     each coordinate into ``len(edges)+1`` bins, the bin indices combined in mixed
     radix (x most significant). By default 5 equal-width bins between the
@@ -195,7 +193,7 @@ class DiscretizeTransform(Transform):
     replaces the edges of the coordinates it names."""
 
     def __init__(self, edges: dict[str, list[float]] | None = None):
-        super().__init__(in_keys=["observation"], out_keys=["control_state"])
+        super().__init__(in_keys=["observation"])
         edges = checked_edges(edges)
         self.edges = [torch.tensor(edges[d], dtype=torch.float32) for d in DIMENSIONS]
         self.bins = [len(e) + 1 for e in self.edges]
@@ -211,13 +209,3 @@ class DiscretizeTransform(Transform):
         for i, b in enumerate(self.bins):
             index = index * b + bins[..., i]
         return index
-
-    def _apply_transform(self, observation: torch.Tensor) -> torch.Tensor:
-        return self.state_of(observation)
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._call(tensordict_reset)
-
-    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        observation_spec["control_state"] = Categorical(self.num_states, shape=observation_spec.shape, dtype=torch.long)
-        return observation_spec
