@@ -14,11 +14,12 @@ flown with (``tsc.play``) or handed to a person.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from tsc.files import write_atomic
 
 FORMAT = "tsc-checkpoint"
 VERSION = 1
@@ -57,15 +58,7 @@ def save(path: Path, state: dict[str, Any], config: dict[str, Any], scenario_nam
 
     data = {"format": FORMAT, "version": VERSION, "tsc": version("tsc"), "config": config,
             "scenario_name": scenario_name, "overrides": overrides, "config_dirs": config_dirs, **state}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    os.chmod(tmp, 0o644)
-    try:
-        torch.save(data, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, lambda tmp: torch.save(data, tmp))
 
 
 def load(run_folder: str | os.PathLike) -> dict[str, Any]:

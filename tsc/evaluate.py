@@ -73,8 +73,11 @@ def check_learned_unchanged(data: dict[str, Any], cfg) -> None:
 def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None = None) -> dict[str, Any]:
     """Re-test the run's checkpoint; write and return ``evaluation.json``'s content."""
     from tsc.domains import domain_for
-    from tsc.experiment import ConfigError, _raw_scenario, run_specs, summarise, validate, write_json_atomic
+    from tsc.experiment import ConfigError, _raw_scenario, run_specs, summarise, validate
+    from tsc.files import write_json_atomic
 
+    if name is not None and not name.replace("_", "").replace("-", "").isalnum():
+        raise ConfigError(f"--name '{name}' must be letters, digits, '-' or '_'")
     folder = Path(run_folder)
     data = checkpoint.load(folder)
     cfg = compose(data, list(overrides))
@@ -93,8 +96,6 @@ def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None
     out = {**metrics, "time/test_seconds": time.perf_counter() - start, "checkpoint": str(folder / checkpoint.NAME),
            "overrides": list(overrides),
            "config": OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)}
-    if name is not None and not name.replace("_", "").replace("-", "").isalnum():
-        raise ConfigError(f"--name '{name}' must be letters, digits, '-' or '_'")
     write_json_atomic(folder / (f"evaluation_{name}.json" if name else "evaluation.json"), out)
     return out
 

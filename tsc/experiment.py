@@ -14,7 +14,6 @@ import json
 import logging
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -26,6 +25,7 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 
 from tsc.config import HEURISTICS, TrainConfig
 from tsc.domains import domain_for
+from tsc.files import write_gif, write_json_atomic
 from tsc.oracles import CHOOSERS, COMPOSITE, MAX_MEMBERS, ORACLES, PEOPLE, TABLES, PanelSpec
 from tsc.stats import seed_mean, seed_std
 from tsc.trainer import RunSpec
@@ -184,30 +184,6 @@ def summarise(results, cfg: TrainConfig) -> dict[str, Any]:
             "test/trust_per_seed": [r.train_trust_per_epoch[-1] for r in results]}
            if results[0].train_trust_per_epoch else {}),
     }
-
-
-def write_gif(path: Path, frames: list) -> None:
-    import imageio.v2 as imageio
-
-    tmp = path.with_name(f".{path.name}.tmp.gif")
-    imageio.mimsave(tmp, frames[::2], duration=1 / 25, loop=0)
-    os.replace(tmp, path)
-
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    """Write to a temporary file beside ``path`` and rename: never a half file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.chmod(tmp, 0o644)
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=2)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def make_logger(kind: str, output_dir: Path):
