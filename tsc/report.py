@@ -139,19 +139,19 @@ def _inside(value: float, per_seed: list[float] | None) -> str:
     return " (inside)" if min(per_seed) <= value <= max(per_seed) else " (outside)"
 
 
-def versus_paper(df: pd.DataFrame, tables: dict[str, tuple[Report, pd.DataFrame]]) -> str:
+def versus_paper(tables: dict[str, tuple[Report, pd.DataFrame, pd.DataFrame]]) -> str:
+    """``tables``: each table with its layout and the jobs it was made of."""
     paper = paper_results()
     lines = ["# Ours vs the paper", "",
              "Each cell: ours (mean ± sample std over seeds) / the paper's (mean ± its std), and whether the paper's "
              "mean lies inside our seeds' spread (between our lowest and our highest seed). Columns are the paper's; "
              "ours ran " + ", ".join(f"{ours} for its {theirs}" for theirs, ours in PAPER_COLUMNS["table1"].items())
              + " in Table I.", ""]
-    for name, (report, table) in tables.items():
+    for name, (report, table, jobs) in tables.items():
         if report.paper is None or table.empty:
             continue
         published = paper[report.paper]
         cols = published["columns"]
-        jobs = df[df.kind == report.kind]
         if report.layout == "cells":
             lines += ["## Table I (failure %)", "", "| case/oracle | " + " | ".join(cols) + " |",
                       "|---|" + "---|" * len(cols)]
@@ -169,7 +169,7 @@ def versus_paper(df: pd.DataFrame, tables: dict[str, tuple[Report, pd.DataFrame]
         else:
             lines += [f"## Table II ({report.title})", "", "| metric | " + " | ".join(cols) + " |",
                       "|---|" + "---|" * len(cols)]
-            by_column = jobs[jobs.oracle == "teacher"].set_index("column")
+            by_column = jobs.set_index("column")
             for row in report.rows:
                 if row.paper is None or row.label not in table.index:
                     continue
@@ -310,7 +310,7 @@ def report(folder: Path, out: Path | None = None) -> list[Path]:
     for kind, jobs in df.groupby("kind"):
         spec = domain_for(kind).report
         if spec.layout == "cells":
-            tables[spec.name] = (spec, failure_cells(jobs, spec))
+            tables[spec.name] = (spec, failure_cells(jobs, spec), jobs)
             written += write_table(tables[spec.name][1], out / spec.name)
             written += write_table(stuck_cells(jobs, spec), out / f"{spec.name}_stuck")
         else:
@@ -319,7 +319,7 @@ def report(folder: Path, out: Path | None = None) -> list[Path]:
                 name = spec.name if scenario == kind else f"{spec.name}_{scenario}"
                 table = metrics_table(group, spec)
                 if oracle == "teacher":
-                    tables[name] = (spec, table)
+                    tables[name] = (spec, table, group)
                 else:
                     name = f"{name}_{oracle}"
                 written += write_table(table, out / name)
@@ -328,7 +328,7 @@ def report(folder: Path, out: Path | None = None) -> list[Path]:
     for name, draw in (("figure3.png", figure3), ("trust.png", trust_figure)):
         if draw(df, out / name):
             written.append(out / name)
-    (out / "ours_vs_paper.md").write_text(versus_paper(df, tables))
+    (out / "ours_vs_paper.md").write_text(versus_paper(tables))
     written.append(out / "ours_vs_paper.md")
     per_seed = df[["job", "failure", "failure_std", "failure_per_seed", "queries", "reward", "reward_per_seed"]]
     per_seed.to_csv(out / "jobs.csv", index=False)

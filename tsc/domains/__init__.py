@@ -43,11 +43,10 @@ class ReportRow:
 class Report:
     """How ``tsc.report`` lays out a domain's jobs: ``cells`` (a row per scenario and
     oracle, a column per heuristic: failure % and the stuck seeds, like Table I) or
-    ``metrics`` (a table per scenario, a row per metric, like Table II); ``name``: the
+    ``metrics`` (a table per scenario and oracle, a row per metric, like Table II); ``name``: the
     files' stem; ``paper``: the paper's table to compare with. Columns are named by
     what ran (``tsc.report.column_of``: "No Oracle", "Util Train+Test", ...)."""
 
-    kind: str
     name: str
     layout: str = "metrics"
     title: str = ""

@@ -93,7 +93,7 @@ class AutomataTrainer(Trainer):
 class AutomataDomain(Domain):
     kind = "automata"
     schema = AutomataScenarioConfig
-    report = Report(kind="automata", name="table1", layout="cells", title="Table I",
+    report = Report(name="table1", layout="cells", title="Table I",
                     order=("cases", "strategy", "combination_lock"), paper="table1")
 
     def parse(self, raw: dict[str, Any], name: str, where: str) -> SharedAutomata:

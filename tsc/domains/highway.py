@@ -121,7 +121,7 @@ class HighwayDomain(EpisodeDomain):
     kind = "highway"
     schema = HighwayScenario
     trainer = HighwayTrainer
-    report = Report(kind="highway", name="highway", title="Lane changes (highway-env)", columns=(
+    report = Report(name="highway", title="Lane changes (highway-env)", columns=(
         "No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy Train", "Util Train", "RL Train"), rows=(
         ReportRow("Failure rate (%)", "test/failure_pct"),
         ReportRow("Crashes per 100 episodes", "test/crashes_per_100_episodes"),

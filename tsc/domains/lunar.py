@@ -85,7 +85,7 @@ class LunarDomain(EpisodeDomain):
     kind = "lunar"
     schema = LunarScenario
     trainer = LunarTrainer
-    report = Report(kind="lunar", name="table2", title="Lunar Lander, teacher", paper="table2", columns=(
+    report = Report(name="table2", title="Lunar Lander, teacher", paper="table2", columns=(
         "No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy Train", "Util Train", "RL Train"), rows=(
         ReportRow("Failure rate (%)", "test/failure_pct", paper="failure_pct"),
         # the paper counts training use (its Always Train has 200)
