@@ -6,8 +6,11 @@
 - The Hydra configs: the repository keeps them in the top-level ``conf/``; wheels and
   sdists carry them inside the package as ``tsc/conf`` (``tsc.config.config_dir()``
   finds either).
+- The limits the native module shares with Python are defined once, in
+  ``tsc/core.py``: they are read from it here and compiled in as macros.
 """
 
+import ast
 import sys
 from pathlib import Path
 
@@ -15,6 +18,25 @@ from setuptools import Extension, find_namespace_packages, find_packages, setup
 
 flags = [] if sys.platform == "win32" else ["-O3", "-std=c++17", "-ffp-contract=off", "-fvisibility=hidden"]
 # conf/ and each of its folders, as the packages tsc.conf, tsc.conf.scenario, ...
+
+
+def native_constants() -> list[tuple[str, str]]:
+    """``tsc/core.py``'s limits and the heuristics' and streams' indices, as
+    ``TSC_<NAME>`` macros for ``fused.cpp`` (read, not imported: the build has no torch)."""
+    values = {}
+    for node in ast.parse(Path("tsc/core.py").read_text()).body:
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
+            try:
+                values[node.targets[0].id] = ast.literal_eval(node.value)
+            except ValueError:
+                pass
+    macros = {"ABI_VERSION": values["NATIVE_ABI"], "NUM_STREAMS": len(values["STREAMS"]),
+              **{k: values[k] for k in ("MAX_MEMBERS", "MAX_HORIZON", "MAX_ACTIONS", "MAX_HIDDEN")},
+              **{f"HEURISTIC_{n.upper()}": i for i, n in enumerate(values["HEURISTICS"])},
+              **{f"STREAM_{n.upper()}": i for i, n in enumerate(values["STREAMS"])}}
+    return [(f"TSC_{k}", str(v)) for k, v in macros.items()]
+
+
 configs = ["tsc.conf"] + sorted("tsc.conf." + ".".join(p.relative_to("conf").parts)
                                 for p in Path("conf").rglob("*") if p.is_dir())
 
@@ -25,5 +47,6 @@ setup(
     include_package_data=False,  # exactly the package_data below (not the C++ source)
     package_data={"tsc.data": ["*.json"], **{package: ["*.yaml"] for package in configs}},
     ext_modules=[Extension("tsc._fused", sources=["tsc/csrc/fused.cpp"], language="c++", extra_compile_args=flags,
+                           define_macros=native_constants(),
                            optional=True)],
 )

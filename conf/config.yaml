@@ -1,10 +1,11 @@
 # Composes one experiment: a scenario, an oracle and a heuristic (each a config
-# group), plus the learner, the schedule and the run settings below.
+# group) and a learner (a group too), plus the schedule and the run settings below.
 defaults:
   - train_schema
   - scenario: combination_lock
   - oracle: teacher
   - heuristic: always
+  - learner: iosti
   - _self_
 
 seed: 0

@@ -2,7 +2,8 @@ import torch
 
 from tests.conftest import load_scenario
 from tsc.domains.automata import AutomataTrainer
-from tsc.trainer import RunSpec, Schedule
+from tsc.config import Schedule
+from tsc.core import RunSpec
 
 SCHEDULE = Schedule(epochs=2, max_length=5, repeats=2, test_executions=6, test_steps=30)
 MIXED = [

@@ -8,15 +8,16 @@ import pytest
 import torch
 
 from tests.conftest import load_scenario
-from tsc import fused
+from tsc import engines, native
 from tsc.config import RLGateConfig
 from tsc.domains.automata import AutomataTrainer
 from tsc.domains.lunar import LunarScenario, LunarTrainer
 from tsc.envs.automata import SharedAutomataEnv
-from tsc.learner import ForwardAccumulationLearner, LearnerConfig
-from tsc.trainer import RunSpec, Schedule
+from tsc.learners.iosti import ForwardAccumulationLearner, IostiConfig as LearnerConfig
+from tsc.config import Schedule
+from tsc.core import RunSpec
 
-pytestmark = pytest.mark.skipif(fused.native is None, reason="the native module is not built")
+pytestmark = pytest.mark.skipif(native.module is None, reason="the native module is not built")
 
 SCHEDULE = Schedule(epochs=2, max_length=5, repeats=2, test_executions=6, test_steps=30)
 EVERY_HEURISTIC = [
@@ -29,9 +30,7 @@ EVERY_HEURISTIC = [
 PARAM_TOLERANCE = 1e-5
 
 
-def _numbers(trainer, general=False):
-    if general:
-        trainer.fused_loop = lambda on_step: None
+def _numbers(trainer):
     trainer.train()
     results = trainer.test()
     numbers = [(r.test_failure_pct, r.test_queries_per_execution, r.train_failure_pct_per_epoch,
@@ -47,8 +46,8 @@ def _assert_same(reference, ours):
     assert (qa is None and qb is None) or torch.equal(qa, qb)
 
 
-def _automata(scenario, engine, runs=EVERY_HEURISTIC, schedule=SCHEDULE, rl=None, **learner):
-    return AutomataTrainer(scenario, runs, schedule, LearnerConfig(engine=engine, **learner), rl=rl)
+def _automata(scenario, engine, runs=EVERY_HEURISTIC, schedule=SCHEDULE, rl=None, loop="auto", **learner):
+    return AutomataTrainer(scenario, runs, schedule, LearnerConfig(engine=engine, **learner), rl=rl, loop=loop)
 
 
 @pytest.mark.parametrize("learner", [
@@ -57,13 +56,15 @@ def _automata(scenario, engine, runs=EVERY_HEURISTIC, schedule=SCHEDULE, rl=None
 def test_fused_loop_equals_autograd(scenario, learner):
     reference = _numbers(_automata(scenario, "autograd", **learner))
     trainer = _automata(scenario, "fused", **learner)
-    assert trainer.fused_loop(None) is not None  # the whole loop runs natively
+    assert engines.choose(trainer) is engines.FUSED_AGREEMENT  # the whole loop runs natively
     _assert_same(reference, _numbers(trainer))
 
 
 def test_native_learner_in_the_general_loop_equals_autograd(scenario):
     reference = _numbers(_automata(scenario, "autograd", lookahead=1))
-    _assert_same(reference, _numbers(_automata(scenario, "fused", lookahead=1), general=True))
+    general = _automata(scenario, "fused", lookahead=1, loop="general")
+    assert engines.choose(general) is engines.GENERAL
+    _assert_same(reference, _numbers(general))
 
 
 def test_mixed_use_cases_in_one_fused_batch_equal_autograd():
@@ -99,7 +100,7 @@ def test_lunar_fused_step_loop_equals_autograd():
 
     reference = _numbers(trainer("autograd"))
     ours = trainer("fused")
-    assert isinstance(ours.fused_loop(None), fused.FusedStepLoop)
+    assert engines.choose(ours) is engines.FUSED_STEPS
     _assert_same(reference, _numbers(ours))
 
 
@@ -112,9 +113,9 @@ def test_case_3_trains_on_the_recorded_action(scenario):
     runs = [RunSpec(seed=3, heuristic="always", oracle="expert")]
     one_step = Schedule(epochs=1, max_length=1, repeats=1, test_executions=1, test_steps=1)
     for engine, general in (("autograd", True), ("forward", True), ("fused", True), ("fused", False)):
-        trainer = _automata(cases, engine, runs=runs, schedule=one_step)
+        trainer = _automata(cases, engine, runs=runs, schedule=one_step, loop="general" if general else "auto")
         before = {k: v.clone() for k, v in trainer.learner.params.items()}
-        _numbers(trainer, general=general)
+        _numbers(trainer)
         assert trainer.train_results[0].train_failure_pct_per_epoch == [100.0]
         for k, v in trainer.learner.params.items():
             assert torch.equal(v, before[k]), (engine, general, k)
@@ -125,7 +126,7 @@ def test_dqn_gate_runs_on_the_general_loop_with_a_line_saying_so(caplog):
     runs = [RunSpec(seed=1, heuristic="rl", at_test=True), RunSpec(seed=2, heuristic="util", beta=0.9)]
     schedule = Schedule(epochs=1, max_length=6, repeats=1, test_executions=2, test_steps=10)
     rl = RLGateConfig(variant="dqn")
-    fused._said.clear()
+    engines._said.clear()
     with caplog.at_level(logging.INFO, logger="tsc"):
         torch.manual_seed(0)
         ours = _numbers(_automata(s, "fused", runs=runs, schedule=schedule, rl=rl))
@@ -164,15 +165,15 @@ def test_native_env_step_equals_the_tensor_step(scenario):
 
 
 def test_without_the_native_module_fused_falls_back_with_one_warning(monkeypatch, caplog):
-    monkeypatch.setattr(fused, "native", None)  # as after an install without a C++ compiler
-    monkeypatch.setattr(fused, "MISSING", "the native module tsc._fused is not built (No module named 'tsc._fused')")
-    monkeypatch.setattr(fused, "_warned", False)
+    monkeypatch.setattr(native, "module", None)  # as after an install without a C++ compiler
+    monkeypatch.setattr(native, "MISSING", "the native module tsc._fused is not built (No module named 'tsc._fused')")
+    monkeypatch.setattr(native, "_warned", False)
     s = load_scenario("cases")
     with caplog.at_level(logging.WARNING, logger="tsc"):
         a = _automata(s, "fused")
         b = _automata(s, "fused")
         env = SharedAutomataEnv(s)
-    assert isinstance(a.learner, ForwardAccumulationLearner) and a.fused_loop(None) is None and not env.native
+    assert isinstance(a.learner, ForwardAccumulationLearner) and engines.choose(a) is engines.GENERAL and not env.native
     warnings = [r for r in caplog.records if "native module" in r.message]
     assert len(warnings) == 1 and "learner.engine=forward" in warnings[0].message
     assert _numbers(a)[0] == _numbers(_automata(s, "forward"))[0] == _numbers(b)[0]
@@ -182,7 +183,7 @@ def test_native_streams_are_the_python_streams():
     from tsc.rng import CounterRNG, derive_keys, stream_id
 
     for seed, name, copy in ((0, "train/0/env", 0), (7, "test/learner", 99), (-3, "train/3039/panel", 1)):
-        assert fused.native.derive_key(seed, stream_id(name), copy) == int(derive_keys(seed, stream_id(name), copy))
+        assert native.module.derive_key(seed, stream_id(name), copy) == int(derive_keys(seed, stream_id(name), copy))
     keys = derive_keys(5, stream_id("test/oracle"), torch.arange(4))
     rng = CounterRNG(keys)
     first = torch.stack([rng.uniform() for _ in range(3)])
@@ -190,3 +191,20 @@ def test_native_streams_are_the_python_streams():
     assert start == 3 and torch.equal(CounterRNG(keys).uniform(), first[0])
     again = CounterRNG(keys)
     assert torch.equal(torch.stack([again.uniform() for _ in range(6)])[5], rng.uniform())
+
+
+def test_the_native_module_is_built_with_the_python_constants():
+    """tsc/core.py owns every limit and index the native code also knows; the
+    module exports what it was built with, and tsc.native refuses a module whose
+    values differ (a constant changed on one side only)."""
+    assert native.module.constants() == native.expected_constants()
+
+
+def test_a_constant_changed_on_the_python_side_refuses_the_built_module(monkeypatch):
+    from tsc import core
+
+    monkeypatch.setattr(core, "MAX_MEMBERS", core.MAX_MEMBERS + 1)
+    module, missing = native._load()
+    assert module is None and "built from another version of tsc" in missing
+    monkeypatch.setattr(core, "HEURISTICS", core.HEURISTICS[::-1])
+    assert native._load()[0] is None

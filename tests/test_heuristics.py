@@ -8,10 +8,12 @@ from torchrl.objectives import DQNLoss
 
 from tests.conftest import load_scenario
 from tsc.heuristics import AlwaysQuery, EntropyGate, QueryGate, UtilityGate
-from tsc.rl_gate import RLGate, RLGateConfig
+from tsc.config import RLGateConfig
+from tsc.rl_gate import RLGate
 from tsc.rng import CounterRNG
 from tsc.domains.automata import AutomataTrainer
-from tsc.trainer import RunSpec, Schedule
+from tsc.config import Schedule
+from tsc.core import RunSpec
 
 
 def _td(probs, output, mask, action):
@@ -104,38 +106,40 @@ def test_rl_reward_streak_and_query_cost():
 def test_rl_test_is_greedy_and_frozen():
     s = load_scenario("strategy")
     trainer = AutomataTrainer(s, [RunSpec(seed=3, heuristic="rl", at_test=True)], Schedule(epochs=1, max_length=4,
-                              repeats=1, test_executions=4, test_steps=15))
+                              repeats=1, test_executions=4, test_steps=15), loop="general")
     trainer.train()
     q = trainer.q_table.clone()
     assert q.abs().sum() > 0  # training updated the Q-table
     trainer.test()
     assert torch.equal(q, trainer.q_table)
-    assert trainer.gate.heuristics["rl"].q_net.weight.data_ptr() == trainer.q_table.data_ptr()  # one table
+    assert trainer.loop().gate.heuristics["rl"].q_net.weight.data_ptr() == trainer.q_table.data_ptr()  # one table
 
 
 @pytest.mark.parametrize("heuristic", ["entropy", "util", "rl"])
 def test_heuristics_write_their_reasons(heuristic):
     s = load_scenario("combination_lock")
     trainer = AutomataTrainer(s, [RunSpec(seed=0, heuristic=heuristic, beta=0.5)], Schedule(epochs=1, max_length=2,
-                              repeats=1, test_executions=2, test_steps=5))
+                              repeats=1, test_executions=2, test_steps=5), loop="general")
     seen = []
     env = trainer.make_env(1)
-    trainer.general.reseed(env, "train", 1)
+    loop = trainer.loop()
+    loop.reseed(env, "train", 1)
     trainer.learner.begin(1)
-    trainer.gate.begin(1, testing=False)
-    trainer.general.execute(env, 3, train=True, on_step=seen.append)
+    loop.gate.begin(1, testing=False)
+    loop.execute(env, 3, train=True, on_step=seen.append)
     reason = {"entropy": "info_gain", "util": "confidence", "rl": "q_values"}[heuristic]
     assert all(("gate", reason) in td.keys(True) and ("gate", "query") in td.keys(True) for td in seen)
 
 
 def test_dqn_variant_learns_and_writes_q_values():
-    from tsc.rl_gate import DQNGate, RLGateConfig
+    from tsc.config import RLGateConfig
+    from tsc.rl_gate import DQNGate
 
     s = load_scenario("strategy")
     trainer = AutomataTrainer(s, [RunSpec(seed=1, heuristic="rl", at_test=True), RunSpec(seed=2, heuristic="rl")],
                               Schedule(epochs=1, max_length=8, repeats=2, test_executions=2, test_steps=10),
                               rl=RLGateConfig(variant="dqn"))
-    gate = trainer.gate.heuristics["rl"]
+    gate = trainer.dqn_gate
     assert isinstance(gate, DQNGate)
     before = gate.q_net.w2.detach().clone()
     trainer.train()

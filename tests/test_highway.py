@@ -13,18 +13,19 @@ from torchrl.envs import TransformedEnv  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from tests.conftest import ROOT  # noqa: E402
-from tsc import fused  # noqa: E402
-from tsc.config import register_configs  # noqa: E402
+from tsc import engines, native  # noqa: E402
+from tsc.configstore import register_configs  # noqa: E402
 from tsc.domains.highway import DOMAIN, HighwayScenario, HighwayTrainer, restriction_oracle_tables  # noqa: E402
 from tsc.envs.highway import (  # noqa: E402
     ALLOW, FASTER, IDLE, LANE_LEFT, LANE_RIGHT, RESTRICT, SIGNAL_LEFT, SIGNAL_RIGHT, Driver, GapTransform,
     HighwaySharedEnv, SafetyCriterion, target_lane,
 )
 from tsc.experiment import run_experiment  # noqa: E402
-from tsc.learner import LearnerConfig  # noqa: E402
+from tsc.learners.iosti import IostiConfig as LearnerConfig  # noqa: E402
 from tsc.oracles import ORACLES  # noqa: E402
 from tsc.scenarios import ScenarioError  # noqa: E402
-from tsc.trainer import RunSpec, Schedule  # noqa: E402
+from tsc.config import Schedule  # noqa: E402
+from tsc.core import RunSpec  # noqa: E402
 
 register_configs()
 
@@ -145,12 +146,12 @@ def test_gap_transform_sees_the_signalled_lane():
 
 
 def test_drivers():
-    env = HighwaySharedEnv(8, driver=Driver("careless", p=1.0, num_vehicles=8))
+    env = HighwaySharedEnv(8, driver=Driver("careless", p=1.0))
     wanted = env.start()["wanted"]
     braking = wanted == 4
     assert ((wanted == LANE_LEFT) | (wanted == LANE_RIGHT) | braking).all()  # p = 1: a change unless it must brake
     for kind in ("cautious", "impatient"):
-        env = HighwaySharedEnv(2, driver=Driver(kind, num_vehicles=2))
+        env = HighwaySharedEnv(2, driver=Driver(kind))
         assert env.start()["wanted"].shape == (2,)
     with pytest.raises(ValueError, match="unknown driver"):
         Driver("sleepy")
@@ -192,11 +193,11 @@ def test_fused_step_loop_equals_autograd():
         return HighwayTrainer(scenario, runs, Schedule(epochs=2), LearnerConfig(engine=engine))
 
     reference = trainer("autograd")
-    assert reference.fused_loop(None) is None
+    assert engines.choose(reference) is engines.GENERAL
     numbers = _numbers(reference)
     ours = trainer("fused")
-    if fused.native is not None:
-        assert isinstance(ours.fused_loop(None), fused.FusedStepLoop)
+    if native.module is not None:
+        assert engines.choose(ours) is engines.FUSED_STEPS
     assert _numbers(ours) == numbers
     for k, v in reference.learner.params.items():
         assert torch.allclose(v, ours.learner.params[k], atol=1e-5), k

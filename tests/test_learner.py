@@ -1,11 +1,20 @@
 import pytest
 import torch
 
-from tsc.learner import ForwardAccumulationLearner, LearnerConfig, RNNLearner, loss_weights, make_learner
+from tsc.learners import LearnerLayout, loss_weights
+from tsc.learners.iosti import LEARNER, ForwardAccumulationLearner, IostiConfig as LearnerConfig, RNNLearner
+
+
+def layout(num_states: int, num_actions: int, seeds: list[int]) -> LearnerLayout:
+    return LearnerLayout(seeds=seeds, num_actions=num_actions, num_states=[num_states] * len(seeds))
+
+
+def make_learner(num_states, num_actions, seeds, cfg=None):
+    return LEARNER.make(cfg or LearnerConfig(), layout(num_states, num_actions, seeds))
 
 
 def test_encoding_hand_worked():
-    learner = RNNLearner(num_states=2, num_actions=3, seeds=[0])
+    learner = RNNLearner(layout(2, 3, [0]))
     # last action b (1) into control state g2 (1), succeeded: entry b*|S_C| + g2 = 3 is +1
     x = learner.encode(torch.tensor([1]), torch.tensor([1]), torch.tensor([False]), torch.tensor([False]))
     assert x.flatten().tolist() == [0, 0, 0, 1, 0, 0]
@@ -64,11 +73,11 @@ def _drive(learner, steps, executions, seed=0):
     ("history", 0, "probs"), ("truncated", 0, "probs"), ("history", 2, "logits"), ("history", 1, "probs")])
 def test_forward_engine_equals_autograd(grad_mode, lookahead, loss_input):
     cfg = dict(grad_mode=grad_mode, lookahead=lookahead, loss_input=loss_input)
-    a = _drive(RNNLearner(4, 3, [1, 2, 3], LearnerConfig(engine="autograd", **cfg)), steps=9, executions=5)
-    b = _drive(ForwardAccumulationLearner(4, 3, [1, 2, 3], LearnerConfig(**cfg)), steps=9, executions=5)
+    a = _drive(RNNLearner(layout(4, 3, [1, 2, 3]), LearnerConfig(engine="autograd", **cfg)), steps=9, executions=5)
+    b = _drive(ForwardAccumulationLearner(layout(4, 3, [1, 2, 3]), LearnerConfig(**cfg)), steps=9, executions=5)
     for k in a.params:
         assert torch.allclose(a.params[k], b.params[k], atol=2e-6), k
-    assert torch.equal(a.params["w_out"][2], RNNLearner(4, 3, [1, 2, 3]).params["w_out"][2])  # inactive run
+    assert torch.equal(a.params["w_out"][2], RNNLearner(layout(4, 3, [1, 2, 3])).params["w_out"][2])  # inactive run
 
 
 def test_history_semantics_equal_literal_leaf_copies():
@@ -76,9 +85,9 @@ def test_history_semantics_equal_literal_leaf_copies():
     graph kept, each step's loss back-propagated through the execution so far and
     the copies' gradients summed, then clip and SGD."""
     torch.manual_seed(0)
-    learner = ForwardAccumulationLearner(3, 3, [7], LearnerConfig())
+    learner = ForwardAccumulationLearner(layout(3, 3, [7]), LearnerConfig())
     params = {k: v.clone() for k, v in learner.params.items()}
-    ref = RNNLearner(3, 3, [7], LearnerConfig(engine="autograd"))
+    ref = RNNLearner(layout(3, 3, [7]), LearnerConfig(engine="autograd"))
     learner.begin(1)
     h = torch.zeros(1, 1, 5)
     c = torch.zeros(1, 1, 5)
@@ -120,14 +129,14 @@ def test_single_enabled_action_is_taken():
 
 def test_bad_learner_config_rejected():
     with pytest.raises(ValueError, match="grad_mode"):
-        LearnerConfig(grad_mode="bptt")
+        LEARNER.check(LearnerConfig(grad_mode="bptt"))
     with pytest.raises(ValueError, match="recompute"):
-        LearnerConfig(grad_mode="recompute")
-    LearnerConfig(grad_mode="recompute", engine="autograd")
+        LEARNER.check(LearnerConfig(grad_mode="recompute"))
+    LEARNER.check(LearnerConfig(grad_mode="recompute", engine="autograd"))
 
 
 def test_sparse_input_gradient_norm_counts_repeated_rows_once():
-    from tsc.learner import _row_sum_norm2
+    from tsc.learners.iosti import _row_sum_norm2
 
     rows = torch.tensor([[3, 1, 3, 0, 1], [2, 2, 2, 2, 2]])
     values = torch.randn(2, 5, 4)
@@ -136,7 +145,7 @@ def test_sparse_input_gradient_norm_counts_repeated_rows_once():
 
 
 def test_failure_sign_option():
-    learner = RNNLearner(num_states=2, num_actions=3, seeds=[0], cfg=LearnerConfig(failure_sign=False))
+    learner = RNNLearner(layout(2, 3, [0]), LearnerConfig(failure_sign=False))
     x = learner.encode(torch.tensor([0]), torch.tensor([2]), torch.tensor([True]), torch.tensor([False]))
     assert x.flatten().tolist() == [0, 0, 0, 0, 1, 0]
 
@@ -145,7 +154,7 @@ def test_recompute_mode_is_exact_backprop_with_current_parameters():
     """One-step executions have no history: recompute equals history there, and
     differs once the prefix is recomputed with parameters that moved since."""
     def run(mode, steps):
-        return _drive(RNNLearner(4, 3, [1, 2], LearnerConfig(engine="autograd", grad_mode=mode)), steps=steps,
+        return _drive(RNNLearner(layout(4, 3, [1, 2]), LearnerConfig(engine="autograd", grad_mode=mode)), steps=steps,
                       executions=3)
 
     for k in ("w_input", "w_hidden", "w_out"):
@@ -169,7 +178,7 @@ def test_repeated_input_rows_match_autograd():
                 init = torch.tensor([False, False])
         return learner
 
-    a = drive(RNNLearner(2, 3, [11, 12], LearnerConfig(engine="autograd")))
-    b = drive(ForwardAccumulationLearner(2, 3, [11, 12], LearnerConfig()))
+    a = drive(RNNLearner(layout(2, 3, [11, 12]), LearnerConfig(engine="autograd")))
+    b = drive(ForwardAccumulationLearner(layout(2, 3, [11, 12]), LearnerConfig()))
     for k in a.params:
         assert torch.allclose(a.params[k], b.params[k], atol=2e-6), k

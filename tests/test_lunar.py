@@ -14,7 +14,8 @@ from tsc.envs.lunar import (
 )
 from tsc.oracles import ORACLES
 from tsc.domains.lunar import LunarScenario, LunarTrainer, restriction_oracle_tables
-from tsc.trainer import RunSpec, Schedule
+from tsc.config import Schedule
+from tsc.core import RunSpec
 
 
 def test_specs():
@@ -71,15 +72,15 @@ def test_operators():
     from gymnasium.envs.box2d.lunar_lander import heuristic
 
     expected = [heuristic(e, o) for e, o in zip(env.landers, obs)]
-    assert Operator("heuristic", num_landers=4)(env.landers, obs).tolist() == expected
+    assert Operator("heuristic", num_landers=4)(env.landers, obs, env.rng).tolist() == expected
     laggy = Operator("laggy", p=1.0, num_landers=4)
     laggy.last = torch.tensor([3, 3, 3, 3])
-    assert laggy(env.landers, obs).tolist() == [3, 3, 3, 3]  # always repeats
+    assert laggy(env.landers, obs, env.rng).tolist() == [3, 3, 3, 3]  # always repeats
     noisy = Operator("noisy", num_landers=2000)
     big = LunarSharedEnv(1)
     o, _ = big.vec.reset(seed=0)
     pilot = heuristic(big.landers[0], o[0])
-    acts = noisy(big.landers * 2000, o.repeat(2000, 0))
+    acts = noisy(big.landers * 2000, o.repeat(2000, 0), LunarSharedEnv(2000).rng)
     changed = (acts != pilot).float().mean().item()
     assert 0.08 < changed < 0.16  # p = 0.15, of which 1/4 redraws the same action
     with pytest.raises(ValueError, match="unknown operator"):

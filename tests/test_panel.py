@@ -6,13 +6,16 @@ import torch
 from tensordict import TensorDict
 
 from tests.conftest import load_scenario
-from tsc import fused
+from tsc import native
 from tsc.domains.automata import AutomataTrainer
-from tsc.learner import LearnerConfig
-from tsc.oracles import MAX_MEMBERS, ORACLES, PanelSpec, answer_tables
-from tsc.panel import PanelOracle, trust_means
+from tsc.learners.iosti import IostiConfig as LearnerConfig
+from tsc.core import MAX_MEMBERS, ORACLES, PanelSpec
+from tsc.oracles import answer_tables
+from tsc.core import trust_means
+from tsc.panel import PanelOracle
 from tsc.stats import wilson
-from tsc.trainer import RunSpec, Schedule, stream
+from tsc.config import Schedule
+from tsc.core import RunSpec, stream
 
 SCHEDULE = Schedule(epochs=3, max_length=6, repeats=2, test_executions=5, test_steps=20)
 PANEL_RUNS = [
@@ -29,9 +32,7 @@ PANEL_RUNS = [
 
 
 def _run(scenario, runs, engine="fused", general=False):
-    trainer = AutomataTrainer(scenario, runs, SCHEDULE, LearnerConfig(engine=engine))
-    if general:
-        trainer.fused_loop = lambda on_step: None
+    trainer = AutomataTrainer(scenario, runs, SCHEDULE, LearnerConfig(engine=engine), loop="general" if general else "auto")
     trainer.train()
     results = trainer.test()
     numbers = [(r.test_failure_pct, r.train_queries_per_epoch, r.train_failure_pct_per_epoch, r.train_trust_per_epoch)
@@ -39,7 +40,7 @@ def _run(scenario, runs, engine="fused", general=False):
     return numbers, trainer.trust.clone(), trainer.asked.clone()
 
 
-@pytest.mark.skipif(fused.native is None, reason="the native module is not built")
+@pytest.mark.skipif(native.module is None, reason="the native module is not built")
 def test_panels_fused_equal_the_general_loop_with_autograd(scenario):
     a, trust_a, asked_a = _run(scenario, PANEL_RUNS, "autograd", general=True)
     b, trust_b, asked_b = _run(scenario, PANEL_RUNS)
@@ -138,7 +139,7 @@ def test_bad_panel_configs_are_refused(tmp_path):
     from hydra import compose, initialize_config_dir
 
     from tests.conftest import ROOT, TINY_OVERRIDES
-    from tsc.config import register_configs
+    from tsc.configstore import register_configs
     from tsc.experiment import ConfigError, run_experiment
 
     register_configs()

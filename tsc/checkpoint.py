@@ -30,25 +30,18 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be used, with what to do about it."""
 
 
-def _rows(trainer, mine: slice) -> tuple[int, int, int]:
-    """A job's control states within the batch: (offset, count) and its input rows."""
-    offset = int(trainer.learner.run_offset[mine.start])
-    states = int(trainer.learner.run_states[mine.start])
-    return offset, states, states * trainer.num_actions
-
-
 def state_of(trainer, mine: slice) -> dict[str, Any]:
     """What the runs ``mine`` of a batch learned, in the layout of the job alone."""
-    offset, states, rows = _rows(trainer, mine)
-    learner = {k: v[mine].clone() for k, v in trainer.learner.params.items()}
-    learner["w_input"] = learner["w_input"][:, :rows].clone()
-    q_table = trainer.q_table[mine][:, :, offset:offset + states].clone() if trainer.q_table is not None else None
-    dqn = None
-    if trainer.rl_config.variant == "dqn" and "general" in vars(trainer) and "rl" in trainer.gate.heuristics:
-        net = trainer.gate.heuristics["rl"].q_net
-        dqn = {k: v.detach()[mine].clone() for k, v in net.state_dict().items()}
-        dqn["w1"] = dqn["w1"][..., offset:offset + states].clone()
-    return {"learner": learner, "q_table": q_table, "dqn": dqn}
+    layout = trainer.learner.layout
+    q_table = dqn = None
+    if layout.num_states is not None:
+        offset, states = layout.offsets[mine.start], layout.num_states[mine.start]
+        if trainer.q_table is not None:
+            q_table = trainer.q_table[mine][:, :, offset:offset + states].clone()
+        if trainer.dqn_gate is not None:
+            dqn = {k: v.detach()[mine].clone() for k, v in trainer.dqn_gate.q_net.state_dict().items()}
+            dqn["w1"] = dqn["w1"][..., offset:offset + states].clone()
+    return {"learner": trainer.learner.run_state(mine), "q_table": q_table, "dqn": dqn}
 
 
 def save(path: Path, state: dict[str, Any], config: dict[str, Any], scenario_name: str,
@@ -89,18 +82,15 @@ def load(run_folder: str | os.PathLike) -> dict[str, Any]:
 
 def restore(trainer, data: dict[str, Any]) -> None:
     """Load a checkpoint's learned state into a fresh trainer of the same job."""
-    params = trainer.learner.params
-    for name, value in data["learner"].items():
-        if name not in params or params[name].shape != value.shape:
-            raise CheckpointError(f"the checkpoint's learner ({name} {tuple(value.shape)}) does not fit this config's "
-                                  f"({tuple(params[name].shape) if name in params else 'missing'}): keep the run's "
-                                  "learner settings, scenario and num_seeds")
-        params[name].copy_(value)
+    try:
+        trainer.learner.load_run_state(data["learner"])
+    except (ValueError, KeyError, IndexError) as err:
+        raise CheckpointError(f"{err}: keep the run's learner settings, scenario and num_seeds") from None
     if trainer.q_table is not None:
         if data.get("q_table") is None:
             raise CheckpointError("the run trained no RL gate: a test with heuristic=rl needs a run trained with it")
         trainer.q_table.copy_(data["q_table"])
-    if trainer.rl_config.variant == "dqn" and any(r.heuristic == "rl" for r in trainer.runs):
+    if trainer.dqn_gate is not None:
         if data.get("dqn") is None:
             raise CheckpointError("the run trained no DQN gate: heuristic.variant=dqn needs a run trained with it")
-        trainer.gate.heuristics["rl"].q_net.load_state_dict(data["dqn"])
+        trainer.dqn_gate.q_net.load_state_dict(data["dqn"])

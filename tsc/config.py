@@ -1,9 +1,11 @@
-"""Typed configuration schemas, registered in Hydra's ConfigStore.
+"""Typed configuration schemas (registered in Hydra's ConfigStore by
+:func:`tsc.configstore.register_configs`).
 
 Every YAML file of a group extends its schema (``defaults: [<schema>, _self_]``),
 so a misspelt field or a wrong type fails when Hydra composes the config, with
 Hydra's own message, before any work starts. Values are checked once more by
-:func:`validate` (ranges, names), which also serves runs made without Hydra.
+:func:`tsc.experiment.validate` (ranges, names), which also serves runs made
+without Hydra. A scenario's schema is its domain's, a learner's its plug-in's.
 """
 
 from __future__ import annotations
@@ -13,13 +15,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, List, Optional
 
-from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING, OmegaConf
-
-from tsc.learner import LearnerConfig
-
-# The query heuristics (SPEC §2.5), in the order of their per-run index.
-HEURISTICS = ("none", "random", "always", "entropy", "util", "rl")
+from omegaconf import MISSING
 
 
 @dataclass
@@ -103,7 +99,7 @@ class TrainConfig:
     scenario: Any = MISSING
     oracle: OracleConfig = field(default_factory=OracleConfig)
     heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
-    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    learner: Any = None  # the learner plug-in's config (tsc.learners); None: the default, learner=iosti
     schedule: Schedule = field(default_factory=Schedule)
     seed: int = 0
     num_seeds: int = 5
@@ -114,6 +110,7 @@ class TrainConfig:
     force: bool = False
     rollouts: str = "none"  # none | test | all: save rollouts as memory-mapped TensorDicts
     checkpoint: bool = True  # write checkpoint.pt: every seed's learner and gate, for tsc.evaluate and tsc.play
+    loop: str = "auto"  # auto: the fastest engine that can run the batch (tsc.engines); general: the TorchRL loop
 
 
 def config_dir() -> str:
@@ -139,30 +136,3 @@ def short_dirname(name: str) -> str:
         return name
     digest = hashlib.sha1(name.encode()).hexdigest()[:12]
     return f"{name[:100]}~{digest}"
-
-
-def register_configs() -> None:
-    OmegaConf.register_new_resolver("tsc_dirname", short_dirname, replace=True)
-    cs = ConfigStore.instance()
-    cs.store(name="train_schema", node=TrainConfig)
-    # schemas live in their own group, out of the option lists of the groups they type
-    from tsc.domains import builtin_domains
-
-    for domain in builtin_domains():
-        cs.store(group="schema/scenario", name=domain.kind, node=domain.schema)
-    cs.store(group="schema", name="oracle", node=OracleConfig)
-    cs.store(group="schema", name="heuristic", node=HeuristicConfig)
-    _find_our_plugins()
-
-
-def _find_our_plugins() -> None:
-    """Hydra finds launchers by listing the ``hydra_plugins`` namespace package, and
-    an editable install's namespace lists nothing outside the checkout (setuptools'
-    import hook finds modules but cannot list them): add our plugins' folder to it so
-    ``hydra/launcher=tsc_batched`` works from any folder."""
-    import hydra_plugins
-    import hydra_plugins.tsc_launcher as ours
-
-    folder = str(Path(ours.__file__).resolve().parent.parent)
-    if folder not in list(hydra_plugins.__path__):
-        hydra_plugins.__path__.append(folder)

@@ -36,8 +36,10 @@ def compose(data: dict[str, Any], overrides: list[str]):
     from hydra import initialize_config_dir
     from hydra.errors import HydraException
 
-    from tsc.config import TrainConfig, config_dir, register_configs
+    from tsc.config import TrainConfig, config_dir
+    from tsc.configstore import named_learners, register_configs, register_learner
     from tsc.experiment import to_config
+    from tsc.learners import learner_for
 
     if data.get("overrides") is None:  # made without Hydra: the saved config, with field overrides only
         if any(o.split("=", 1)[0].lstrip("+~") in GROUPS for o in overrides):
@@ -46,6 +48,12 @@ def compose(data: dict[str, Any], overrides: list[str]):
         base = OmegaConf.merge(OmegaConf.structured(TrainConfig), data["config"])
         return to_config(OmegaConf.merge(base, OmegaConf.from_dotlist(overrides)))
     register_configs()
+    for name in named_learners(data["overrides"]):  # a module the run folder names is imported only if you name it
+        if name not in named_learners(overrides):
+            raise CheckpointError(f"this run's learner '{name}' is a module outside tsc; tsc.evaluate imports it only "
+                                  f"when you name it: add learner={name} to the command")
+    for name in named_learners(overrides):
+        register_learner(learner_for(name))
     dirs = [f"hydra.searchpath=[{','.join('file://' + d for d in data['config_dirs'])}]"] if data["config_dirs"] else []
     try:
         with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
@@ -72,8 +80,7 @@ def check_learned_unchanged(data: dict[str, Any], cfg) -> None:
 
 def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None = None) -> dict[str, Any]:
     """Re-test the run's checkpoint; write and return ``evaluation.json``'s content."""
-    from tsc.domains import domain_for
-    from tsc.experiment import ConfigError, _raw_scenario, run_specs, summarise, validate
+    from tsc.experiment import ConfigError, domain_of, raw_scenario, run_specs, summarise, validate
     from tsc.files import write_json_atomic
 
     if name is not None and not name.replace("_", "").replace("-", "").isalnum():
@@ -83,11 +90,10 @@ def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None
     cfg = compose(data, list(overrides))
     validate(cfg)
     check_learned_unchanged(data, cfg)
-    raw = _raw_scenario(cfg)
-    domain = domain_for(raw.get("kind"))
-    scenario = domain.parse(raw, name=data["scenario_name"], where=f"scenario '{data['scenario_name']}'")
+    domain = domain_of(cfg)
+    scenario = domain.parse(raw_scenario(cfg), name=data["scenario_name"], where=f"scenario '{data['scenario_name']}'")
     runs = run_specs(cfg)
-    trainer = domain.make_trainer([scenario] * len(runs), runs, cfg)
+    trainer = domain.make_trainer([scenario] * len(runs), runs, cfg, loop=cfg.loop)
     checkpoint.restore(trainer, data)
     start = time.perf_counter()
     results = trainer.test()

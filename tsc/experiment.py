@@ -23,12 +23,14 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
-from tsc.config import HEURISTICS, TrainConfig
+from tsc.config import TrainConfig
+from tsc.core import (CHOOSERS, COMPOSITE, HEURISTICS, MAX_HORIZON, MAX_MEMBERS, ORACLES, PEOPLE, TABLES, ConfigError,
+                      PanelSpec, RunSpec)
 from tsc.domains import domain_for
+from tsc.engines import LOOPS
 from tsc.files import write_gif, write_json_atomic
-from tsc.oracles import CHOOSERS, COMPOSITE, MAX_MEMBERS, ORACLES, PEOPLE, TABLES, PanelSpec
+from tsc.learners import config_of, learner_for
 from tsc.stats import seed_mean, seed_std
-from tsc.trainer import RunSpec
 
 log = logging.getLogger("tsc")
 
@@ -50,10 +52,6 @@ def say(line: str) -> None:
 ROLLOUT_MODES = ("none", "test", "all")
 
 
-class ConfigError(ValueError):
-    """A config value outside what the experiment accepts."""
-
-
 def _check(ok: bool, message: str) -> None:
     if not ok:
         raise ConfigError(message)
@@ -73,7 +71,7 @@ def validate(cfg: TrainConfig) -> None:
             _check(member in TABLES + ("drifting",),
                    f"oracle.members: '{member}' is not an oracle a panel can ask; choose from {list(TABLES) + ['drifting']}")
         _check(o.chooser in CHOOSERS, f"oracle.chooser='{o.chooser}' must be one of {list(CHOOSERS)}")
-        _check(1 <= o.horizon <= 32, f"oracle.horizon={o.horizon} must be in [1, 32] steps")
+        _check(1 <= o.horizon <= MAX_HORIZON, f"oracle.horizon={o.horizon} must be in [1, {MAX_HORIZON}] steps")
         _check(0.0 < o.memory <= 1.0, f"oracle.memory={o.memory} must be in (0, 1]")
         _check(o.explore >= 0.0, f"oracle.explore={o.explore} must be >= 0")
         for field_name in ("first", "then"):
@@ -102,6 +100,13 @@ def validate(cfg: TrainConfig) -> None:
     for name in ("max_length", "repeats", "test_executions", "test_steps"):
         value = getattr(s, name)
         _check(value >= 1, f"schedule.{name}={value} must be >= 1")
+    _check(cfg.loop in LOOPS, f"loop='{cfg.loop}' is unknown; choose one of {list(LOOPS)}")
+    learner = config_of(cfg)
+    plugin = learner_for(getattr(learner, "name", None))
+    plugin.check(learner)
+    _check(not (plugin.discrete or (h.name == "rl" and h.variant == "tabular")) or domain_of(cfg).discrete,
+           "this scenario's domain gives the control no discrete state: choose a learner and gate that read its "
+           "observation (learner=mlp or gru, heuristic.variant=dqn)")
     _check(cfg.rollouts in ROLLOUT_MODES, f"rollouts='{cfg.rollouts}' is unknown; choose one of {list(ROLLOUT_MODES)}")
     _check(cfg.logger in LOGGERS, f"logger='{cfg.logger}' is unknown; choose one of {list(LOGGERS)}")
     if cfg.logger in ("tensorboard", "wandb"):  # fail before training, not when logging after it
@@ -120,7 +125,7 @@ def to_config(cfg: DictConfig | TrainConfig) -> TrainConfig:
     if not isinstance(obj, TrainConfig):
         raise ConfigError("the config does not follow the train schema")
     choice = _scenario_file()
-    if choice and not _raw_scenario(obj).get("name"):  # named now: a worker parses it where Hydra says nothing
+    if choice and not raw_scenario(obj).get("name"):  # named now: a worker parses it where Hydra says nothing
         if isinstance(obj.scenario, dict):
             obj.scenario["name"] = choice
         else:
@@ -197,7 +202,9 @@ def make_logger(kind: str, output_dir: Path):
 def describe(cfg: TrainConfig, scenario_name: str) -> dict[str, Any]:
     h = cfg.heuristic
     panel = panel_of(cfg.oracle)
+    learner = getattr(config_of(cfg), "name", "iosti")
     return {
+        **({"learner": learner} if learner != "iosti" else {}),  # the default learner's runs say nothing
         "scenario": scenario_name,
         "oracle": oracle_label(cfg.oracle),
         **({"members": list(panel.members)} if panel is not None else {}),
@@ -221,13 +228,19 @@ def _scenario_file() -> str | None:
     return None
 
 
-def _raw_scenario(cfg: TrainConfig) -> dict[str, Any]:
+def raw_scenario(cfg: TrainConfig) -> dict[str, Any]:
+    """A config's scenario as a plain mapping (its YAML's fields)."""
     return dataclasses.asdict(cfg.scenario) if dataclasses.is_dataclass(cfg.scenario) else dict(cfg.scenario)
+
+
+def domain_of(cfg: TrainConfig):
+    """The domain of a config's scenario (its ``kind``)."""
+    return domain_for(raw_scenario(cfg).get("kind"))
 
 
 def scenario_of(cfg: TrainConfig):
     """The validated scenario of a config, parsed by its domain (the ``kind``)."""
-    raw = _raw_scenario(cfg)
+    raw = raw_scenario(cfg)
     choice = _scenario_file()
     name = raw.get("name") or choice or "scenario"
     where = f"scenario file '{choice}.yaml'" if choice else f"scenario '{name}'"
@@ -238,10 +251,11 @@ def batch_key(cfg: TrainConfig) -> str:
     """Configs with the same key can train side by side in one batch: everything but
     the per-run settings (seeds, oracle, error rate, heuristic and its thresholds)
     and what the domain lets differ (automata: the use case)."""
-    raw = _raw_scenario(cfg)
+    raw = raw_scenario(cfg)
     shared = {
         "scenario": domain_for(raw.get("kind")).batch_key(raw),
-        "learner": dataclasses.asdict(cfg.learner),
+        "learner": dataclasses.asdict(config_of(cfg)),
+        "loop": cfg.loop,
         "schedule": dataclasses.asdict(cfg.schedule),
         "teacher_gamma": cfg.oracle.gamma,
         "rl": dataclasses.asdict(dataclasses.replace(cfg.heuristic.rl_config(), epsilon=0.0)),
@@ -262,18 +276,20 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
         raise ConfigError("run_batch needs configs that differ only in use case, seeds, oracle and heuristic settings")
     first = cfgs[0]
     torch.set_num_threads(first.num_threads)
-    domain = domain_for(_raw_scenario(first).get("kind"))
+    domain = domain_of(first)
     scenarios = [scenario_of(c) for c in cfgs]
     specs = [run_specs(c) for c in cfgs]
     runs = [s for group in specs for s in group]
-    trainer = domain.make_trainer([s for s, group in zip(scenarios, specs) for _ in group], runs, first)
+    person = None
     if any(c.oracle.name == "human" for c in cfgs):
         from tsc.people import LOG, PersonSettings
 
         _check(len(cfgs) == 1 and output_dir is not None,
                "oracle=human runs one job at a time, in its own folder (a person answers it, and answers.jsonl keeps "
                "the answers): not in a batch (hydra/launcher=tsc_batched)")
-        trainer.person = PersonSettings(first.oracle.answers, output_dir / LOG if output_dir else None, first.oracle.sees)
+        person = PersonSettings(first.oracle.answers, output_dir / LOG if output_dir else None, first.oracle.sees)
+    trainer = domain.make_trainer([s for s, group in zip(scenarios, specs) for _ in group], runs, first,
+                                  person=person, loop=first.loop)
     label = ("+".join(sorted({s.name for s in scenarios})) if len(cfgs) > 1
              else f"{scenarios[0].name}/{first.oracle.name}/{first.heuristic.name}")
     epochs = first.schedule.epochs
@@ -308,7 +324,7 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
         mine = slice(offset, offset + len(group))
         offset += len(group)
         metrics = {**summarise(results[mine], cfg), **domain.metrics(results[mine], scenario), **timing,
-                   "config": {**describe(cfg, scenario.name), "kind": _raw_scenario(cfg).get("kind") or "automata",
+                   "config": {**describe(cfg, scenario.name), "kind": raw_scenario(cfg).get("kind") or "automata",
                               **domain.describe(scenario)}}
         if cfg.rollouts != "none":
             phases = ("train", "test") if cfg.rollouts == "all" else ("test",)

@@ -15,7 +15,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from tsc.config import HEURISTICS
+from tsc.core import HEURISTICS
 
 
 class NeverQuery(TensorDictModuleBase):

@@ -13,53 +13,15 @@ loop does:
 Any of them errs with ``oracle.error_rate`` (a noisy oracle). Beyond one table,
 ``drifting`` answers as one table oracle, then, after a number of queries, as another;
 and a ``panel`` asks one of several members chosen by the trust it learned in them
-(:class:`PanelSpec`, :mod:`tsc.panel`).
+(:class:`tsc.core.PanelSpec`, :mod:`tsc.panel`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 
+from tsc.core import ORACLES
 from tsc.scenarios import SharedAutomata
-
-ORACLES = ("teacher", "expert", "adversary", "human")
-TABLES = ("teacher", "expert", "adversary")  # oracles that are answer tables
-PEOPLE = ("human",)  # oracles that are people: asked only when the gate queries (tsc.people)
-COMPOSITE = ("drifting", "panel")  # oracles made of table oracles (tsc.panel)
-CHOOSERS = ("trust", "uniform")
-MAX_MEMBERS = 4  # as tsc/csrc/fused.cpp
-
-
-@dataclass(frozen=True)
-class PanelSpec:
-    """Several oracles and how the control deals with them (one member: a single
-    oracle whose trust is learned, e.g. to decline it).
-
-    ``members``: table oracles or ``drifting`` (``drift``: answer as ``first`` for the
-    first ``after`` queries to it, then as ``then``). When the gate queries, the
-    ``chooser`` picks whom to ask: ``trust`` — the member with the highest trust, plus
-    an exploration bonus in training (UCB, weight ``explore``) — or ``uniform``.
-    Trust is learned from what happens after following a member: the steps
-    succeeded and failed among the ``horizon`` steps from its answer on, added to a
-    Beta(1, 1) prior, older evidence weighed by ``memory`` per new judgement; frozen at
-    test. With ``decline``, the control does not follow a member whose trust is below
-    one half (it acts on its own, and the query still counts)."""
-
-    members: tuple[str, ...]
-    chooser: str = "trust"
-    horizon: int = 5
-    decline: bool = False
-    memory: float = 1.0
-    explore: float = 1.0
-    drift: tuple[str, str, int] = ("teacher", "adversary", 300)
-
-    def tables(self) -> list[tuple[int, int, int]]:
-        """Per member: (its first table, its table after the drift, queries before it; -1: never)."""
-        first, then, after = self.drift
-        return [(TABLES.index(first), TABLES.index(then), after) if m == "drifting" else (TABLES.index(m), TABLES.index(m), -1)
-                for m in self.members]
 
 
 def teacher_values(scenario: SharedAutomata, gamma: float = 0.9, tol: float = 1e-10) -> torch.Tensor:

@@ -19,13 +19,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from tsc.oracles import MAX_MEMBERS, PanelSpec
+from tsc.core import MAX_MEMBERS, PanelSpec, trust_means
 from tsc.rng import CounterRNG
-
-
-def trust_means(trust: torch.Tensor) -> torch.Tensor:
-    """The mean of each member's Beta(1 + successes, 1 + failures), ``[..., members]``."""
-    return (trust[..., 0].double() + 1) / (trust[..., 0].double() + trust[..., 1].double() + 2)
 
 
 class PanelOracle(TensorDictModuleBase):

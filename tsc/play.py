@@ -73,33 +73,33 @@ class Simulated:
 
     def __init__(self, kind: str, p: float | None, seed: int):
         from tsc.envs.lunar import Operator
-        from tsc.rng import derive_keys, stream_id
+        from tsc.rng import CounterRNG, derive_keys, stream_id
 
         self.operator = Operator(kind, p, 1)
-        self.operator.rng.reseed(derive_keys(seed, stream_id("play/pilot"), torch.arange(1)))
+        self.rng = CounterRNG(derive_keys(seed, stream_id("play/pilot"), torch.arange(1)))
         self.quit = False
 
     def reset(self) -> None:
         self.operator.reset()
 
     def __call__(self, env, obs: np.ndarray, step: int) -> int:
-        return int(self.operator([env.unwrapped], obs[None])[0])
+        return int(self.operator([env.unwrapped], obs[None], self.rng)[0])
 
 
 def control_of(data: dict, index: int):
     """The learner of the checkpoint's seed ``index``, and the discretisation it saw."""
-    from tsc.config import LearnerConfig
-    from tsc.envs.lunar import DiscretizeTransform, checked_edges
-    from tsc.learner import make_learner
+    from tsc.envs.lunar import DiscretizeTransform, LunarSharedEnv, checked_edges
+    from tsc.learners import LearnerLayout, learner_for
 
     cfg = data["config"]
     edges = checked_edges(cfg["scenario"].get("edges"))
     discretize = DiscretizeTransform(edges)
-    learner_cfg = LearnerConfig(**cfg["learner"])
+    plugin = learner_for(cfg["learner"].get("name"))
     seed = cfg["seed"] + index
-    learner = make_learner(discretize.num_states, 2, [seed], learner_cfg)
-    for name, value in data["learner"].items():
-        learner.params[name].copy_(value[index:index + 1])
+    layout = LearnerLayout(seeds=[seed], num_actions=2, num_states=[discretize.num_states], offsets=[0],
+                           observation_size=LunarSharedEnv.observation_shape[0])
+    learner = plugin.make(plugin.schema(**cfg["learner"]), layout)
+    learner.load_run_state({name: value[index:index + 1] for name, value in data["learner"].items()})
     return learner, discretize, seed
 
 
@@ -137,9 +137,10 @@ def fly(run: Path, pilot_kind: str, control: str, episodes: int, seed_index: int
                 break
             choice = INJECT
             if control == "learned":
-                state = discretize.state_of(torch.as_tensor(obs[:6], dtype=torch.float32)).view(1)
+                seen = torch.as_tensor(obs, dtype=torch.float32)
+                seen = discretize.state_of(seen).view(1) if learner.observation_key == "control_state" else seen[None]
                 with torch.no_grad():
-                    _, _, action = learner(state, torch.tensor([last]), torch.tensor([failed]),
+                    _, _, action = learner(seen, torch.tensor([last]), torch.tensor([failed]),
                                            torch.ones(1, 2, dtype=torch.bool), torch.tensor([step == 0]))
                 choice = int(action[0])
             executed = wanted if choice == INJECT else NOOP

@@ -24,7 +24,7 @@ from torchrl.modules import EGreedyModule, QValueModule
 from tsc.config import RLGateConfig
 from tsc.rng import CounterRNG
 
-__all__ = ["DQNGate", "RLGate", "RLGateConfig", "RunLinear", "RunMLP"]
+__all__ = ["DQNGate", "RLGate", "RunLinear", "RunMLP"]
 
 LEARNED, QUERY = 0, 1
 

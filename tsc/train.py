@@ -11,8 +11,10 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from tsc.config import config_dir, register_configs
+from tsc.config import config_dir
+from tsc.configstore import named_learners, register_configs, register_learner
 from tsc.experiment import ConfigError, run_experiment
+from tsc.learners import learner_for
 from tsc.scenarios import ScenarioError
 
 register_configs()
@@ -32,12 +34,19 @@ def main(cfg: DictConfig) -> float:
 
 
 def cli() -> None:
-    """The console entry point: ``--version``, else Hydra's command line."""
+    """The console entry point: ``--version``, else Hydra's command line (a learner
+    named by module path is registered as a ``learner`` option first)."""
     if "--version" in sys.argv[1:]:
         from importlib.metadata import version
 
         print(f"tsc {version('tsc')}")
         return
+    try:
+        for name in named_learners(sys.argv[1:]):
+            register_learner(learner_for(name))
+    except ConfigError as err:
+        print(f"[tsc] {err}", file=sys.stderr)
+        sys.exit(2)
     main()
 
 

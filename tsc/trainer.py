@@ -1,109 +1,84 @@
-"""Training and testing a batch of runs (SPEC §2.4 schedule).
+"""Training and testing a batch of runs.
 
 A *run* is one seed of one configuration (oracle, heuristic, thresholds). All runs
-of a batch share the domain and the schedule and step in lock-step, each with its
-own environment copies, learner parameters, gate state and random streams, so a
-run's numbers do not depend on which other runs share its batch.
+of a batch share the domain, the learner and the schedule and step in lock-step,
+each with its own environment copies, learner parameters, gate state and random
+streams, so a run's numbers do not depend on which other runs share its batch.
 
-A :class:`Trainer` holds what a batch learns (the learner, the RL gate's Q-table)
-and its domain's hooks; a loop runs it: the native fused loop where the domain has
-one (:mod:`tsc.fused`), else the general TorchRL loop (:mod:`tsc.loop`), built on
-first use so that a fused run never imports TorchRL.
+A :class:`Trainer` holds what a batch learns (the learner, the RL gate's Q-table or
+DQN, the panels' trust) and its domain's hooks; a loop runs it, the one
+:func:`tsc.engines.choose` picks for the batch (a native loop where the domain
+declares one that fits, else the general TorchRL loop).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from functools import cached_property
-from typing import Callable
+from typing import Any, Callable
 
 import torch
 
-from tsc.config import HEURISTICS, RLGateConfig, Schedule
-from tsc.learner import LearnerConfig, make_learner
-from tsc.oracles import COMPOSITE, MAX_MEMBERS, ORACLES, PanelSpec
-from tsc.rng import derive_keys, stream_id
+from tsc import engines
+from tsc.config import RLGateConfig, Schedule
+from tsc.core import MAX_MEMBERS, ORACLES, Execution, RunResult, RunSpec, RunTable, trust_means
+from tsc.learners import LearnerLayout, learner_for
 
-__all__ = ["Execution", "RunResult", "RunSpec", "Schedule", "Trainer", "stream"]
-
-
-@dataclass
-class RunSpec:
-    """One run: a seed and the oracle/heuristic settings it is trained with."""
-
-    seed: int
-    oracle: str = "teacher"
-    heuristic: str = "none"
-    beta: float = 0.0
-    at_test: bool = False
-    budget: int = -1
-    query_cost: float = 0.0
-    error_rate: float = 0.0
-    epsilon: float = 0.05
-    panel: PanelSpec | None = None  # a panel of oracles, or one whose trust is learned
-
-
-@dataclass
-class RunResult:
-    train_failure_pct_per_epoch: list[float] = field(default_factory=list)
-    train_queries_per_epoch: list[float] = field(default_factory=list)
-    train_steps_per_epoch: list[float] = field(default_factory=list)
-    test_failure_pct: float = 0.0
-    test_queries_per_execution: float = 0.0
-    test_queries_per_200_steps: float = 0.0
-    test_total_reward: float = 0.0
-    test_outcomes: dict[str, int] = field(default_factory=dict)
-    train_trust_per_epoch: list[list[float]] = field(default_factory=list)  # per epoch, each member's trust
-
-
-def stream(seeds: torch.Tensor, name: str, copies: int = 1) -> torch.Tensor:
-    """Per-copy keys for a named stream: depend on the run's seed and copy index only."""
-    copy = torch.arange(copies).repeat(len(seeds))
-    return derive_keys(seeds.repeat_interleave(copies), stream_id(name), copy)
-
-
-@dataclass
-class Execution:
-    """What one execution of every copy produced (flat over runs x copies)."""
-
-    failures: torch.Tensor
-    queries: torch.Tensor
-    steps: torch.Tensor
-    reward: torch.Tensor
-    terminated: torch.Tensor  # the episode ended by itself (not by the step limit)
-    landed: torch.Tensor  # ... and the lander came to rest (Lunar Lander)
+__all__ = ["Trainer"]
 
 
 class Trainer:
-    """Learner and gate state for a batch of runs; domains supply the env."""
+    """Learner and gate state for a batch of runs; domains supply the env.
 
-    num_states: int
+    A domain's trainer sets ``num_states`` (its control states: the discrete view
+    the Iosti learner and the tabular RL gate read; None if it has none),
+    ``num_actions``, ``observation_size`` (its observation vector's length, or None:
+    the control sees only its discrete state) and ``native_loop`` (the native loop
+    shape its steps fit: ``"agreement"``, ``"steps"`` or None)."""
+
+    num_states: int | None
     num_actions: int
+    observation_size: int | None = None
+    native_loop: str | None = None
 
-    def __init__(self, runs: list[RunSpec], schedule: Schedule | None = None, learner: LearnerConfig | None = None,
-                 rl: RLGateConfig | None = None):
-        for run in runs:
-            if run.heuristic not in HEURISTICS:
-                raise ValueError(f"unknown heuristic '{run.heuristic}'; choose one of {HEURISTICS}")
-            if run.oracle not in ORACLES + COMPOSITE:
-                raise ValueError(f"unknown oracle '{run.oracle}'; choose one of {ORACLES + COMPOSITE}")
+    def __init__(self, runs: list[RunSpec], schedule: Schedule | None = None, learner: Any = None,
+                 rl: RLGateConfig | None = None, run_states: list[int] | None = None,
+                 run_offsets: list[int] | None = None, person: Any = None, loop: str = "auto"):
+        """``learner``: the learner plug-in's config (None: the default learner);
+        ``run_states``, ``run_offsets``: each run's control states in a batch of
+        several scenarios (default: all of them, from 0); ``person``: where a
+        person's answers come from and go (:class:`tsc.people.PersonSettings`);
+        ``loop``: ``auto`` or ``general`` (:mod:`tsc.engines`)."""
         self.runs = runs
         self.schedule = schedule or Schedule()
-        self.seeds = torch.tensor([r.seed for r in runs], dtype=torch.int64)
+        self.table = RunTable.of(runs)
+        self.seeds = self.table.seed
         self.rl_config = rl or RLGateConfig()
-        self.learner = make_learner(getattr(self, "run_states", self.num_states), self.num_actions,
-                                    [r.seed for r in runs], learner, getattr(self, "run_offsets", None))
-        self.learns = torch.tensor([r.heuristic != "random" for r in runs])
-        self.uniform = torch.tensor([r.heuristic == "random" for r in runs])  # the Random baseline's runs
-        # the RL gate's Q-table [run, {learned, query}, control state], shared by both loops
-        tabular = self.rl_config.variant == "tabular" and any(r.heuristic == "rl" for r in runs)
+        self.person = person
+        self.loop_choice = loop
+        self.learner_plugin = learner_for(getattr(learner, "name", None))
+        self.learner_cfg = learner if learner is not None else self.learner_plugin.schema()
+        states = None if self.num_states is None else (run_states or [self.num_states] * len(runs))
+        layout = LearnerLayout(seeds=[r.seed for r in runs], num_actions=self.num_actions, num_states=states,
+                               offsets=run_offsets or [0] * len(runs), observation_size=self.observation_size)
+        self.learner = self.learner_plugin.make(self.learner_cfg, layout)
+        # the RL gate's Q-table [run, {learned, query}, control state] or its DQN, shared by every loop
+        rl_runs = any(r.heuristic == "rl" for r in runs)
+        tabular = self.rl_config.variant == "tabular" and rl_runs
         self.q_table = torch.zeros(len(runs), 2, self.num_states) if tabular else None
-        # each panel member's trust (successes, failures after following it) and queries, shared by both loops
+        self.dqn_gate = self._dqn_gate() if rl_runs and self.rl_config.variant == "dqn" else None
+        # each panel member's trust (successes, failures after following it) and queries, shared by every loop
         self.panels = [r.panel for r in runs]
         panels = any(p is not None for p in self.panels)
         self.trust = torch.zeros(len(runs), MAX_MEMBERS, 2) if panels else None
         self.asked = torch.zeros(len(runs), MAX_MEMBERS, dtype=torch.long) if panels else None
         self.train_results = [RunResult() for _ in runs]
+        self.loops: dict[str, Any] = {}  # the loops built so far, by engine (the general loop's gates keep state)
+
+    def _dqn_gate(self):
+        from tsc.rl_gate import DQNGate  # TorchRL's DQN pieces: imported only by the batches that use them
+        from tsc.rng import CounterRNG
+
+        return DQNGate(self.num_states, len(self.runs), self.rl_config, query_cost=self.table.query_cost,
+                       rng=CounterRNG(self.seeds), epsilon=self.table.epsilon, seed=int(self.seeds[0]))
 
     def names(self) -> dict[str, list[str]]:
         """Names of actions and states, for people and rollout readers."""
@@ -122,30 +97,30 @@ class Trainer:
             result.train_queries_per_epoch.append(float(q))
             result.train_steps_per_epoch.append(float(n))
         if self.trust is not None:
-            from tsc.panel import trust_means
-
             for r, result in enumerate(results):
                 if self.panels[r] is not None:
                     result.train_trust_per_epoch.append(trust_means(self.trust[r, :len(self.panels[r].members)]).tolist())
-
-    def per_copy(self, values: list, copies: int) -> torch.Tensor:
-        return torch.tensor(values).repeat_interleave(copies)
 
     def oracle_transform(self, copies: int):
         """The runs' oracles as a TorchRL transform over ``copies`` copies per run."""
         from tsc.envs.oracle import OracleTransform
 
         return OracleTransform(self.oracle_tables, kind=self.oracle_kinds().repeat_interleave(copies),
-                               error_rate=self.per_copy([r.error_rate for r in self.runs], copies))
+                               error_rate=self.table.per_copy("error_rate", copies))
 
     # -- domain hooks ---------------------------------------------------------
+    @property
+    def oracle_tables(self) -> torch.Tensor:
+        """Every oracle's answer sets, ``[oracle, control state, black-box state, action]``."""
+        raise NotImplementedError
+
     def make_env(self, copies: int, phase: str):
         """A TorchRL env of ``copies`` copies per run (the general loop's)."""
         raise NotImplementedError
 
     def begin_execution(self, env, phase: str, index: int) -> None:
-        """Called before each execution with the base env (Lunar Lander seeds its
-        landers here)."""
+        """Called before each execution with the base env (the gymnasium domains seed
+        their episodes here)."""
 
     def train_lengths(self) -> list[int]:
         return self.schedule.lengths()
@@ -153,34 +128,23 @@ class Trainer:
     def test_size(self) -> tuple[int, int]:
         return self.schedule.test_executions, self.schedule.test_steps
 
-    def fused_loop(self, on_step: Callable | None):
-        """The native loop for this batch (``learner.engine=fused``), or None: the
-        general loop. Domains whose steps can all run natively override it."""
-        return None
-
-    @cached_property
-    def general(self):
-        """The general loop: TorchRL env, TensorDictModule policy and gates."""
-        from tsc.loop import GeneralLoop
-
-        return GeneralLoop(self)
-
-    @property
-    def gate(self):
-        return self.general.gate
-
     # -- running ----------------------------------------------------------------
+    def loop(self, on_step: Callable | None = None):
+        """The loop :func:`tsc.engines.choose` picks for this batch, built once."""
+        engine = engines.choose(self, on_step)
+        if engine.name not in self.loops:
+            self.loops[engine.name] = engine.build(self)
+        return self.loops[engine.name]
+
     def train(self, progress: Callable[[int], None] | None = None, on_step: Callable | None = None) -> list[RunResult]:
         """The training schedule; ``progress(epoch)`` after each epoch, ``on_step(td)``
         after each step (the general loop's tensordict)."""
-        loop = self.fused_loop(on_step) or self.general
-        return loop.train(progress, on_step)
+        return self.loop(on_step).train(progress, on_step)
 
     @torch.no_grad()
     def test(self, on_step: Callable | None = None) -> list[RunResult]:
         """The frozen learner's test; fills the test fields of :attr:`train_results`."""
-        loop = self.fused_loop(on_step) or self.general
-        return loop.test(on_step)
+        return self.loop(on_step).test(on_step)
 
     def summarise_test(self, out: Execution, copies: int) -> None:
         shape = (len(self.runs), copies)

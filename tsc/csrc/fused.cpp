@@ -12,7 +12,11 @@
 // O(t·2H·2H·4H). Everything is float32, so the numbers equal the Python engines'
 // up to float rounding (tests/test_fused.py).
 //
-// No torch headers: tsc/fused.py passes every buffer as the address of a
+// The limits and indices it shares with Python are defined once, in tsc/core.py:
+// setup.py compiles them in as the TSC_* macros, and constants() exports what this
+// module was built with (tsc/native.py refuses a module whose values differ).
+//
+// No torch headers: tsc/engines/fused.py passes every buffer as the address of a
 // contiguous tensor it owns, in a dict keyed by name, and this file never
 // allocates what Python reads back.
 #define PY_SSIZE_T_CLEAN
@@ -27,15 +31,19 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 namespace {
 
-constexpr int ABI_VERSION = 2;
-constexpr int MAX_HIDDEN = 64;
-constexpr int MAX_ACTIONS = 16;
-constexpr int MAX_MEMBERS = 4;   // oracles in a panel
-constexpr int MAX_HORIZON = 32;  // steps a followed answer is judged over
+#ifndef TSC_ABI_VERSION
+#error "build fused.cpp through setup.py: it passes tsc/core.py's constants as TSC_* macros"
+#endif
+constexpr int ABI_VERSION = TSC_ABI_VERSION;
+constexpr int MAX_HIDDEN = TSC_MAX_HIDDEN;
+constexpr int MAX_ACTIONS = TSC_MAX_ACTIONS;
+constexpr int MAX_MEMBERS = TSC_MAX_MEMBERS;  // oracles in a panel
+constexpr int MAX_HORIZON = TSC_MAX_HORIZON;  // steps a followed answer is judged over
 
 // ------------------------------------------------------------ random streams
 constexpr uint64_t GOLDEN = 0x9E3779B97F4A7C15ULL;
@@ -112,10 +120,16 @@ int categorical(const float* probs, int n, float u) {
   return std::min(index, n - 1);
 }
 
-// The per-execution streams, in the order tsc/fused.py names them.
-enum StreamName { LEARNER = 0, ENV = 1, ORACLE = 2, RANDOM = 3, RL = 4, PANEL = 5, NUM_STREAMS = 6 };
-// tsc.heuristics.HEURISTICS
-enum Heuristic { NONE = 0, RANDOM_BASELINE = 1, ALWAYS = 2, ENTROPY = 3, UTIL = 4, RL_GATE = 5 };
+// The per-execution streams, in the order of tsc.core.STREAMS.
+enum StreamName {
+  LEARNER = TSC_STREAM_LEARNER, ENV = TSC_STREAM_ENV, ORACLE = TSC_STREAM_ORACLE, RANDOM = TSC_STREAM_RANDOM,
+  RL = TSC_STREAM_RL, PANEL = TSC_STREAM_PANEL, NUM_STREAMS = TSC_NUM_STREAMS
+};
+// tsc.core.HEURISTICS
+enum Heuristic {
+  NONE = TSC_HEURISTIC_NONE, RANDOM_BASELINE = TSC_HEURISTIC_RANDOM, ALWAYS = TSC_HEURISTIC_ALWAYS,
+  ENTROPY = TSC_HEURISTIC_ENTROPY, UTIL = TSC_HEURISTIC_UTIL, RL_GATE = TSC_HEURISTIC_RL
+};
 
 // ------------------------------------------------------------ the learner
 struct LearnerConfig {
@@ -811,7 +825,8 @@ Runs runs_of(const Args& a) {
   for (int64_t r = 0; r < m.R; ++r) {
     if (m.heuristic[r] == RL_GATE && !m.q) throw std::invalid_argument("fused engine: an rl run needs q_table");
     if (m.panel[r] && (m.members[r] < 1 || m.members[r] > MAX_MEMBERS || m.horizon[r] < 1 || m.horizon[r] > MAX_HORIZON))
-      throw std::invalid_argument("fused engine: a panel has 1 to 4 members and a horizon of 1 to 32 steps");
+      throw std::invalid_argument("fused engine: a panel has 1 to " + std::to_string(MAX_MEMBERS) +
+                                  " members and a horizon of 1 to " + std::to_string(MAX_HORIZON) + " steps");
   }
   return m;
 }
@@ -1089,6 +1104,29 @@ PyObject* agreement_step(PyObject*, PyObject* args) {
   });
 }
 
+// The constants this module was built with (tsc.native checks them against tsc.core).
+PyObject* constants(PyObject*, PyObject*) {
+  PyObject* d = PyDict_New();
+  if (!d) return nullptr;
+  const std::pair<const char*, long> items[] = {
+      {"ABI_VERSION", ABI_VERSION}, {"MAX_MEMBERS", MAX_MEMBERS}, {"MAX_HORIZON", MAX_HORIZON},
+      {"MAX_ACTIONS", MAX_ACTIONS}, {"MAX_HIDDEN", MAX_HIDDEN}, {"HEURISTIC_NONE", NONE},
+      {"HEURISTIC_RANDOM", RANDOM_BASELINE}, {"HEURISTIC_ALWAYS", ALWAYS}, {"HEURISTIC_ENTROPY", ENTROPY},
+      {"HEURISTIC_UTIL", UTIL}, {"HEURISTIC_RL", RL_GATE}, {"STREAM_LEARNER", LEARNER}, {"STREAM_ENV", ENV},
+      {"STREAM_ORACLE", ORACLE}, {"STREAM_RANDOM", RANDOM}, {"STREAM_RL", RL}, {"STREAM_PANEL", PANEL},
+      {"NUM_STREAMS", NUM_STREAMS}};
+  for (const auto& [name, value] : items) {
+    PyObject* v = PyLong_FromLong(value);
+    if (!v || PyDict_SetItemString(d, name, v) < 0) {
+      Py_XDECREF(v);
+      Py_DECREF(d);
+      return nullptr;
+    }
+    Py_DECREF(v);
+  }
+  return d;
+}
+
 PyObject* record_size(PyObject*, PyObject* args) {
   int H = 0, A = 0;
   if (!PyArg_ParseTuple(args, "ii", &H, &A)) return nullptr;
@@ -1113,6 +1151,7 @@ PyMethodDef methods[] = {
     {"agreement_step", agreement_step, METH_VARARGS, "One agreement-protocol step of N copies."},
     {"learner_forward", learner_forward, METH_VARARGS, "One learner step for every copy."},
     {"learner_learn", learner_learn, METH_VARARGS, "One SGD step for every run."},
+    {"constants", constants, METH_NOARGS, "The constants (tsc/core.py's) this module was built with."},
     {"record_size", record_size, METH_VARARGS, "Floats a training step records, for (hidden_size, num_actions)."},
     {"derive_key", derive, METH_VARARGS, "rng.derive_keys(seed, stream_id, copy) as an int64."},
     {nullptr, nullptr, 0, nullptr},
@@ -1124,7 +1163,5 @@ PyModuleDef module = {PyModuleDef_HEAD_INIT, "tsc._fused", "The fused engine (ts
 }  // namespace
 
 PyMODINIT_FUNC PyInit__fused(void) {
-  PyObject* m = PyModule_Create(&module);
-  if (m) PyModule_AddIntConstant(m, "ABI_VERSION", ABI_VERSION);
-  return m;
+  return PyModule_Create(&module);
 }

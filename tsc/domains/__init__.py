@@ -59,11 +59,14 @@ class Report:
 class Domain:
     """What the experiment code needs from a domain. ``schema`` is the scenario's
     typed config (a dataclass, stored in Hydra's ConfigStore as
-    ``schema/scenario/<kind>`` for the built-in domains); ``report``: its tables."""
+    ``schema/scenario/<kind>`` for the built-in domains); ``report``: its tables;
+    ``discrete``: its trainer gives the control a discrete state (``num_states``),
+    which the Iosti learner and the tabular RL gate read."""
 
     kind: str
     schema: type
     report: Report
+    discrete: bool = True
 
     def parse(self, raw: dict[str, Any], name: str, where: str) -> Any:
         """The validated scenario (with a ``name``); bad input raises
@@ -74,9 +77,10 @@ class Domain:
         """JSON-able: scenarios with equal keys can train side by side in one batch."""
         return raw
 
-    def make_trainer(self, scenarios: list, runs: list, cfg) -> Any:
+    def make_trainer(self, scenarios: list, runs: list, cfg, **settings) -> Any:
         """A :class:`~tsc.trainer.Trainer` for ``runs`` (``scenarios[i]`` is run i's),
-        with the shared settings of ``cfg`` (a :class:`~tsc.config.TrainConfig`)."""
+        with the shared settings of ``cfg`` (a :class:`~tsc.config.TrainConfig`);
+        ``settings`` (``person``, ``loop``) go to :class:`~tsc.trainer.Trainer` as they are."""
         raise NotImplementedError
 
     def describe(self, scenario) -> dict[str, Any]:

@@ -1,11 +1,11 @@
-"""The automata domain (SPEC §2.1–2.4): a control and a black box as automata
-under the agreement protocol; the paper's three use cases are its scenarios."""
+"""The automata domain: a control and a black box as automata under the agreement
+protocol; the paper's three use cases are its scenarios."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Callable
+from typing import Any
 
 import torch
 from omegaconf import MISSING
@@ -13,7 +13,8 @@ from omegaconf import MISSING
 from tsc.domains import Domain, Report
 from tsc.oracles import answer_tables
 from tsc.scenarios import AgreementTables, ScenarioUnion, SharedAutomata, parse_scenario
-from tsc.trainer import RunSpec, Trainer
+from tsc.core import RunSpec
+from tsc.trainer import Trainer
 
 
 @dataclass
@@ -35,15 +36,18 @@ class AutomataTrainer(Trainer):
     disjoint union of their automata, each run in its own part, with its own input
     layout, so it computes what it computes alone."""
 
+    native_loop = "agreement"
+
     def __init__(self, scenario: SharedAutomata | list[SharedAutomata], runs: list[RunSpec], schedule=None,
-                 learner=None, teacher_gamma: float = 0.9, rl=None):
+                 learner=None, teacher_gamma: float = 0.9, rl=None, **kwargs):
         self.initial = None
+        run_states = run_offsets = None
         if isinstance(scenario, list):
             parts = list({repr(s): s for s in scenario}.values())  # distinct scenarios, in order
             union = ScenarioUnion.of(parts)
             part = [[repr(p) for p in parts].index(repr(s)) for s in scenario]
-            self.run_states = [len(parts[k].control.states) for k in part]
-            self.run_offsets = [union.control_offset[k] for k in part]
+            run_states = [len(parts[k].control.states) for k in part]
+            run_offsets = [union.control_offset[k] for k in part]
             control, black_box = union.initial_states()
             self.initial = ([control[k] for k in part], [black_box[k] for k in part])
             scenario = union.union
@@ -52,7 +56,7 @@ class AutomataTrainer(Trainer):
         self.tables = AgreementTables.of(scenario)
         self.num_states = len(scenario.control.states)
         self.num_actions = len(scenario.actions)
-        super().__init__(runs, schedule, learner, rl)
+        super().__init__(runs, schedule, learner, rl, run_states=run_states, run_offsets=run_offsets, **kwargs)
 
     @cached_property
     def oracle_tables(self) -> torch.Tensor:
@@ -84,11 +88,6 @@ class AutomataTrainer(Trainer):
                                  initial_black_box=black_box.repeat_interleave(copies))
         return TransformedEnv(base, Compose(InitTracker(), self.oracle_transform(copies)))
 
-    def fused_loop(self, on_step: Callable | None):
-        from tsc import fused
-
-        return fused.fused_loop(self, fused.FusedAutomataLoop, on_step)
-
 
 class AutomataDomain(Domain):
     kind = "automata"
@@ -103,11 +102,11 @@ class AutomataDomain(Domain):
         # use cases of one alphabet batch together, over the disjoint union of their automata
         return {"kind": "automata", "actions": list(raw.get("actions") or [])}
 
-    def make_trainer(self, scenarios: list[SharedAutomata], runs: list[RunSpec], cfg) -> AutomataTrainer:
+    def make_trainer(self, scenarios: list[SharedAutomata], runs: list[RunSpec], cfg, **settings) -> AutomataTrainer:
         distinct = {repr(s) for s in scenarios}
         scenario = scenarios[0] if len(distinct) == 1 else scenarios
         return AutomataTrainer(scenario, runs, cfg.schedule, cfg.learner, teacher_gamma=cfg.oracle.gamma,
-                               rl=cfg.heuristic.rl_config())
+                               rl=cfg.heuristic.rl_config(), **settings)
 
 
 DOMAIN = AutomataDomain()

@@ -4,14 +4,16 @@ test episodes per seed, each copy's episode seeded from its run's seed, the phas
 the episode; the TorchRL env for the general loop and plain tensors for the fused
 one; with ``scenario.render`` the first copy's test episode kept as frames.
 
-A subclass gives ``episodes(n, phase)`` (its :class:`~tsc.envs.episodes.EpisodeEnv`
-of ``n`` copies) and ``transform`` (its
-:class:`~tsc.envs.episodes.ControlStateTransform`, the control's view);
-its :class:`EpisodeDomain` the scenario's checks and the extra metrics.
+A subclass of :class:`EpisodeTrainer` gives ``env_class`` (its
+:class:`~tsc.envs.episodes.EpisodeEnv`), ``episodes(n, phase)`` (that env with ``n``
+copies) and the ``transform`` it passes up (its
+:class:`~tsc.envs.episodes.ControlStateTransform`, the control's discrete view); its
+:class:`EpisodeDomain` gives the scenario's checks and the extra metrics.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable
 
 import torch
@@ -25,13 +27,16 @@ from tsc.trainer import Trainer
 
 class EpisodeTrainer(Trainer):
     frame_repeat = 1  # GIF frames per step
-    num_actions = 2  # the control restricts or lets through
+    native_loop = "steps"
+    env_class: type  # its EpisodeEnv: the control's actions and the observation's shape
 
-    def __init__(self, transform, runs, schedule=None, learner=None, rl=None):
+    def __init__(self, transform, runs, schedule=None, learner=None, rl=None, **kwargs):
         self.transform = transform
         self.num_states = transform.num_states
+        self.num_actions = len(self.env_class.control_actions)
+        self.observation_size = math.prod(self.env_class.observation_shape)
         self.frames: list = []
-        super().__init__(runs, schedule, learner, rl)
+        super().__init__(runs, schedule, learner, rl, **kwargs)
 
     def episodes(self, n: int, phase: str):
         raise NotImplementedError
@@ -55,11 +60,6 @@ class EpisodeTrainer(Trainer):
 
     def plain_env(self, copies: int, phase: str) -> "EpisodeSteps":
         return EpisodeSteps(self.base_env(copies, phase), self.transform.of)
-
-    def fused_loop(self, on_step):
-        from tsc import fused
-
-        return fused.fused_loop(self, fused.FusedStepLoop, on_step)
 
     def begin_execution(self, env, phase: str, index: int) -> None:
         """Seed every copy's episode from its run's seed, the phase and the episode."""
@@ -105,7 +105,7 @@ class EpisodeSteps:
     def _seen(self, seen: dict) -> dict[str, torch.Tensor]:
         self.seen = seen
         return {"control_state": self.control_state(seen), "black_box_state": self.env.black_box_state(seen),
-                "mask": torch.ones(self.batch_size[0], 2, dtype=torch.bool)}
+                "mask": torch.ones(self.batch_size[0], self.env.num_actions, dtype=torch.bool)}
 
     def reset(self) -> dict[str, torch.Tensor]:
         self.steps = torch.zeros(self.batch_size[0], dtype=torch.long)
@@ -145,8 +145,8 @@ class EpisodeDomain(Domain):
             raise ScenarioError(f"{where}: {err}") from None
         return scenario
 
-    def make_trainer(self, scenarios: list, runs: list, cfg):
-        return self.trainer(scenarios[0], runs, cfg.schedule, cfg.learner, rl=cfg.heuristic.rl_config())
+    def make_trainer(self, scenarios: list, runs: list, cfg, **settings):
+        return self.trainer(scenarios[0], runs, cfg.schedule, cfg.learner, rl=cfg.heuristic.rl_config(), **settings)
 
     def per_seed(self, results: list, scenario) -> dict[str, list[float]]:
         """The metrics with a value per seed."""

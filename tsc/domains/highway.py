@@ -1,4 +1,4 @@
-"""The lane-change domain (the paper's Example 1, SPEC §4) on the real highway-env:
+"""The lane-change domain (the paper's Example 1) on the real highway-env:
 the driver (the black box) changes lanes at its own times, the vehicle (the
 control) allows or restricts each change. One episode of up to ``episode_steps``
 decisions (one a second) per epoch, test episodes with the frozen learner; crashes,
@@ -20,7 +20,7 @@ from tsc.domains import Report, ReportRow
 from tsc.domains.episodes import EpisodeDomain, EpisodeTrainer
 from tsc.oracles import restriction_answer_tables
 from tsc.scenarios import ScenarioError
-from tsc.trainer import Execution, RunSpec
+from tsc.core import Execution, RunSpec
 
 MISSING = "scenario=highway needs highway-env: pip install -e '.[highway]'"
 
@@ -71,14 +71,15 @@ def restriction_oracle_tables(num_states: int) -> torch.Tensor:
 class HighwayTrainer(EpisodeTrainer):
     frame_repeat = 8  # write_gif keeps every other frame at 25 per second: a decision shows for 0.16 s
 
-    def __init__(self, scenario: HighwayScenario, runs: list[RunSpec], schedule=None, learner=None, rl=None):
+    def __init__(self, scenario: HighwayScenario, runs: list[RunSpec], schedule=None, learner=None, rl=None, **kwargs):
         if importlib.util.find_spec("highway_env") is None:
             raise ImportError(MISSING)
-        from tsc.envs.highway import GapTransform, driver_p
+        from tsc.envs.highway import GapTransform, HighwaySharedEnv, driver_p
 
         self.scenario = scenario
+        self.env_class = HighwaySharedEnv
         driver_p(scenario.driver, scenario.driver_p)  # fails early on a bad driver
-        super().__init__(GapTransform(scenario.edges), runs, schedule, learner, rl)
+        super().__init__(GapTransform(scenario.edges), runs, schedule, learner, rl, **kwargs)
 
     @property
     def oracle_tables(self) -> torch.Tensor:
@@ -93,7 +94,7 @@ class HighwayTrainer(EpisodeTrainer):
         from tsc.envs.highway import Driver, HighwaySharedEnv, SafetyCriterion
 
         s = self.scenario
-        return HighwaySharedEnv(n, Driver(s.driver, s.driver_p, n), SafetyCriterion(s.min_gap, s.min_ttc),
+        return HighwaySharedEnv(n, Driver(s.driver, s.driver_p), SafetyCriterion(s.min_gap, s.min_ttc),
                                 lanes=s.lanes, vehicles=s.vehicles, density=s.density, max_steps=s.episode_steps,
                                 render_first=phase == "test" and s.render)
 

@@ -1,4 +1,4 @@
-"""The Lunar Lander domain (SPEC §2.6): the operator flies gymnasium's
+"""The Lunar Lander domain: the operator flies gymnasium's
 ``LunarLander-v3``, the control restricts its fuel. One episode of up to 200 steps
 per epoch, test episodes with the frozen learner, rewards and outcomes."""
 
@@ -12,7 +12,7 @@ import torch
 from tsc.domains import Report, ReportRow
 from tsc.domains.episodes import EpisodeDomain, EpisodeTrainer
 from tsc.oracles import restriction_answer_tables
-from tsc.trainer import Execution, RunSpec
+from tsc.core import Execution, RunSpec
 
 
 @dataclass
@@ -34,7 +34,7 @@ class LunarScenario:
 
 
 def restriction_oracle_tables(num_states: int) -> torch.Tensor:
-    """Teacher = expert here (SPEC §2.6): inject iff the operator fires; the adversary
+    """Teacher = expert here: inject iff the operator fires; the adversary
     answers the opposite. The black box's state is 1 when the operator fires an engine,
     0 when it idles. One answer table per oracle of ``ORACLES``:
     ``[oracle, control_state, black_box_state, action]``."""
@@ -43,12 +43,13 @@ def restriction_oracle_tables(num_states: int) -> torch.Tensor:
 
 
 class LunarTrainer(EpisodeTrainer):
-    def __init__(self, scenario: LunarScenario, runs: list[RunSpec], schedule=None, learner=None, rl=None):
-        from tsc.envs.lunar import DiscretizeTransform, operator_p
+    def __init__(self, scenario: LunarScenario, runs: list[RunSpec], schedule=None, learner=None, rl=None, **kwargs):
+        from tsc.envs.lunar import DiscretizeTransform, LunarSharedEnv, operator_p
 
         self.scenario = scenario
+        self.env_class = LunarSharedEnv
         operator_p(scenario.operator, scenario.operator_p)  # fails early on a bad operator
-        super().__init__(DiscretizeTransform(scenario.edges), runs, schedule, learner, rl)
+        super().__init__(DiscretizeTransform(scenario.edges), runs, schedule, learner, rl, **kwargs)
 
     @property
     def oracle_tables(self) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""The automata domain under the agreement protocol (SPEC §2.1) as a batched TorchRL env."""
+"""The automata domain under the agreement protocol as a batched TorchRL env."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from tsc import fused
+from tsc import native as engine
 from tsc.rng import CounterRNG, derive_keys
 from tsc.scenarios import AgreementTables, SharedAutomata
 
@@ -18,7 +18,7 @@ class SharedAutomataEnv(EnvBase):
     """``N`` independent copies of a shared control system, stepped as one tensor op.
 
     The action is the one the control asks to execute (its learned action or the
-    oracle's answer). One step, per SPEC §2.1:
+    oracle's answer). One step:
 
     1. the action is enabled for both automata: both move, success;
     2. enabled for the control only: failure, the control stays and the black box
@@ -42,7 +42,7 @@ class SharedAutomataEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([batch_size]))
         self.scenario = scenario
         # the step as one native pass over the copies (tsc/csrc/fused.cpp), when built; else tensor ops
-        self.native = native and self.device.type == "cpu" and fused.available()
+        self.native = native and self.device.type == "cpu" and engine.available()
         tables = AgreementTables.of(scenario)
         self.control_next = tables.control_next.to(self.device)
         self.black_box_next = tables.black_box_next.to(self.device)
@@ -153,7 +153,7 @@ class SharedAutomataEnv(EnvBase):
         mask = torch.empty(n, self.num_actions, dtype=torch.bool)
         inputs = {"control_state": control.contiguous(), "black_box_state": black_box.contiguous(),
                   "action": action.contiguous(), "keys": self.rng.keys.contiguous()}
-        fused.native.agreement_step({
+        engine.module.agreement_step({
             "copies": n, "num_actions": self.num_actions, "counter": self.rng.advance(2), **self._table_addresses,
             **{k: v.data_ptr() for k, v in inputs.items()},
             **{f"{k}_out": v.data_ptr() for k, v in out.items()}, "success_out": success.data_ptr(),

@@ -1,15 +1,27 @@
 """What the gymnasium domains' envs share (Lunar Lander, lane changes): ``N`` copies
-of a gymnasium env stepped together in a ``SyncVectorEnv`` under the restriction
-protocol, the first copy rendering on request.
+of a gymnasium env stepped together in a ``SyncVectorEnv``, the first copy rendering
+on request.
 
-A subclass builds the copies (``make(render_mode)``), gives its black box (with a
-counter-stream ``rng``), its ``start()`` (reset every copy: a dict with at least
-``observation`` and ``wanted``) and ``advance(control, seen, steps)`` (one step from
-what the last reset or step saw: the same, plus ``executed``, ``success``,
-``reward``, ``terminated``, ``truncated``), ``seen_from(tensordict)`` (what a TorchRL
-step's input says the last one saw), the
-black box's state (``black_box_state(seen)``) and the extra keys of its
-observation spec; this class turns them into TorchRL resets and steps.
+A subclass of :class:`EpisodeEnv` declares what its spec needs —
+``control_actions`` (the control's action names, any number), ``black_box_actions``
+(how many actions the black box chooses among), ``black_box_states`` (how many
+states the oracles tell apart), ``observation_shape`` and, for keys of its own,
+``extra_specs()`` — and implements four hooks:
+
+- ``start()``: reset every copy (seeded from :attr:`episode_seeds`) and return what
+  the control's side sees: a dict with at least ``observation`` (``[N, *observation_shape]``)
+  and ``wanted`` (the black box's chosen action, ``[N]``);
+- ``advance(control, seen, steps)``: one step of every copy from what the last
+  reset or step saw, under the domain's protocol; returns the same keys plus
+  ``executed``, ``success``, ``reward``, ``terminated``, ``truncated`` (``[N]`` each);
+- ``seen_from(tensordict)``: what a TorchRL step's input says the last step saw
+  (the keys ``advance`` reads);
+- ``black_box_state(seen)``: the black box's state as the oracles' tables index it.
+
+The black box draws its random numbers from :attr:`rng` (a per-copy counter stream
+that tsc reseeds per run and episode: ``rng.uniform()``, ``rng.choice(mask)``), so a
+run's episodes depend only on its seed. This class builds the spec and turns the
+hooks into TorchRL resets and steps.
 """
 
 from __future__ import annotations
@@ -20,17 +32,24 @@ import gymnasium as gym
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.data import Binary, Bounded, Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import EnvBase, Transform
+
+from tsc.rng import CounterRNG, derive_keys
 
 
 class EpisodeEnv(EnvBase):
+    control_actions: tuple[str, ...] = ("restrict", "allow")  # the control's actions, by name
+    black_box_actions: int  # the actions the black box chooses among
+    black_box_states: int = 2  # its states, as the oracles' tables index them
+    observation_shape: tuple[int, ...]  # one copy's "observation"
     observation_keys: tuple[str, ...] = ()  # the seen keys the observation carries besides "observation"
     step_keys: tuple[str, ...] = ()  # the step's keys it carries besides "executed"
 
     def __init__(self, num_copies: int, make: Callable[[str | None], gym.Env], black_box: Any, max_steps: int,
                  render_first: bool = False):
         super().__init__(batch_size=torch.Size([num_copies]))
+        self.rng = CounterRNG(derive_keys(0, torch.arange(num_copies)))
         render = ["rgb_array" if (i == 0 and render_first) else None for i in range(num_copies)]
         self.vec = gym.vector.SyncVectorEnv(
             [lambda mode=mode: make(mode) for mode in render],
@@ -40,17 +59,40 @@ class EpisodeEnv(EnvBase):
         self.black_box = black_box
         self.max_steps = max_steps
         self.episode_seeds = [0] * num_copies
+        self._make_spec()
 
-    def _set_episode_specs(self) -> None:
-        """The done, action (the control's two choices) and reward specs."""
-        shape = self.batch_size
+    @property
+    def num_actions(self) -> int:
+        return len(self.control_actions)
+
+    def extra_specs(self) -> dict[str, TensorSpec]:
+        """Specs of the keys of ``observation_keys`` and ``step_keys``."""
+        return {}
+
+    def _make_spec(self) -> None:
+        shape, n = self.batch_size, self.num_actions
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=shape + tuple(self.observation_shape), dtype=torch.float32),
+            last_action=Categorical(n, shape=shape, dtype=torch.long),
+            failure=Categorical(2, shape=shape, dtype=torch.bool),
+            action_mask=Binary(n, shape=shape + (n,), dtype=torch.bool),
+            black_box=Composite(
+                state=Categorical(self.black_box_states, shape=shape, dtype=torch.long),
+                action=Categorical(self.black_box_actions, shape=shape, dtype=torch.long),
+                shape=shape,
+            ),
+            step_count=Bounded(0, self.max_steps, shape=shape, dtype=torch.long),
+            executed_action=Categorical(self.black_box_actions, shape=shape, dtype=torch.long),
+            **self.extra_specs(),
+            shape=shape,
+        )
         self.done_spec = Composite(
             done=Categorical(2, shape=shape + (1,), dtype=torch.bool),
             terminated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
             truncated=Categorical(2, shape=shape + (1,), dtype=torch.bool),
             shape=shape,
         )
-        self.action_spec = Categorical(2, shape=shape, dtype=torch.long)
+        self.action_spec = Categorical(n, shape=shape, dtype=torch.long)
         self.reward_spec = Unbounded(shape=shape + (1,), dtype=torch.float32)
 
     def set_episode_seeds(self, seeds: list[int]) -> None:
@@ -58,7 +100,8 @@ class EpisodeEnv(EnvBase):
         self.episode_seeds = [int(s) for s in seeds]
 
     def set_stream_keys(self, keys: torch.Tensor) -> None:
-        self.black_box.rng.reseed(keys)
+        """Restart the black box's stream :attr:`rng` from per-copy keys."""
+        self.rng.reseed(keys)
 
     def _set_seed(self, seed: int | None) -> None:
         self.episode_seeds = [(0 if seed is None else seed) + i for i in range(self.batch_size[0])]
@@ -86,7 +129,7 @@ class EpisodeEnv(EnvBase):
             **{key: seen[key] for key in self.observation_keys},
             "last_action": last,
             "failure": failure,
-            "action_mask": torch.ones(n, 2, dtype=torch.bool),
+            "action_mask": torch.ones(n, self.num_actions, dtype=torch.bool),
             "black_box": {"state": self.black_box_state(seen), "action": seen["wanted"]},
             "step_count": steps,
         }, batch_size=self.batch_size)

@@ -30,10 +30,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.data import Categorical
 
 from tsc.envs.episodes import ControlStateTransform, EpisodeEnv
-from tsc.rng import CounterRNG, derive_keys
+from tsc.rng import CounterRNG
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # rendering to rgb arrays needs no display
 
@@ -137,19 +137,17 @@ class Driver:
       is more than its own, without a look in the mirror;
     - ``careless``: with probability ``p`` per step, to a side drawn uniformly.
 
-    Its draws (two per step, for every kind) come from per-copy counter streams
-    keyed by the env's stream keys.
+    Its draws (two per step, for every kind) come from the env's stream ``rng``.
     """
 
     BRAKE_HEADWAY, BRAKE_TTC, FREE_HEADWAY, FOLLOW_HEADWAY = 1.0, 4.0, 2.5, 3.0
 
-    def __init__(self, kind: str = "impatient", p: float | None = None, num_vehicles: int = 1):
+    def __init__(self, kind: str = "impatient", p: float | None = None):
         self.p = driver_p(kind, p)
         self.kind = kind
-        self.rng = CounterRNG(derive_keys(0, torch.arange(num_vehicles)))
 
-    def __call__(self, envs: list) -> torch.Tensor:
-        u, side = self.rng.uniform(), self.rng.uniform()
+    def __call__(self, envs: list, rng: CounterRNG) -> torch.Tensor:
+        u, side = rng.uniform(), rng.uniform()
         return torch.tensor([self.wants(env, float(a), float(b)) for env, a, b in zip(envs, u, side)], dtype=torch.long)
 
     def speed_action(self, env) -> int:
@@ -208,6 +206,10 @@ class Driver:
 class HighwaySharedEnv(EpisodeEnv):
     """``N`` ego vehicles: action = the control's {restrict, allow}; restriction protocol."""
 
+    control_actions = ("restrict", "allow")
+    black_box_actions = 5  # DiscreteMetaAction
+    black_box_states = 2  # 1: the wanted action is an unsafe lane change
+    observation_shape = (OBSERVED_VEHICLES, len(FEATURES))
     observation_keys = ("signal",)
 
     def __init__(self, num_vehicles: int = 1, driver: Driver | None = None, criterion: SafetyCriterion | None = None,
@@ -217,30 +219,13 @@ class HighwaySharedEnv(EpisodeEnv):
 
         config = road_config(lanes, vehicles, density, max_steps)
         super().__init__(num_vehicles, lambda mode: gym.make("highway-fast-v0", config=config, render_mode=mode),
-                         driver or Driver(num_vehicles=num_vehicles), max_steps, render_first)
+                         driver or Driver(), max_steps, render_first)
         self.highways = self.copies
         self.driver = self.black_box
         self.criterion = criterion or SafetyCriterion()
-        self._make_spec()
 
-    def _make_spec(self) -> None:
-        shape = self.batch_size
-        self.observation_spec = Composite(
-            observation=Unbounded(shape=shape + (OBSERVED_VEHICLES, len(FEATURES)), dtype=torch.float32),
-            signal=Categorical(3, shape=shape, dtype=torch.long),  # the driver's turn signal: none, left, right
-            last_action=Categorical(2, shape=shape, dtype=torch.long),
-            failure=Categorical(2, shape=shape, dtype=torch.bool),
-            action_mask=Binary(2, shape=shape + (2,), dtype=torch.bool),
-            black_box=Composite(
-                state=Categorical(2, shape=shape, dtype=torch.long),  # 1: the wanted action is an unsafe lane change
-                action=Categorical(5, shape=shape, dtype=torch.long),
-                shape=shape,
-            ),
-            step_count=Bounded(0, self.max_steps, shape=shape, dtype=torch.long),
-            executed_action=Categorical(5, shape=shape, dtype=torch.long),
-            shape=shape,
-        )
-        self._set_episode_specs()
+    def extra_specs(self) -> dict:
+        return {"signal": Categorical(3, shape=self.batch_size, dtype=torch.long)}  # the turn signal: none, left, right
 
     def start(self) -> dict[str, torch.Tensor]:
         """Reset every copy: its observation and the driver's first wish. Clears the
@@ -276,7 +261,7 @@ class HighwaySharedEnv(EpisodeEnv):
         return {"wanted": tensordict["black_box", "action"], "unsafe": tensordict["black_box", "state"].bool()}
 
     def _seen(self, obs: np.ndarray) -> dict[str, torch.Tensor]:
-        wanted = self.driver(self.highways)
+        wanted = self.driver(self.highways, self.rng)
         unsafe = [self._unsafe(highway, int(a)) for highway, a in zip(self.highways, wanted)]
         return {"observation": torch.as_tensor(obs, dtype=torch.float32), "wanted": wanted,
                 "signal": signal_of(wanted), "unsafe": torch.tensor(unsafe, dtype=torch.bool)}

@@ -1,4 +1,4 @@
-"""Lunar Lander shared control under the restriction protocol (SPEC §2.6).
+"""Lunar Lander shared control under the restriction protocol.
 
 The real gymnasium ``LunarLander-v3`` (Box2D, discrete), ``N`` landers in a
 gymnasium ``SyncVectorEnv``. The **black box** is the operator choosing among noop /
@@ -8,9 +8,10 @@ operator's action if the control injects, else noop. A step succeeds iff the
 control's choice matches the operator's need (inject iff the operator fires an
 engine).
 
-The control sees the lander's six continuous coordinates (``"observation"``, made a
-discrete ``control_state`` by :class:`DiscretizeTransform`), its last action and
-whether the step failed; the operator's intention stays under ``("black_box", ...)``.
+The control sees gymnasium's 8-dimensional observation (``"observation"``: the six
+coordinates, made a discrete ``control_state`` by :class:`DiscretizeTransform`, and
+the legs' contacts), its last action and whether the step failed; the operator's
+intention stays under ``("black_box", ...)``.
 """
 
 from __future__ import annotations
@@ -20,10 +21,10 @@ import numpy as np
 import torch
 from gymnasium.envs.box2d.lunar_lander import LunarLander, heuristic
 from tensordict import TensorDictBase
-from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.data import Categorical
 
 from tsc.envs.episodes import ControlStateTransform, EpisodeEnv
-from tsc.rng import CounterRNG, derive_keys
+from tsc.rng import CounterRNG
 
 
 WITHHOLD, INJECT = 0, 1
@@ -76,20 +77,20 @@ def checked_edges(edges: dict[str, list[float]] | None) -> dict[str, list[float]
 class Operator:
     """The black box: gymnasium's heuristic pilot, optionally ``laggy`` (repeats its
     last action with probability ``p``, default 0.8) or ``noisy`` (a uniformly random
-    action with probability ``p``, default 0.15)."""
+    action with probability ``p``, default 0.15). Its draws (two per step) come from
+    the env's stream ``rng``."""
 
     def __init__(self, kind: str = "heuristic", p: float | None = None, num_landers: int = 1):
         self.p = operator_p(kind, p)
         self.kind = kind
-        self.rng = CounterRNG(derive_keys(0, torch.arange(num_landers)))
         self.last = torch.zeros(num_landers, dtype=torch.long)
 
     def reset(self) -> None:
         self.last = torch.zeros_like(self.last)
 
-    def __call__(self, envs: list, obs: np.ndarray) -> torch.Tensor:
+    def __call__(self, envs: list, obs: np.ndarray, rng: CounterRNG) -> torch.Tensor:
         wanted = torch.tensor([heuristic(env, o) for env, o in zip(envs, obs)], dtype=torch.long)
-        u, pick = self.rng.uniform(), self.rng.choice(torch.ones(len(wanted), 4, dtype=torch.bool))
+        u, pick = rng.uniform(), rng.choice(torch.ones(len(wanted), 4, dtype=torch.bool))
         if self.kind == "laggy":
             wanted = torch.where(u < self.p, self.last, wanted)
         elif self.kind == "noisy":
@@ -101,6 +102,10 @@ class Operator:
 class LunarSharedEnv(EpisodeEnv):
     """``N`` landers: action = the control's {withhold, inject}; restriction protocol."""
 
+    control_actions = ("withhold", "inject")
+    black_box_actions = len(PILOT_ACTIONS)
+    black_box_states = 2  # 1: the operator fires an engine
+    observation_shape = (8,)
     step_keys = ("landed",)
 
     def __init__(self, num_landers: int = 1, operator: Operator | None = None, max_steps: int = 200,
@@ -109,26 +114,9 @@ class LunarSharedEnv(EpisodeEnv):
                          operator or Operator(num_landers=num_landers), max_steps, render_first)
         self.landers = self.copies
         self.operator = self.black_box
-        self._make_spec()
 
-    def _make_spec(self) -> None:
-        shape = self.batch_size
-        self.observation_spec = Composite(
-            observation=Unbounded(shape=shape + (6,), dtype=torch.float32),
-            last_action=Categorical(2, shape=shape, dtype=torch.long),
-            failure=Categorical(2, shape=shape, dtype=torch.bool),
-            action_mask=Binary(2, shape=shape + (2,), dtype=torch.bool),
-            black_box=Composite(
-                state=Categorical(2, shape=shape, dtype=torch.long),  # 1: the operator fires an engine
-                action=Categorical(4, shape=shape, dtype=torch.long),
-                shape=shape,
-            ),
-            step_count=Bounded(0, self.max_steps, shape=shape, dtype=torch.long),
-            executed_action=Categorical(4, shape=shape, dtype=torch.long),
-            landed=Categorical(2, shape=shape, dtype=torch.bool),
-            shape=shape,
-        )
-        self._set_episode_specs()
+    def extra_specs(self) -> dict:
+        return {"landed": Categorical(2, shape=self.batch_size, dtype=torch.bool)}
 
     def start(self) -> dict[str, torch.Tensor]:
         """Reset every lander: its observation and the operator's first action."""
@@ -155,8 +143,8 @@ class LunarSharedEnv(EpisodeEnv):
         return {"wanted": tensordict["black_box", "action"]}
 
     def _seen(self, obs: np.ndarray) -> dict[str, torch.Tensor]:
-        return {"observation": torch.as_tensor(obs[:, :6], dtype=torch.float32),
-                "wanted": self.operator(self.landers, obs)}
+        return {"observation": torch.as_tensor(obs, dtype=torch.float32),
+                "wanted": self.operator(self.landers, obs, self.rng)}
 
     def black_box_state(self, seen: dict) -> torch.Tensor:
         return (seen["wanted"] != NOOP).long()

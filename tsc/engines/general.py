@@ -3,8 +3,8 @@
 Each step runs the policy — the learner (a ``TensorDictModule``), the query gate
 and the action selector — on the env's tensordict, then the domain's
 ``TransformedEnv.step`` (the oracle's answer is injected by a Transform), then the
-learner's and the RL gate's updates. Any domain, gate or oracle written in Python
-runs here; rollouts are recorded from its tensordicts.
+learner's and the RL gate's updates. Any domain, learner, gate or oracle written in
+Python runs here; rollouts are recorded from its tensordicts.
 """
 
 from __future__ import annotations
@@ -15,41 +15,34 @@ import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from tsc.config import HEURISTICS
-from tsc.oracles import PEOPLE
+from tsc.core import HEURISTICS, PEOPLE, Execution, RunResult, stream
 from tsc.heuristics import ActionSelector, AlwaysQuery, EntropyGate, NeverQuery, QueryGate, UtilityGate
-from tsc.rl_gate import DQNGate, RLGate
+from tsc.panel import PanelOracle
+from tsc.people import PersonOracle, PersonSettings
+from tsc.rl_gate import RLGate
 from tsc.rng import CounterRNG
-from tsc.trainer import Execution, RunResult, Trainer, stream
 
 
 class GeneralLoop:
-    def __init__(self, trainer: Trainer):
+    def __init__(self, trainer):
         self.trainer = trainer
-        runs = trainer.runs
-        kinds = torch.tensor([HEURISTICS.index(r.heuristic) for r in runs])
+        runs, table = trainer.runs, trainer.table
         present = {r.heuristic for r in runs}
         modules = {name: self._heuristic_module(name) for name in HEURISTICS if name in present}
-        self.gate = QueryGate(modules, kinds, torch.tensor([r.at_test for r in runs]),
-                              torch.tensor([r.budget for r in runs]))
-        self.selector = ActionSelector(trainer.uniform, CounterRNG(trainer.seeds))
+        self.gate = QueryGate(modules, table.heuristic, table.at_test, table.budget)
+        self.selector = ActionSelector(table.uniform, CounterRNG(table.seed))
         self.panel = None
         if trainer.trust is not None:
-            from tsc.panel import PanelOracle
-
-            self.panel = PanelOracle(trainer.panels, trainer.oracle_tables,
-                                     torch.tensor([r.error_rate for r in runs]), trainer.trust, trainer.asked,
-                                     trainer.seeds)
+            self.panel = PanelOracle(trainer.panels, trainer.oracle_tables, table.error_rate, trainer.trust,
+                                     trainer.asked, table.seed)
         self.person = None
         if any(r.oracle in PEOPLE for r in runs):
-            from tsc.people import PersonOracle, PersonSettings
-
             self.person = PersonOracle(torch.tensor([r.oracle in PEOPLE for r in runs]), [r.seed for r in runs],
-                                       trainer.names(), getattr(trainer, "person", None) or PersonSettings())
+                                       trainer.names(), trainer.person or PersonSettings())
         self.policy = TensorDictSequential(
             TensorDictModule(
                 trainer.learner,
-                in_keys=["control_state", "last_action", "failure", "action_mask", "is_init"],
+                in_keys=[trainer.learner.observation_key, "last_action", "failure", "action_mask", "is_init"],
                 out_keys=[("learner", "probs"), ("learner", "output"), ("learner", "action")],
             ),
             self.gate,
@@ -64,16 +57,14 @@ class GeneralLoop:
             return NeverQuery()
         if name == "always":
             return AlwaysQuery()
-        beta = torch.tensor([r.beta for r in t.runs])
         if name == "entropy":
-            return EntropyGate(beta)
+            return EntropyGate(t.table.beta)
         if name == "util":
-            return UtilityGate(beta)
-        common = dict(query_cost=torch.tensor([r.query_cost for r in t.runs]), rng=CounterRNG(t.seeds),
-                      epsilon=torch.tensor([r.epsilon for r in t.runs]))
-        if t.rl_config.variant == "dqn":
-            return DQNGate(t.num_states, len(t.runs), t.rl_config, seed=int(t.seeds[0]), **common)
-        return RLGate(t.num_states, len(t.runs), t.rl_config, q_table=t.q_table, **common)
+            return UtilityGate(t.table.beta)
+        if t.dqn_gate is not None:  # the trainer's: its network is part of what the batch learns
+            return t.dqn_gate
+        return RLGate(t.num_states, len(t.runs), t.rl_config, query_cost=t.table.query_cost, rng=CounterRNG(t.seeds),
+                      epsilon=t.table.epsilon, q_table=t.q_table)
 
     def reseed(self, env, phase: str, copies: int) -> None:
         """Restart every random stream from keys of (run seed, ``phase``, copy).
@@ -111,7 +102,7 @@ class GeneralLoop:
             td = env.step(td)
             if train:  # on the recorded action: case 3 records one of the control's own (SPEC §2.1)
                 learner.learn(td["next", "last_action"], td["action_mask"], td["next", "failure"],
-                              self.trainer.learns & alive)
+                              self.trainer.table.learns & alive)
                 if rl is not None:
                     rl.learn(td, (self.gate.kind == HEURISTICS.index("rl")) & alive)
                 if self.panel is not None:

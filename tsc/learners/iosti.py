@@ -1,11 +1,13 @@
-"""The control's RNN learner (Iosti et al., SPEC §2.4), batched over independent runs.
+"""``learner=iosti`` (the default): the control's RNN learner of Iosti et al., which
+the paper reuses, batched over independent runs.
 
 ``R`` runs each own a one-layer LSTM (hidden size 5) with a linear head; every run
 keeps its own parameters and its own online SGD, stored as tensors with a leading
 run dimension, so one process trains a whole sweep as one computation. Each run can
 drive ``C`` executions side by side (the frozen learner at test time).
 
-Gradient semantics (``grad_mode``), SPEC §2.4's measured notes:
+Gradient semantics (``grad_mode``); how the gradient flows decides whether the
+paper's tables reproduce (the docs' model page has the measurements):
 
 - ``history`` (default, the reference engine's): each step's forward uses the
   parameters of that moment, the execution's graph is kept, and each step's loss is
@@ -17,6 +19,11 @@ Gradient semantics (``grad_mode``), SPEC §2.4's measured notes:
 - ``truncated``: the recurrent state is detached at every step (one-step gradients).
 - ``recompute``: each step re-runs the execution's prefix with the current
   parameters and back-propagates through it.
+
+Engines (``engine``): ``autograd`` (:class:`RNNLearner`, the literal reference),
+``forward`` (:class:`ForwardAccumulationLearner`, forward sensitivities in torch) and
+``fused`` (:class:`FusedLearner`, native code; the default, and the only one the
+native loops of :mod:`tsc.engines.fused` run), all computing the same numbers.
 """
 
 from __future__ import annotations
@@ -27,7 +34,9 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from tsc.rng import CounterRNG, derive_keys
+from tsc import native
+from tsc.core import ConfigError
+from tsc.learners import Learner, LearnerLayout, LearnerPlugin, loss_weights
 
 GRAD_MODES = ("history", "truncated", "recompute")
 ENGINES = ("fused", "forward", "autograd")
@@ -35,9 +44,10 @@ LOSS_INPUTS = ("probs", "logits")
 
 
 @dataclass
-class LearnerConfig:
+class IostiConfig:
     """Hyperparameters of the RNN learner (defaults are the paper's)."""
 
+    name: str = "iosti"
     hidden_size: int = 5
     lr: float = 0.1
     lookahead: int = 0
@@ -48,35 +58,8 @@ class LearnerConfig:
     engine: str = "fused"
     failure_sign: bool = True  # the input entry is -1 after a failed step (Iosti et al.); false: always +1
 
-    def __post_init__(self):
-        if self.engine not in ENGINES:
-            raise ValueError(f"learner.engine must be one of {ENGINES}, got '{self.engine}'")
-        if self.engine != "autograd" and self.grad_mode == "recompute":
-            raise ValueError("learner.grad_mode=recompute needs learner.engine=autograd")
-        if self.grad_mode not in GRAD_MODES:
-            raise ValueError(f"learner.grad_mode must be one of {GRAD_MODES}, got '{self.grad_mode}'")
-        if self.loss_input not in LOSS_INPUTS:
-            raise ValueError(f"learner.loss_input must be one of {LOSS_INPUTS}, got '{self.loss_input}'")
-        if self.lookahead < 0:
-            raise ValueError(f"learner.lookahead must be >= 0, got {self.lookahead}")
-        if self.lr <= 0 or self.hidden_size < 1:
-            raise ValueError("learner.lr must be > 0 and learner.hidden_size >= 1")
-
 
 PARAM_NAMES = ("w_input", "w_hidden", "bias", "w_out", "b_out")
-
-
-def loss_weights(chosen: torch.Tensor, mask: torch.Tensor, failures: torch.Tensor, window: int) -> torch.Tensor:
-    """Weights of each action's NLL in the lookahead loss (SPEC §2.4).
-
-    ``(L+1-k)/(L+1)`` on the chosen action and ``k/(L+1)`` on every other enabled
-    action, ``k`` the failures among the last ``L+1 = window`` steps: with L = 0 a
-    success reinforces the chosen action and a failure the alternatives.
-    """
-    chosen_1h = nn.functional.one_hot(chosen, mask.shape[-1]).to(torch.float32)
-    others = mask.to(torch.float32) * (1 - chosen_1h)
-    k = failures.to(torch.float32).unsqueeze(-1)
-    return (window - k) / window * chosen_1h + k / window * others
 
 
 def glorot(shape: tuple[int, int], generator: torch.Generator) -> torch.Tensor:
@@ -106,40 +89,35 @@ def init_params(num_inputs: list[int], num_actions: int, hidden: int, seeds: lis
     return {k: torch.stack([p[k] for p in per_run]) for k in PARAM_NAMES}
 
 
-class RNNLearner(nn.Module):
+class RNNLearner(Learner):
     """Batched online LSTM learner; ``forward`` acts, :meth:`learn` updates.
 
     Input encoding: a vector of length ``|A|·|S_C|``, zero but for the entry of
     (last action, current control state), +1 if the last step succeeded and -1 if it
     failed; all zeros at an execution's first step (``is_init``).
 
-    ``num_states`` may be one number or one per run, with ``state_offset`` per run:
-    runs of different scenarios then share a batch, each seeing its own control
-    states ``offset .. offset + num_states - 1`` of a disjoint union of automata.
+    Each run sees its own control states ``offset .. offset + num_states - 1``
+    (``layout``): runs of different scenarios share a batch over a disjoint union of
+    automata, each with its own input layout.
     """
 
-    def __init__(self, num_states: int | list[int], num_actions: int, seeds: list[int],
-                 cfg: LearnerConfig | None = None, state_offset: list[int] | None = None):
-        super().__init__()
-        self.cfg = cfg or LearnerConfig()
-        self.num_runs = len(seeds)
-        run_states = [num_states] * self.num_runs if isinstance(num_states, int) else list(num_states)
+    def __init__(self, layout: LearnerLayout, cfg: IostiConfig | None = None):
+        super().__init__(layout)
+        self.cfg = cfg or IostiConfig()
+        run_states = list(layout.num_states)
         self.run_states = torch.tensor(run_states)
-        self.run_offset = torch.tensor(state_offset or [0] * self.num_runs)
+        self.run_offset = torch.tensor(layout.offsets or [0] * self.num_runs)
         self.num_states = max(run_states)
-        self.num_actions = num_actions
-        self.params = init_params([n * num_actions for n in run_states], num_actions, self.cfg.hidden_size, seeds)
-        self.copies = 1
-        self.rng = CounterRNG(derive_keys(0, torch.arange(self.num_runs)))
+        self.params = init_params([n * self.num_actions for n in run_states], self.num_actions, self.cfg.hidden_size,
+                                  layout.seeds)
         self.begin(1)
 
     # -- executions -------------------------------------------------------------
     def begin(self, copies: int, keys: torch.Tensor | None = None, train: bool = True) -> None:
         """Start ``copies`` fresh executions per run: zero recurrent state, new graph."""
-        self.copies = copies
+        super().begin(copies, keys, train)
         self.copy_states = self.run_states.repeat_interleave(copies)
         self.copy_offset = self.run_offset.repeat_interleave(copies)
-        self.train_mode = train
         shape = (self.num_runs, copies, self.cfg.hidden_size)
         self.h = torch.zeros(shape)
         self.c = torch.zeros(shape)
@@ -148,8 +126,6 @@ class RNNLearner(nn.Module):
             self.delta = {k: torch.zeros_like(v, requires_grad=True) for k, v in self.params.items()}
         self.inputs: list[torch.Tensor] = []
         self.pending: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = []
-        if keys is not None:
-            self.rng.reseed(keys)
 
     def _weights(self) -> dict[str, torch.Tensor]:
         if self.delta is None:
@@ -198,20 +174,28 @@ class RNNLearner(nn.Module):
         self.last_output = output if self.cfg.loss_input == "probs" else logits.reshape(-1, self.num_actions)
         return self.act(output.detach(), action_mask)
 
-    def act(self, output: torch.Tensor, action_mask: torch.Tensor):
-        """Renormalise the softmax output over the enabled actions and sample one:
-        (sampling probabilities, the output, the action), flat ``[R·C, ...]``."""
-        flat = output.reshape(-1, self.num_actions)
-        masked = flat * action_mask.reshape(-1, self.num_actions)
-        probs = masked / masked.sum(-1, keepdim=True)
-        return probs, flat, self.rng.categorical(probs)
+    # -- checkpoints ------------------------------------------------------------
+    def run_state(self, runs: slice) -> dict[str, torch.Tensor]:
+        """The runs' parameters, their input rows those of their own scenario."""
+        rows = int(self.run_states[runs.start]) * self.num_actions
+        state = {k: v[runs].clone() for k, v in self.params.items()}
+        state["w_input"] = state["w_input"][:, :rows].clone()
+        return state
+
+    def load_run_state(self, state: dict[str, torch.Tensor]) -> None:
+        for name, value in state.items():
+            if name not in self.params or self.params[name].shape != value.shape:
+                theirs = tuple(self.params[name].shape) if name in self.params else "missing"
+                raise ValueError(f"the checkpoint's learner ({name} {tuple(value.shape)}) does not fit this config's "
+                                 f"({theirs})")
+            self.params[name].copy_(value)
 
     # -- online SGD -----------------------------------------------------------
     def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
         """One SGD step per run from the step just taken.
 
         ``chosen``: the action trained on as if chosen: the step's *recorded*
-        action (SPEC §2.1). That is the oracle's answer when it answered one the
+        action. That is the oracle's answer when it answered one the
         control can execute; when it named one the control cannot execute (case 3)
         the control stays, its recorded action is a uniform draw from its own
         enabled set, and the learner trains on that recorded failure, as the
@@ -288,7 +272,7 @@ class ForwardAccumulationLearner(RNNLearner):
         return self.act(output, action_mask)
 
     def _accumulate(self, index, sign, h_prev, c_prev, i, f, o, g, tc) -> None:
-        """Extend the sensitivities ``M`` by this step (SPEC §2.4, forward form)."""
+        """Extend the sensitivities ``M`` by this step (forward form)."""
         hs = self.cfg.hidden_size
         k = o * (1 - tc * tc)  # dh/dc
         dc = torch.stack([g * i * (1 - i), c_prev * f * (1 - f), torch.zeros_like(o), i * (1 - g * g)], dim=-2)  # [R,C,4,H]
@@ -375,16 +359,114 @@ def _row_sum_norm2(rows: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
     return segment.pow(2).sum((1, 2))
 
 
-def make_learner(num_states: int | list[int], num_actions: int, seeds: list[int], cfg: LearnerConfig | None = None,
-                 state_offset: list[int] | None = None) -> RNNLearner:
-    """The learner for ``cfg.engine``: ``fused`` (native, the default; ``forward``
-    when the native module is missing), ``forward`` (forward sensitivities in
-    torch) or ``autograd`` (the literal reference)."""
-    from tsc import fused
+def native_args(cfg: IostiConfig, params: dict[str, torch.Tensor], num_actions: int) -> dict:
+    """The learner's settings and parameter buffers as the native calls read them."""
+    return {
+        "hidden_size": cfg.hidden_size, "num_actions": num_actions, "num_inputs": params["w_input"].shape[1],
+        "lr": float(cfg.lr), "clip_norm": float(cfg.clip_norm), "forget_bias": float(cfg.forget_bias),
+        "lookahead": cfg.lookahead, "history": int(cfg.grad_mode == "history"),
+        "probs_loss": int(cfg.loss_input == "probs"), "failure_sign": int(cfg.failure_sign),
+        **{name: native.addr(params[name]) for name in PARAM_NAMES},
+    }
 
-    cfg = cfg or LearnerConfig()
-    if cfg.engine == "fused" and fused.available():
-        cls = fused.FusedLearner
-    else:
-        cls = RNNLearner if cfg.engine == "autograd" else ForwardAccumulationLearner
-    return cls(num_states, num_actions, seeds, cfg, state_offset)
+
+class FusedLearner(RNNLearner):
+    """:class:`RNNLearner` stepped by the native module (``grad_mode`` history or
+    truncated): the same parameters, the same random draws, the same updates up
+    to float rounding. Its per-step records live in buffers allocated once and
+    grown when an execution is longer than any before."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.record_size = native.module.record_size(self.cfg.hidden_size, self.num_actions)
+        self.records = torch.zeros(0)
+        self.int_records = torch.zeros(0, dtype=torch.int32)
+
+    def begin(self, copies: int, keys: torch.Tensor | None = None, train: bool = True) -> None:
+        super().begin(copies, keys, train)
+        self.delta = None
+        self.t = 0
+
+    def _reserve(self, steps: int) -> None:
+        """Record buffers for ``steps`` steps, keeping the steps recorded so far."""
+        n = self.num_runs * self.copies
+        same = self.records.dim() == 3 and self.records.shape[0] == n
+        if same and self.records.shape[1] >= steps:
+            return
+        old = self.records.shape[1] if same else 0
+        capacity = max(steps, 2 * old, 32)
+        records = torch.zeros(n, capacity, self.record_size)
+        ints = torch.zeros(n, capacity, 3, dtype=torch.int32)
+        if same:
+            records[:, :old] = self.records
+            ints[:, :old] = self.int_records
+        self.records, self.int_records = records, ints
+
+    def _args(self) -> dict:
+        train = self.train_mode
+        return {**native_args(self.cfg, self.params, self.num_actions), "runs": self.num_runs,
+                "copies": self.copies, "max_steps": self.records.shape[1] if train else 0,
+                "h": native.addr(self.h), "c": native.addr(self.c), "t": self.t,
+                "records": native.addr(self.records) if train else None,
+                "int_records": native.addr(self.int_records) if train else None}
+
+    def forward(self, control_state, last_action, failure, action_mask, is_init):
+        rows = self.input_index(control_state, last_action).reshape(-1).contiguous()
+        sign = torch.where(failure & self.cfg.failure_sign, -1.0, 1.0).masked_fill(is_init.reshape(failure.shape), 0.0)
+        n = rows.numel()
+        probs, output = torch.empty(n, self.num_actions), torch.empty(n, self.num_actions)
+        action = torch.empty(n, dtype=torch.long)
+        if self.train_mode:
+            self._reserve(self.t + 1)
+        buffers = {"rows": rows, "sign": sign.reshape(-1).contiguous(), "u": self.rng.uniform().contiguous(),
+                   "mask": action_mask.reshape(n, self.num_actions).contiguous().view(torch.uint8),
+                   "probs_out": probs, "output_out": output, "action_out": action}
+        native.module.learner_forward({**self._args(), **{k: native.addr(v) for k, v in buffers.items()}})
+        self.rows = rows
+        self.t += 1
+        return probs, output, action
+
+    def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
+        buffers = {"rows": self.rows, "chosen": chosen.reshape(-1).long().contiguous(),
+                   "failure": failure.reshape(-1).to(torch.uint8).contiguous(),
+                   "active": active.reshape(-1).to(torch.uint8).contiguous()}
+        native.module.learner_learn({**self._args(), "t": self.t - 1, **{k: native.addr(v) for k, v in buffers.items()}})
+
+
+class IostiLearner(LearnerPlugin):
+    """``learner=iosti``: the paper's learner over the one-hot (last action, control
+    state), with its engines."""
+
+    name = "iosti"
+    schema = IostiConfig
+    discrete = True
+
+    def check(self, cfg: IostiConfig) -> None:
+        for field_name, allowed in (("engine", ENGINES), ("grad_mode", GRAD_MODES), ("loss_input", LOSS_INPUTS)):
+            if getattr(cfg, field_name) not in allowed:
+                raise ConfigError(f"learner.{field_name}='{getattr(cfg, field_name)}' is unknown; choose one of "
+                                  f"{list(allowed)}")
+        if cfg.engine != "autograd" and cfg.grad_mode == "recompute":
+            raise ConfigError("learner.grad_mode=recompute needs learner.engine=autograd")
+        if cfg.lookahead < 0:
+            raise ConfigError(f"learner.lookahead={cfg.lookahead} must be >= 0")
+        if not cfg.lr > 0:
+            raise ConfigError(f"learner.lr={cfg.lr} must be > 0")
+        if cfg.hidden_size < 1:
+            raise ConfigError(f"learner.hidden_size={cfg.hidden_size} must be >= 1")
+
+    def make(self, cfg: IostiConfig, layout: LearnerLayout) -> RNNLearner:
+        """The learner for ``cfg.engine``: ``fused`` (native, the default; ``forward``
+        when the native module is missing), ``forward`` (forward sensitivities in
+        torch) or ``autograd`` (the literal reference)."""
+        if cfg.engine == "fused" and native.available():
+            cls = FusedLearner
+        else:
+            cls = RNNLearner if cfg.engine == "autograd" else ForwardAccumulationLearner
+        return cls(layout, cfg)
+
+    def wants_native(self, cfg: IostiConfig) -> bool:
+        return cfg.engine == "fused"
+
+
+LEARNER = IostiLearner()

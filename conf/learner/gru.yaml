@@ -1,0 +1,8 @@
+# A recurrent network (GRU cell and a linear head) per run over the control's observation and its last action's outcome.
+defaults: [/schema/learner/gru@_here_, _self_]
+name: gru
+hidden_size: 32
+optimizer: adam      # adam | sgd
+lr: 0.01
+clip_norm: 5.0
+failure_sign: true

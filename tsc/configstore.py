@@ -1,0 +1,63 @@
+"""Hydra's ConfigStore: every schema a config group's YAML files extend.
+
+The train schema, the oracle and heuristic schemas, each built-in domain's scenario
+schema (``schema/scenario/<kind>``) and each built-in learner's
+(``schema/learner/<name>``) are stored in their own ``schema`` group, out of the
+option lists of the groups they type. :func:`register_learner` stores a learner
+named by module path as an option of the ``learner`` group itself, so
+``learner=my_package.my_learner`` composes like a built-in one.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import OmegaConf
+
+from tsc.config import HeuristicConfig, OracleConfig, TrainConfig, short_dirname
+from tsc.domains import builtin_domains
+from tsc.learners import builtin_learners
+
+
+def register_configs() -> None:
+    OmegaConf.register_new_resolver("tsc_dirname", short_dirname, replace=True)
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=TrainConfig)
+    for domain in builtin_domains():
+        cs.store(group="schema/scenario", name=domain.kind, node=domain.schema)
+    for learner in builtin_learners():
+        cs.store(group="schema/learner", name=learner.name, node=learner.schema)
+    cs.store(group="schema", name="oracle", node=OracleConfig)
+    cs.store(group="schema", name="heuristic", node=HeuristicConfig)
+    _find_our_plugins()
+
+
+def register_learner(plugin) -> None:
+    """A learner from outside tsc (``learner=<module path>``) as an option of the
+    ``learner`` group: its schema with its name filled in."""
+    ConfigStore.instance().store(group="learner", name=plugin.name, node=plugin.schema(name=plugin.name))
+
+
+def named_learners(overrides: list[str]) -> list[str]:
+    """The learners named by module path in command-line overrides
+    (``learner=my_package.my_learner``, or a sweep ``learner=iosti,my_package.my_learner``)."""
+    names = []
+    for arg in overrides:
+        key, _, value = arg.partition("=")
+        if key.lstrip("+~") == "learner":
+            names += [name for name in value.split(",") if "." in name]
+    return names
+
+
+def _find_our_plugins() -> None:
+    """Hydra finds launchers by listing the ``hydra_plugins`` namespace package, and
+    an editable install's namespace lists nothing outside the checkout (setuptools'
+    import hook finds modules but cannot list them): add our plugins' folder to it so
+    ``hydra/launcher=tsc_batched`` works from any folder."""
+    import hydra_plugins
+    import hydra_plugins.tsc_launcher as ours
+
+    folder = str(Path(ours.__file__).resolve().parent.parent)
+    if folder not in list(hydra_plugins.__path__):
+        hydra_plugins.__path__.append(folder)

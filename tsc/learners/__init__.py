@@ -1,0 +1,182 @@
+"""Learners as plug-ins: the control's learning agent, chosen by ``learner=<name>``.
+
+The paper's learner "can be replaced by any other learning agent that can process
+the states and actions of the system and output a recommendation for the next
+action". In tsc a learner is a module of its own, found by name like a domain:
+
+- built in (:data:`BUILTIN`): ``iosti`` (the paper's LSTM over the one-hot
+  (last action, control state), the default, with its engines ``fused``,
+  ``forward`` and ``autograd``), ``mlp`` and ``gru`` (torch networks over the
+  domain's observation: the one-hot control state for automata, the raw
+  observation vector for gymnasium domains);
+- your own: any importable module that defines ``LEARNER``, an instance of
+  :class:`LearnerPlugin`, named on the command line (``learner=my_package.my_learner``).
+
+The contract (the docs' "Adding a learner" page says it at length). A learner
+:class:`Learner` is batched over the runs of a batch, each run with its own
+parameters, seed and optimiser, so that a run computes what it computes alone.
+Each step it reads, for every copy, what the control sees (``observation_key``:
+``control_state`` or ``observation``), the last action, whether that step failed,
+the enabled-action mask and whether this is an execution's first step; it returns
+the sampling probabilities over the enabled actions, its output over all actions
+and the sampled action, which the loop writes to ``("learner", "probs")``,
+``("learner", "output")`` and ``("learner", "action")``. After the step it is
+updated online by the paper's rule (:meth:`Learner.learn`): a success trains the
+executed action's negative log-likelihood, a failure the other enabled actions'.
+:meth:`Learner.run_state` and :meth:`Learner.load_run_state` give checkpoints its
+learned state.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import nn
+
+from tsc.core import ConfigError
+from tsc.rng import CounterRNG, derive_keys
+
+BUILTIN = {
+    "iosti": "tsc.learners.iosti",
+    "mlp": "tsc.learners.mlp",
+    "gru": "tsc.learners.gru",
+}
+
+
+@dataclass(frozen=True)
+class LearnerLayout:
+    """What a batch's learner is built for: the runs' ``seeds``, the control's
+    ``num_actions``; per run, its control states (``num_states``, a discrete view of
+    what the control sees; None where the domain has none) starting at ``offsets``
+    in the batch's numbering (a mixed batch of use cases numbers their states one
+    after another); ``observation_size``: the length of the domain's observation
+    vector (None: the control sees only its discrete state)."""
+
+    seeds: list[int]
+    num_actions: int
+    num_states: list[int] | None = None
+    offsets: list[int] | None = None
+    observation_size: int | None = None
+
+    @property
+    def num_runs(self) -> int:
+        return len(self.seeds)
+
+
+class Learner(nn.Module):
+    """A batch's learner: ``R`` runs, each driving ``C`` copies (one in training).
+
+    Subclasses implement :meth:`forward`, :meth:`learn`, :meth:`run_state` and
+    :meth:`load_run_state`; :meth:`act` samples from a renormalised output with the
+    learner's counter stream, which the loop reseeds per run and execution (so a
+    run's draws never depend on the rest of its batch)."""
+
+    observation_key = "control_state"  # what the control sees: "control_state" or "observation"
+
+    def __init__(self, layout: LearnerLayout):
+        super().__init__()
+        self.layout = layout
+        self.num_runs = layout.num_runs
+        self.num_actions = layout.num_actions
+        self.rng = CounterRNG(derive_keys(torch.tensor(layout.seeds, dtype=torch.int64)))
+        self.copies = 1
+        self.train_mode = True
+
+    def begin(self, copies: int, keys: torch.Tensor | None = None, train: bool = True) -> None:
+        """A new execution of ``copies`` copies per run: recurrent state reset."""
+        self.copies, self.train_mode = copies, train
+        if keys is not None:
+            self.rng.reseed(keys)
+
+    def forward(self, observation: torch.Tensor, last_action: torch.Tensor, failure: torch.Tensor,
+                action_mask: torch.Tensor, is_init: torch.Tensor):
+        """(sampling probabilities over enabled actions, output over all actions,
+        sampled action), flat ``[R·C, ...]``."""
+        raise NotImplementedError
+
+    def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor,
+              active: torch.Tensor) -> None:
+        """One online update per run after the step just taken: ``chosen`` is the
+        recorded action (the oracle's answer when the control followed one it can
+        execute), ``failure`` whether the step failed, ``active`` (per run) whether
+        the run learns at all (the Random baseline does not)."""
+        raise NotImplementedError
+
+    def run_state(self, runs: slice) -> dict[str, torch.Tensor]:
+        """The learned state of the runs ``runs`` of the batch (their leading
+        dimension), as a job alone would hold it."""
+        raise NotImplementedError
+
+    def load_run_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Load :meth:`run_state`'s output into this learner (of the same job)."""
+        raise NotImplementedError
+
+    def act(self, output: torch.Tensor, action_mask: torch.Tensor):
+        """Renormalise the output over the enabled actions and sample one:
+        (sampling probabilities, the output, the action), flat ``[R·C, ...]``."""
+        flat = output.reshape(-1, self.num_actions)
+        masked = flat * action_mask.reshape(-1, self.num_actions)
+        probs = masked / masked.sum(-1, keepdim=True)
+        return probs, flat, self.rng.categorical(probs)
+
+
+def loss_weights(chosen: torch.Tensor, mask: torch.Tensor, failures: torch.Tensor, window: int) -> torch.Tensor:
+    """Weights of each action's NLL in the paper's loss with lookahead ``L``.
+
+    ``(L+1-k)/(L+1)`` on the chosen action and ``k/(L+1)`` on every other enabled
+    action, ``k`` the failures among the last ``L+1 = window`` steps: with L = 0 a
+    success reinforces the chosen action and a failure the alternatives.
+    """
+    chosen_1h = nn.functional.one_hot(chosen, mask.shape[-1]).to(torch.float32)
+    others = mask.to(torch.float32) * (1 - chosen_1h)
+    k = failures.to(torch.float32).unsqueeze(-1)
+    return (window - k) / window * chosen_1h + k / window * others
+
+
+class LearnerPlugin:
+    """A kind of learner: its ``name``, its config ``schema`` (a dataclass with a
+    ``name`` field, the YAML's fields), and :meth:`make`. ``discrete``: it reads the
+    discrete control state (it needs a domain that has one)."""
+
+    name: str
+    schema: type
+    discrete: bool = False
+
+    def check(self, cfg: Any) -> None:
+        """Refuse values the learner cannot take (raise :class:`~tsc.core.ConfigError`)."""
+
+    def make(self, cfg: Any, layout: LearnerLayout) -> Learner:
+        raise NotImplementedError
+
+    def wants_native(self, cfg: Any) -> bool:
+        """Whether the native loops may run this learner (only the fused Iosti learner)."""
+        return False
+
+
+def learner_for(name: str | None) -> LearnerPlugin:
+    """The learner plug-in named ``name``: a built-in name or a module path."""
+    name = name or "iosti"
+    path = BUILTIN.get(name, name)
+    try:
+        module = importlib.import_module(path)
+    except ImportError as err:
+        if name not in BUILTIN and err.name and path.startswith(err.name):
+            raise ConfigError(f"unknown learner '{name}': choose one of {sorted(BUILTIN)} or name an importable module "
+                              "that defines LEARNER (e.g. learner=my_package.my_learner)") from None
+        raise
+    plugin = getattr(module, "LEARNER", None)
+    if not isinstance(plugin, LearnerPlugin):
+        raise ConfigError(f"learner '{name}': module {path} defines no LEARNER (an instance of tsc.learners.LearnerPlugin)")
+    return plugin
+
+
+def builtin_learners() -> list[LearnerPlugin]:
+    return [learner_for(name) for name in BUILTIN]
+
+
+def config_of(cfg) -> Any:
+    """A train config's learner config (the default learner's when none was composed)."""
+    return cfg.learner if cfg.learner is not None else learner_for("iosti").schema()

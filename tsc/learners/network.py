@@ -1,0 +1,157 @@
+"""Learners made of a torch network, one per run: the base of ``learner=mlp``,
+``learner=gru`` and of a learner of your own (:class:`NetworkPlugin`).
+
+Each run owns a network built under its own seed and its own optimiser, and is
+stepped on its own copies' rows, so a run computes the same numbers alone or in a
+batch. The network maps the control's input to logits over its actions:
+
+- the input: what the control sees (the domain's observation vector flattened;
+  for automata the one-hot of the run's own control state) followed by the one-hot
+  of the last action times the step's sign: +1 after a success, -1 after a
+  failure (+1 either way with ``failure_sign: false``), 0 at an execution's first
+  step — the same information as the Iosti learner's input;
+- a recurrent network keeps a hidden state per copy, reset at every execution;
+  its gradient flows through the current step only (the hidden state is detached).
+
+After every training step the run takes one optimiser step on the paper's loss
+(lookahead 0): the executed action's negative log-likelihood after a success, the
+other enabled actions' after a failure, on the log-softmax of the logits, with the
+gradient's global norm clipped to ``clip_norm``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import nn
+
+from tsc.core import ConfigError
+from tsc.learners import Learner, LearnerLayout, LearnerPlugin, loss_weights
+
+OPTIMIZERS = {"sgd": torch.optim.SGD, "adam": torch.optim.Adam}
+
+
+@dataclass
+class NetworkConfig:
+    """What every network learner takes: the optimiser (``sgd`` or ``adam``) and
+    its learning rate, the gradient-norm clip, and whether the input's sign
+    tells a failure (``failure_sign``)."""
+
+    name: str = ""
+    lr: float = 0.01
+    optimizer: str = "adam"
+    clip_norm: float = 5.0
+    failure_sign: bool = True
+
+
+class NetworkLearner(Learner):
+    """One ``network`` per run (``plugin.network(cfg, inputs, actions)``), each with
+    its optimiser. ``network(x, hidden)`` returns ``(logits, hidden)``; a
+    feed-forward network returns ``hidden`` as it came (None)."""
+
+    def __init__(self, plugin: "NetworkPlugin", cfg: NetworkConfig, layout: LearnerLayout):
+        super().__init__(layout)
+        self.cfg = cfg
+        self.observation_key = "observation" if layout.observation_size is not None else "control_state"
+        seen = ([layout.observation_size] * self.num_runs if layout.observation_size is not None
+                else list(layout.num_states))
+        self.own_states = torch.tensor(layout.num_states or [0] * self.num_runs)
+        self.offsets = torch.tensor(layout.offsets or [0] * self.num_runs)
+        nets = []
+        for seed, size in zip(layout.seeds, seen):
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(int(seed))
+                nets.append(plugin.network(cfg, size + self.num_actions, self.num_actions))
+        self.nets = nn.ModuleList(nets)
+        self.optimizers = [OPTIMIZERS[cfg.optimizer](net.parameters(), lr=cfg.lr) for net in self.nets]
+        self.begin(1)
+
+    def begin(self, copies: int, keys: torch.Tensor | None = None, train: bool = True) -> None:
+        super().begin(copies, keys, train)
+        self.hidden: list[Any] = [None] * self.num_runs
+        self.logits: list[torch.Tensor] = []
+
+    def inputs(self, observation, last_action, failure, is_init) -> list[torch.Tensor]:
+        """Each run's input rows ``[C, inputs]``."""
+        sign = torch.where(failure & self.cfg.failure_sign, -1.0, 1.0).masked_fill(is_init.reshape(failure.shape), 0.0)
+        last = nn.functional.one_hot(last_action, self.num_actions).float() * sign.unsqueeze(-1)
+        out = []
+        for r in range(self.num_runs):
+            rows = slice(r * self.copies, (r + 1) * self.copies)
+            if self.observation_key == "observation":
+                seen = observation[rows].reshape(self.copies, -1).float()
+            else:
+                seen = nn.functional.one_hot(observation[rows] - self.offsets[r], int(self.own_states[r])).float()
+            out.append(torch.cat([seen, last[rows]], -1))
+        return out
+
+    def forward(self, observation, last_action, failure, action_mask, is_init):
+        logits = []
+        with torch.set_grad_enabled(self.train_mode):
+            for r, x in enumerate(self.inputs(observation, last_action, failure, is_init)):
+                out, hidden = self.nets[r](x, self.hidden[r])
+                self.hidden[r] = hidden.detach() if hidden is not None else None
+                logits.append(out)
+        self.logits = logits
+        output = torch.softmax(torch.cat(logits).detach(), -1)
+        return self.act(output, action_mask)
+
+    def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
+        weights = loss_weights(chosen.reshape(-1), action_mask.reshape(-1, self.num_actions), failure.reshape(-1), 1)
+        for r in range(self.num_runs):
+            if not bool(active[r]):
+                continue
+            rows = slice(r * self.copies, (r + 1) * self.copies)
+            loss = -(weights[rows] * torch.log_softmax(self.logits[r], -1)).sum()
+            optimizer = self.optimizers[r]
+            optimizer.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(self.nets[r].parameters(), self.cfg.clip_norm)
+            optimizer.step()
+
+    def run_state(self, runs: slice) -> dict[str, torch.Tensor]:
+        states = [self.nets[r].state_dict() for r in range(self.num_runs)[runs]]
+        return {k: torch.stack([s[k] for s in states]).clone() for k in states[0]}
+
+    def load_run_state(self, state: dict[str, torch.Tensor]) -> None:
+        for r, net in enumerate(self.nets):
+            mine = {k: v[r] for k, v in state.items()}
+            theirs = net.state_dict()
+            if set(mine) != set(theirs) or any(mine[k].shape != theirs[k].shape for k in mine):
+                raise ValueError("the checkpoint's network does not fit this config's (its sizes differ)")
+            net.load_state_dict(mine)
+
+
+class NetworkPlugin(LearnerPlugin):
+    """A learner of one torch network per run: give :meth:`network` (and a schema
+    extending :class:`NetworkConfig`)."""
+
+    schema = NetworkConfig
+
+    def network(self, cfg: Any, inputs: int, actions: int) -> nn.Module:
+        """A module ``(x [C, inputs], hidden) -> (logits [C, actions], hidden)``."""
+        raise NotImplementedError
+
+    def check(self, cfg: Any) -> None:
+        if cfg.optimizer not in OPTIMIZERS:
+            raise ConfigError(f"learner.optimizer='{cfg.optimizer}' is unknown; choose one of {list(OPTIMIZERS)}")
+        if not cfg.lr > 0:
+            raise ConfigError(f"learner.lr={cfg.lr} must be > 0")
+        if not cfg.clip_norm > 0:
+            raise ConfigError(f"learner.clip_norm={cfg.clip_norm} must be > 0")
+
+    def make(self, cfg: Any, layout: LearnerLayout) -> NetworkLearner:
+        return NetworkLearner(self, cfg, layout)
+
+
+class FeedForward(nn.Module):
+    """A feed-forward module as a network learner's: ``(x, hidden) -> (module(x), None)``."""
+
+    def __init__(self, module: nn.Module):
+        super().__init__()
+        self.module = module
+
+    def forward(self, x: torch.Tensor, hidden: Any = None):
+        return self.module(x), None
