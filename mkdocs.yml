@@ -26,6 +26,7 @@ markdown_extensions:
 # schemas at build time; the hook itself is not a page
 hooks:
   - docs/hooks/options.py
+  - docs/hooks/roles.py
 exclude_docs: |
   hooks/
 
@@ -41,7 +42,7 @@ plugins:
             members_order: source
             docstring_style: google
             merge_init_into_class: true
-            show_if_no_docstring: false
+            show_if_no_docstring: true
             filters: ["!^_"]
             heading_level: 2
 
