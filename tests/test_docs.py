@@ -56,8 +56,12 @@ def test_every_option_of_every_config_group_is_listed(page):
 
 def schema_fields() -> list[str]:
     """Every field of every schema, as a dotted path: TrainConfig walked through its
-    nested dataclasses, and each built-in domain's scenario schema."""
-    from tsc.config import TrainConfig
+    nested dataclasses, each built-in domain's scenario schema, and every schema
+    stored in Hydra's ConfigStore under ``schema/<group>``."""
+    from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
+
+    from tsc.config import TrainConfig, register_configs
     from tsc.domains import builtin_domains
 
     paths = []
@@ -73,6 +77,13 @@ def schema_fields() -> list[str]:
     walk(TrainConfig, "")
     for domain in builtin_domains():
         walk(domain.schema, "scenario.")
+    register_configs()
+    stored = ConfigStore.instance().repo["schema"]
+    for group, entries in stored.items():
+        for entry in entries.values() if isinstance(entries, dict) else [entries]:
+            cls = OmegaConf.get_type(entry.node)
+            if dataclasses.is_dataclass(cls):
+                walk(cls, f"{group.removesuffix('.yaml')}.")
     return paths
 
 

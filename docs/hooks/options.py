@@ -9,7 +9,8 @@ code and the config folder hold at build time:
   ConfigStore entries with ``provider="tsc"``), with every option and its first
   comment sentence;
 - every schema dataclass, found by walking ``TrainConfig``'s nested dataclass
-  fields, the built-in domains' scenario schemas and the plug-ins' config
+  fields, the built-in domains' scenario schemas, the schemas stored in Hydra's
+  ConfigStore under ``schema/`` (what option files extend) and the plug-ins' config
   dataclasses, with each field's name, type, default and description (the field's
   own comment, else the clause of the class docstring that names it, else a
   comment above it).
@@ -68,9 +69,17 @@ def first_comment(path: Path) -> str:
     return first_sentence(" ".join(block))
 
 
+_ABBREVIATIONS = ("e.g", "i.e", "et al", "cf", "vs")
+
+
+def _ends_sentence(text: str, i: int) -> bool:
+    """Whether the ``.`` at ``text[i]`` ends a sentence (not ``e.g.``, ``et al.``)."""
+    return text[i] == "." and text[i + 1:i + 2] in (" ", "") and not text[:i].endswith(_ABBREVIATIONS)
+
+
 def first_sentence(text: str) -> str:
-    match = re.search(r"(?<!\be\.g)(?<!\bi\.e)\.(\s|$)", text)
-    return text[: match.start() + 1] if match else text
+    end = next((i for i in range(len(text)) if _ends_sentence(text, i)), None)
+    return text if end is None else text[:end + 1]
 
 
 def default_options(conf: Path) -> dict[str, str]:
@@ -157,10 +166,38 @@ def schemas() -> list[tuple[str, type, str]]:
     add("", TrainConfig, "the composed config (`conf/config.yaml`)")
     for domain in builtin_domains():
         add("scenario.", domain.schema, f"`scenario` files of `kind: {domain.kind}`")
+    for path, cls in stored_schemas():
+        group = path.split("/")[1] if "/" in path else path
+        add(f"{group}.", cls, f"the options that extend `{path}`")
     for group, options in plugin_options().items():
         for name, cls in options:
             if cls is not None:
                 add(group.replace("/", ".") + ".", cls, f"`{group}={name}`")
+    return found
+
+
+def stored_schemas() -> list[tuple[str, type]]:
+    """The dataclasses tsc stores in Hydra's ConfigStore under ``schema/`` (what the
+    option files of a group extend, e.g. ``schema/oracle``, ``schema/scenario/lunar``),
+    as ``(path, class)``."""
+    from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
+
+    from tsc.config import register_configs
+
+    register_configs()
+    found = []
+
+    def walk(node: dict, path: str) -> None:
+        for name, entry in sorted(node.items()):
+            if isinstance(entry, dict):
+                walk(entry, f"{path}/{name}")
+            else:
+                cls = OmegaConf.get_type(entry.node)
+                if dataclasses.is_dataclass(cls):
+                    found.append((f"{path}/{name.removesuffix('.yaml')}", cls))
+
+    walk(ConfigStore.instance().repo.get("schema", {}), "schema")
     return found
 
 
@@ -264,7 +301,13 @@ def _trailing_comment(line: str) -> str:
 
 def _sentences(text: str) -> list[str]:
     text = " ".join(text.split())
-    return [s.strip() for s in re.split(r"(?<!\be\.g)(?<!\bi\.e)(?<=\.)\s+", text) if s.strip()]
+    out, start = [], 0
+    for i in range(len(text)):
+        if _ends_sentence(text, i):
+            out.append(text[start:i + 1])
+            start = i + 1
+    out.append(text[start:])
+    return [s.strip() for s in out if s.strip()]
 
 
 def _clauses(text: str) -> list[str]:
@@ -273,7 +316,7 @@ def _clauses(text: str) -> list[str]:
     out, depth, start = [], 0, 0
     for i, char in enumerate(text):
         depth += {"(": 1, "[": 1, ")": -1, "]": -1}.get(char, 0)
-        end = char == ";" or (char == "." and text[i + 1:i + 2] in (" ", "") and not text[:i].endswith(("e.g", "i.e")))
+        end = char == ";" or _ends_sentence(text, i)
         if depth == 0 and end:
             out.append(text[start:i])
             start = i + 1
