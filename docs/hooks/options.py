@@ -374,7 +374,8 @@ def _clean(text: str) -> str:
     text = re.sub(r":(?:class|func|mod|data|meth|attr):`~?([^`]+)`", r"`\1`", text)
     text = text.replace("``", "`")
     text = re.sub(r"\s*\(SPEC[^)]*\)", "", text)  # references to a document outside the repository
-    return text.replace("|", "\\|").strip()
+    parts = re.split(r"(`[^`]*`)", text)  # a table cell splits at | outside code spans only
+    return "".join(p if p.startswith("`") else p.replace("|", "\\|") for p in parts).strip()
 
 
 def _table(header: list[str], rows: Iterator[list[str]]) -> list[str]:
@@ -410,7 +411,7 @@ def options_markdown(root: str | Path) -> str:
         lines += [f"### `{group}`", ""]
         if default:
             lines += [f"Default: `{default}`.", ""]
-        rows = ([f"`{name}`", _clean(text), f"`{_clean(sets)}`" if sets else ""]
+        rows = ([f"`{name}`", _clean(text), _clean(f"`{sets}`") if sets else ""]
                 for name, text, sets in sorted(groups[group]))
         lines += _table(["option", "what it is", "sets"], rows) + [""]
     lines += ["## Fields", ""]
