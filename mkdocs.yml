@@ -19,8 +19,6 @@ markdown_extensions:
       permalink: true
   - pymdownx.superfences
   - pymdownx.highlight
-  - pymdownx.arithmatex:
-      generic: true
 
 # docs/hooks/options.py writes reference/configuration.md from conf/ and the config
 # schemas at build time; the hook itself is not a page
