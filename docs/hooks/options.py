@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import yaml
+from functools import lru_cache
 
 PAGE = "reference/configuration.md"
 _MISSING_VALUES = ("???",)
@@ -98,7 +99,7 @@ def default_options(conf: Path) -> dict[str, str]:
 
 def option_settings(path: Path, limit: int = 90) -> str:
     """What an option file sets, in brief (``name: util, beta: 0.95``)."""
-    raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    raw = _load(path)
     if not isinstance(raw, dict):
         return ""
     parts = []
@@ -357,11 +358,16 @@ def yaml_comments(path: Path) -> dict[str, str]:
     return out
 
 
-def values_in_group(conf: Path, group: str, key: str) -> list[str]:
-    """The values the options of ``conf/<group>/`` give ``key``, in order, once each."""
+@lru_cache(maxsize=None)
+def _load(path: Path):
+    return yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+
+
+def values_in_group(files: list[Path], key: str) -> list[str]:
+    """The values the option files of a group give ``key``, in order, once each."""
     seen: list[str] = []
-    for path in config_groups(conf).get(group, []):
-        raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    for path in files:
+        raw = _load(path)
         if isinstance(raw, dict) and key in raw and not isinstance(raw[key], (dict, list)):
             value = str(raw[key])
             if value not in seen:
@@ -400,8 +406,9 @@ def options_markdown(root: str | Path) -> str:
         "## Config groups",
         "",
     ]
+    all_groups = config_groups(conf)
     groups = {name: [(p.stem, first_comment(p), option_settings(p)) for p in files]
-              for name, files in config_groups(conf).items()}
+              for name, files in all_groups.items()}
     for group, options in plugin_options().items():
         for name, cls in options:
             doc = plugin_summary(group, name, cls)
@@ -420,12 +427,11 @@ def options_markdown(root: str | Path) -> str:
         if not prefix and (conf / "config.yaml").is_file():
             for key, comment in yaml_comments(conf / "config.yaml").items():
                 descriptions[key] = descriptions.get(key) or comment
-        group = prefix.rstrip(".").replace(".", "/")
+        options = all_groups.get(prefix.rstrip(".").replace(".", "/"), []) if prefix else []
         for f in dataclasses.fields(cls):
-            values = values_in_group(conf, group, f.name) if group else []
-            options = config_groups(conf).get(group, [])
+            values = values_in_group(options, f.name)
             if not descriptions.get(f.name) and 1 < len(values) < len(options):  # a choice, not a per-file label
-                descriptions[f.name] = f"in `conf/{group}/`: " + ", ".join(f"`{v}`" for v in values)
+                descriptions[f.name] = f"in `conf/{prefix.rstrip('.')}/`: " + ", ".join(f"`{v}`" for v in values)
         title = f"`{prefix.rstrip('.')}`: `{cls.__name__}`" if prefix else f"Top level: `{cls.__name__}`"
         doc = class_summary(cls)
         lines += [f"### {title}", "", f"Module `{cls.__module__}`; set in {where}."]
