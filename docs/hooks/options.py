@@ -405,6 +405,10 @@ def options_markdown(root: str | Path) -> str:
         "",
         "## Config groups",
         "",
+        "The groups of `conf/` and the options tsc's own Hydra plug-ins add. Hydra's plug-ins",
+        "add theirs when installed (`hydra/launcher=joblib`, `submitit_local`, `submitit_slurm`,",
+        "`ray`: see [Sweeps](../sweeps.md#other-launchers)).",
+        "",
     ]
     all_groups = config_groups(conf)
     groups = {name: [(p.stem, first_comment(p), option_settings(p)) for p in files]
