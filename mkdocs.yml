@@ -78,6 +78,11 @@ nav:
       - api/index.md
       - tsc.experiment: api/experiment.md
       - tsc.config: api/config.md
+      - tsc.core: api/core.md
+      - tsc.trainer: api/trainer.md
+      - tsc.engines: api/engines.md
+      - tsc.learners: api/learners.md
+      - tsc.learners.network: api/learners_network.md
       - tsc.domains: api/domains.md
       - tsc.scenarios: api/scenarios.md
       - tsc.oracles: api/oracles.md

@@ -2,7 +2,7 @@
 
     python benchmarks/env_steps.py [--seconds 2]
 
-The baseline implements the same agreement-protocol step (SPEC §2.1) with dicts
+The baseline implements the same agreement-protocol step with dicts
 and ``random``, one environment at a time; both run in this process, now.
 """
 

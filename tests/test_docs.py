@@ -18,7 +18,6 @@ ROOT = Path(__file__).resolve().parent.parent
 FORBIDDEN = ("../shared", "SPEC.md", "SPEC §")
 # pages whose content others own, with references still to fix (see their authors);
 # remove an entry once its file is clean, and the test keeps it clean
-NOT_YET_CLEAN = {"docs/performance.md", "docs/results/README.md"}
 
 
 def load_hook():
@@ -61,7 +60,8 @@ def schema_fields() -> list[str]:
     from hydra.core.config_store import ConfigStore
     from omegaconf import OmegaConf
 
-    from tsc.config import TrainConfig, register_configs
+    from tsc.config import TrainConfig
+    from tsc.configstore import register_configs
     from tsc.domains import builtin_domains
 
     paths = []
@@ -116,8 +116,6 @@ def test_nothing_points_outside_the_repository(page):
     files = [ROOT / "README.md"] + sorted((ROOT / "docs").rglob("*.md"))
     for path in files:
         name = path.relative_to(ROOT).as_posix()
-        if name in NOT_YET_CLEAN:
-            continue
         text = path.read_text(encoding="utf-8")
         for word in FORBIDDEN:
             assert word not in text, f"{name} mentions {word!r}: the docs must stand alone"

@@ -17,7 +17,7 @@ from omegaconf import OmegaConf
 
 from tsc.config import HeuristicConfig, OracleConfig, TrainConfig, short_dirname
 from tsc.domains import builtin_domains
-from tsc.learners import builtin_learners
+from tsc.learners import builtin_learners, learner_for
 
 
 def register_configs() -> None:
@@ -37,6 +37,41 @@ def register_learner(plugin) -> None:
     """A learner from outside tsc (``learner=<module path>``) as an option of the
     ``learner`` group: its schema with its name filled in."""
     ConfigStore.instance().store(group="learner", name=plugin.name, node=plugin.schema(name=plugin.name))
+
+
+def register_config_dir(folder: str) -> None:
+    """A config folder of the user's (``--config-dir``): its modules become importable
+    (a ``kind: my_domain`` or ``learner: my_learner`` module beside its YAML files, also
+    in a sweep's worker processes), and the schema of every domain and learner its
+    scenario and learner files name is stored as ``schema/scenario/<kind>`` or
+    ``schema/learner/<name>``, so their files type-check at composition as the
+    built-in ones do (``defaults: [/schema/scenario/<kind>@_here_, _self_]``)."""
+    import os
+    import sys
+
+    import yaml
+
+    from tsc.domains import BUILTIN as DOMAINS
+    from tsc.domains import domain_for
+    from tsc.learners import BUILTIN as LEARNERS
+
+    root = str(Path(folder).resolve())
+    if root not in sys.path:
+        sys.path.insert(0, root)
+        os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+    cs = ConfigStore.instance()
+    for group, key, builtin in (("scenario", "kind", DOMAINS), ("learner", "name", LEARNERS)):
+        for path in sorted(Path(root, group).glob("*.yaml")):
+            try:
+                name = (yaml.safe_load(path.read_text()) or {}).get(key)
+            except (yaml.YAMLError, AttributeError):
+                continue  # the file's own error is reported when Hydra reads it
+            if not isinstance(name, str) or name in builtin:
+                continue
+            if group == "scenario":
+                cs.store(group="schema/scenario", name=name, node=domain_for(name).schema)
+            else:
+                cs.store(group="schema/learner", name=name, node=learner_for(name).schema)
 
 
 def named_learners(overrides: list[str]) -> list[str]:

@@ -124,6 +124,7 @@ def to_config(cfg: DictConfig | TrainConfig) -> TrainConfig:
         raise ConfigError(str(err)) from err
     if not isinstance(obj, TrainConfig):
         raise ConfigError("the config does not follow the train schema")
+    obj.learner = config_of(obj)
     choice = _scenario_file()
     if choice and not raw_scenario(obj).get("name"):  # named now: a worker parses it where Hydra says nothing
         if isinstance(obj.scenario, dict):

@@ -1,4 +1,4 @@
-"""Query heuristics (SPEC §2.5, paper §IV): when the control asks the oracle.
+"""Query heuristics (the paper's §IV; docs: model.md): when the control asks the oracle.
 
 Each heuristic is a TensorDictModule that writes its wish to query under
 ``("gate", "wants")`` and the quantity it decided on (information gain, confidence,

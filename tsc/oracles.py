@@ -1,4 +1,4 @@
-"""Oracles (SPEC §2.3, §4): who answers a query.
+"""Oracles (docs: model.md and oracles.md): who answers a query.
 
 An oracle maps the joint state to a set of actions; the answer is one action drawn
 uniformly from that set. The table oracles are answer-set tables of the joint state,

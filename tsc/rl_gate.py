@@ -1,4 +1,4 @@
-"""The RL query gate (SPEC §2.5): Q-learning over control states, actions {learned, query}.
+"""The RL query gate (docs: model.md, the query heuristics): Q-learning over control states, actions {learned, query}.
 
 Built DQN-style from TorchRL parts: a Q-network (per-run, linear on the one-hot
 control state, which *is* a Q-table), ``QValueModule`` (greedy action and values)

@@ -38,7 +38,7 @@ class Automaton:
 
 @dataclass(frozen=True)
 class SharedAutomata:
-    """The agreement-protocol system of SPEC §2.1: a control and a black box."""
+    """The agreement-protocol system (docs: model.md): a control and a black box."""
 
     name: str
     actions: tuple[str, ...]
@@ -63,7 +63,7 @@ def _enabled_lists(table: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 @dataclass(frozen=True)
 class AgreementTables:
-    """What one step of the agreement protocol (SPEC §2.1) reads, per state:
+    """What one step of the agreement protocol reads, per state:
     ``*_next[state, action]`` (-1: not enabled), the control's enabled mask, and
     each side's enabled actions listed first with their count (for uniform draws).
     The TorchRL env and the fused loop both step from these."""

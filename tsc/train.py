@@ -12,7 +12,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from tsc.config import config_dir
-from tsc.configstore import named_learners, register_configs, register_learner
+from tsc.configstore import named_learners, register_config_dir, register_configs, register_learner
 from tsc.experiment import ConfigError, run_experiment
 from tsc.learners import learner_for
 from tsc.scenarios import ScenarioError
@@ -33,6 +33,17 @@ def main(cfg: DictConfig) -> float:
     return metrics["test/failure_pct"]
 
 
+def config_dirs(args: list[str]) -> list[str]:
+    """The folders given with ``--config-dir``/``-cd`` (Hydra's own option)."""
+    folders = []
+    for i, arg in enumerate(args):
+        if arg in ("--config-dir", "-cd") and i + 1 < len(args):
+            folders.append(args[i + 1])
+        elif arg.startswith("--config-dir="):
+            folders.append(arg.split("=", 1)[1])
+    return folders
+
+
 def cli() -> None:
     """The console entry point: ``--version``, else Hydra's command line (a learner
     named by module path is registered as a ``learner`` option first)."""
@@ -42,9 +53,11 @@ def cli() -> None:
         print(f"tsc {version('tsc')}")
         return
     try:
+        for folder in config_dirs(sys.argv[1:]):
+            register_config_dir(folder)
         for name in named_learners(sys.argv[1:]):
             register_learner(learner_for(name))
-    except ConfigError as err:
+    except (ConfigError, ScenarioError) as err:
         print(f"[tsc] {err}", file=sys.stderr)
         sys.exit(2)
     main()

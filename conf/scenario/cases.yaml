@@ -1,5 +1,5 @@
 defaults: [/schema/scenario/automata@_here_, _self_]
-# Cases (SPEC §2.2): the black box's hidden choice at (g1, e1) decides whether the
+# Cases: the black box's hidden choice at (g1, e1) decides whether the
 # control must loop a,b or a,c; the choice is random, so it cannot be learned.
 kind: automata
 name: cases

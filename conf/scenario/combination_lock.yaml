@@ -1,5 +1,5 @@
 defaults: [/schema/scenario/automata@_here_, _self_]
-# Combination lock "aba" (SPEC §2.2): only a, b, a opens the lock; any wrong letter
+# Combination lock "aba": only a, b, a opens the lock; any wrong letter
 # sends the black box to the sink s4, after which the control fails forever.
 kind: automata
 name: combination_lock

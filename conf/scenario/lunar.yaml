@@ -1,4 +1,4 @@
-# Lunar Lander shared control (SPEC §2.6): the black box is the operator (gymnasium's
+# Lunar Lander shared control: the black box is the operator (gymnasium's
 # heuristic pilot), the control is the fuel system {withhold, inject}; restriction
 # protocol. One training epoch is one episode of up to `episode_steps` steps.
 defaults: [/schema/scenario/lunar@_here_, _self_]

@@ -1,5 +1,5 @@
 defaults: [/schema/scenario/automata@_here_, _self_]
-# Strategy (SPEC §2.2): at g2 the myopically successful action leads into a trap;
+# Strategy: at g2 the myopically successful action leads into a trap;
 # the right one fails once and then loops without failures.
 kind: automata
 name: strategy

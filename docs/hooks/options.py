@@ -184,7 +184,7 @@ def stored_schemas() -> list[tuple[str, type]]:
     from hydra.core.config_store import ConfigStore
     from omegaconf import OmegaConf
 
-    from tsc.config import register_configs
+    from tsc.configstore import register_configs
 
     register_configs()
     found = []

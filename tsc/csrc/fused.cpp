@@ -1,4 +1,4 @@
-// The fused engine (learner.engine=fused): the learner of SPEC §2.4 in native
+// The fused engine (learner.engine=fused): the learner (docs: model.md) in native
 // code and, for the automata domain, the whole training and test loop (learner
 // forward -> gate -> env step -> oracle -> learner update), one run per task.
 //
@@ -662,7 +662,7 @@ void update(const Runs& m, const Layout& L, int64_t r, Copy& k, const Decision& 
   if (m.panel[r] && alive) observe(m, r, k, success);
 }
 // ------------------------------------------------------------ the automata loop
-// The agreement protocol's tables (SPEC §2.1; a disjoint union in mixed batches).
+// The agreement protocol's tables (a disjoint union in mixed batches).
 struct Agreement {
   const int64_t *control_next, *black_box_next;        // [SC, A], [SE, A]; -1: not enabled
   const int64_t *control_enabled, *black_box_enabled;  // [S, A]: enabled actions first

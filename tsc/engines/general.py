@@ -100,7 +100,7 @@ class GeneralLoop:
         for _ in range(steps):
             td = self.policy(td)
             td = env.step(td)
-            if train:  # on the recorded action: case 3 records one of the control's own (SPEC §2.1)
+            if train:  # on the recorded action: case 3 records one of the control's own
                 learner.learn(td["next", "last_action"], td["action_mask"], td["next", "failure"],
                               self.trainer.table.learns & alive)
                 if rl is not None:

@@ -30,6 +30,7 @@ learned state.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -178,5 +179,15 @@ def builtin_learners() -> list[LearnerPlugin]:
 
 
 def config_of(cfg) -> Any:
-    """A train config's learner config (the default learner's when none was composed)."""
-    return cfg.learner if cfg.learner is not None else learner_for("iosti").schema()
+    """A train config's learner config as its plug-in's schema (the default
+    learner's when none was composed; a plain mapping, as a config saved without
+    Hydra holds it, is typed by its ``name``)."""
+    learner = cfg.learner
+    if learner is None:
+        return learner_for("iosti").schema()
+    if isinstance(learner, Mapping):
+        from omegaconf import OmegaConf
+
+        schema = learner_for(learner.get("name")).schema
+        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(schema), dict(learner)))
+    return learner

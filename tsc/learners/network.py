@@ -65,7 +65,9 @@ class NetworkLearner(Learner):
                 torch.manual_seed(int(seed))
                 nets.append(plugin.network(cfg, size + self.num_actions, self.num_actions))
         self.nets = nn.ModuleList(nets)
-        self.optimizers = [OPTIMIZERS[cfg.optimizer](net.parameters(), lr=cfg.lr) for net in self.nets]
+        # one optimiser over every run's parameters: its update is element-wise, and a run outside the
+        # step's loss has no gradient, so each run still takes its own step
+        self.optimizer = OPTIMIZERS[cfg.optimizer](self.nets.parameters(), lr=cfg.lr, foreach=True)
         self.begin(1)
 
     def begin(self, copies: int, keys: torch.Tensor | None = None, train: bool = True) -> None:
@@ -100,16 +102,16 @@ class NetworkLearner(Learner):
 
     def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
         weights = loss_weights(chosen.reshape(-1), action_mask.reshape(-1, self.num_actions), failure.reshape(-1), 1)
-        for r in range(self.num_runs):
-            if not bool(active[r]):
-                continue
-            rows = slice(r * self.copies, (r + 1) * self.copies)
-            loss = -(weights[rows] * torch.log_softmax(self.logits[r], -1)).sum()
-            optimizer = self.optimizers[r]
-            optimizer.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(self.nets[r].parameters(), self.cfg.clip_norm)
-            optimizer.step()
+        learning = [r for r in range(self.num_runs) if bool(active[r])]
+        if not learning:
+            return
+        self.optimizer.zero_grad(set_to_none=True)
+        losses = [-(weights[r * self.copies:(r + 1) * self.copies] * torch.log_softmax(self.logits[r], -1)).sum()
+                  for r in learning]
+        torch.stack(losses).sum().backward()  # the runs' graphs are disjoint: each gets its own gradient
+        for r in learning:
+            nn.utils.clip_grad_norm_(self.nets[r].parameters(), self.cfg.clip_norm, foreach=True)
+        self.optimizer.step()
 
     def run_state(self, runs: slice) -> dict[str, torch.Tensor]:
         states = [self.nets[r].state_dict() for r in range(self.num_runs)[runs]]

@@ -1,0 +1,142 @@
+"""Learners as plug-ins: the observation learners (mlp, gru) and a learner from
+outside tsc (tests/toy_learner.py) train on automata and on Lunar Lander with every
+gate, reproduce their numbers, and re-test from their checkpoints."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from tests.conftest import ROOT, TINY, TINY_OVERRIDES
+from tsc.config import HeuristicConfig, Schedule, TrainConfig
+from tsc.core import ConfigError, RunSpec
+from tsc.domains.lunar import LunarScenario, LunarTrainer
+from tsc.evaluate import evaluate
+from tsc.experiment import run_experiment
+from tsc.learners import learner_for
+from tsc.learners.gru import GRUConfig
+from tsc.learners.mlp import MLPConfig
+
+LUNAR = {"kind": "lunar", "name": "lunar", "episode_steps": 15, "test_episodes": 2}
+
+
+def _scenario(name: str) -> dict:
+    import yaml
+
+    raw = yaml.safe_load((ROOT / "conf" / "scenario" / f"{name}.yaml").read_text())
+    raw.pop("defaults", None)
+    return raw
+
+
+def _cfg(scenario, learner, heuristic="util", **kwargs):
+    h = HeuristicConfig(name=heuristic, beta={"util": 0.9, "entropy": 0.25}.get(heuristic, 0.0), **kwargs)
+    schedule = Schedule(**TINY) if scenario.get("kind", "automata") == "automata" else Schedule(epochs=3)
+    return TrainConfig(scenario=scenario, learner=learner, heuristic=h, schedule=schedule, num_seeds=2, progress=False,
+                       logger="none")
+
+
+def test_mlp_on_lunar_reads_the_continuous_observation_and_learns():
+    runs = [RunSpec(seed=0, heuristic="util", beta=0.9), RunSpec(seed=1, heuristic="always")]
+    trainer = LunarTrainer(LunarScenario(episode_steps=15, test_episodes=2), runs, Schedule(epochs=2),
+                           MLPConfig(hidden_sizes=[16]))
+    assert trainer.learner.observation_key == "observation"
+    assert trainer.learner.nets[0].module[0].in_features == 8 + 2  # the 8 coordinates, the last action's one-hot
+    before = [p.detach().clone() for p in trainer.learner.nets[0].parameters()]
+    trainer.train()
+    after = list(trainer.learner.nets[0].parameters())
+    assert any(not torch.equal(a, b) for a, b in zip(before, after))
+
+
+@pytest.mark.parametrize("heuristic", ["none", "random", "always", "entropy", "util", "rl"])
+def test_every_gate_works_with_an_observation_learner(tmp_path, heuristic):
+    metrics = run_experiment(_cfg(_scenario("cases"), GRUConfig(hidden_size=8), heuristic), tmp_path)
+    assert len(metrics["test/failure_pct_per_seed"]) == 2 and metrics["config"]["learner"] == "gru"
+    if heuristic == "always":
+        assert metrics["train/queries_total"] > 0
+
+
+def test_the_dqn_gate_with_an_observation_learner(tmp_path):
+    cfg = _cfg(_scenario("strategy"), MLPConfig(hidden_sizes=[8]), "rl", variant="dqn")
+    assert run_experiment(cfg, tmp_path)["test/failure_pct"] >= 0
+
+
+def test_a_seed_gives_the_same_numbers_alone_and_in_a_batch():
+    scenario = LunarScenario(episode_steps=12, test_episodes=2)
+    runs = [RunSpec(seed=3, heuristic="util", beta=0.9), RunSpec(seed=4, heuristic="entropy", beta=0.2)]
+
+    def numbers(batch):
+        trainer = LunarTrainer(scenario, batch, Schedule(epochs=2), MLPConfig(hidden_sizes=[8]))
+        trainer.train()
+        return [(r.train_failure_pct_per_epoch, r.test_failure_pct, r.test_total_reward) for r in trainer.test()]
+
+    both = numbers(runs)
+    assert both == numbers(runs)
+    assert numbers(runs[1:])[0] == both[1]
+
+
+def test_a_checkpoint_of_a_plug_in_learner_re_tests_to_the_runs_numbers(tmp_path):
+    cfg = _cfg(LUNAR, MLPConfig(hidden_sizes=[8]), "util")
+    metrics = run_experiment(cfg, tmp_path)
+    again = evaluate(tmp_path)
+    assert again["test/failure_pct_per_seed"] == metrics["test/failure_pct_per_seed"]
+    assert again["test/total_reward_per_seed"] == metrics["test/total_reward_per_seed"]
+
+
+def test_a_learner_outside_tsc_trains_on_an_automaton_and_on_lunar_from_the_command_line(tmp_path):
+    plugin = learner_for("tests.toy_learner")
+    assert plugin.schema().name == "tests.toy_learner"
+    common = ["learner=tests.toy_learner", "num_seeds=2", "progress=false", "learner.lr=0.3"]
+    jobs = {"strategy": ["scenario=strategy", *TINY_OVERRIDES],
+            "lunar": ["scenario=lunar", "schedule.epochs=2", "scenario.episode_steps=10", "scenario.test_episodes=1"]}
+    for name, overrides in jobs.items():
+        out = tmp_path / name
+        done = subprocess.run([sys.executable, "-m", "tsc.train", *common, *overrides, f"hydra.run.dir={out}"],
+                              cwd=ROOT, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+        metrics = json.loads((out / "metrics.json").read_text())
+        assert metrics["config"]["learner"] == "tests.toy_learner"
+        assert len(metrics["test/failure_pct_per_seed"]) == 2
+    # the checkpoint names a module outside tsc: evaluate imports it only when the user names it
+    refused = subprocess.run([sys.executable, "-m", "tsc.evaluate", str(tmp_path / "strategy")], cwd=ROOT,
+                             capture_output=True, text=True, timeout=300)
+    assert refused.returncode == 2 and "learner=tests.toy_learner" in refused.stderr
+    again = subprocess.run([sys.executable, "-m", "tsc.evaluate", str(tmp_path / "strategy"),
+                            "learner=tests.toy_learner"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    evaluation = json.loads((tmp_path / "strategy" / "evaluation.json").read_text())
+    trained = json.loads((tmp_path / "strategy" / "metrics.json").read_text())
+    assert evaluation["test/failure_pct_per_seed"] == trained["test/failure_pct_per_seed"]
+
+
+def test_an_unknown_learner_or_a_bad_value_is_refused_with_one_line(tmp_path):
+    with pytest.raises(ConfigError, match="unknown learner 'no_such.learner'"):
+        learner_for("no_such.learner")
+    with pytest.raises(ConfigError, match="learner.optimizer='rmsprop'"):
+        run_experiment(_cfg(_scenario("cases"), MLPConfig(optimizer="rmsprop")), tmp_path / "a")
+    with pytest.raises(ConfigError, match="learner.hidden_sizes"):
+        run_experiment(_cfg(_scenario("cases"), MLPConfig(hidden_sizes=[0])), tmp_path / "b")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_a_domain_without_a_discrete_state_refuses_the_iosti_learner(tmp_path, monkeypatch):
+    from tsc.domains.lunar import DOMAIN
+
+    monkeypatch.setattr(DOMAIN, "discrete", False)
+    with pytest.raises(ConfigError, match="no discrete state"):
+        run_experiment(_cfg(LUNAR, None, "util"), tmp_path)
+    run_experiment(_cfg(LUNAR, MLPConfig(hidden_sizes=[8]), "util"), tmp_path)  # an observation learner runs
+
+
+def test_the_learner_group_composes_every_option():
+    from hydra import compose, initialize_config_dir
+
+    from tsc.config import config_dir
+    from tsc.configstore import register_configs
+
+    register_configs()
+    with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
+        for name in sorted(p.stem for p in Path(config_dir(), "learner").glob("*.yaml")):
+            assert compose(config_name="config", overrides=[f"learner={name}"]).learner.name == name
