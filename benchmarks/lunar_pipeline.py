@@ -18,7 +18,8 @@ import numpy as np
 import torch
 
 from tsc.domains.lunar import LunarScenario, LunarTrainer
-from tsc.trainer import RunSpec, Schedule
+from tsc.config import Schedule
+from tsc.core import RunSpec
 
 COLUMNS = [("none", False), ("random", False), ("always", False), ("always", True), ("entropy", False),
            ("util", False), ("rl", False)]

@@ -31,9 +31,10 @@ def child(runs: int, epochs: int, engine: str, threads: int) -> None:
     import yaml
 
     from tsc.domains.automata import AutomataTrainer
-    from tsc.learner import LearnerConfig
+    from tsc.learners.iosti import IostiConfig as LearnerConfig
     from tsc.scenarios import parse_scenario
-    from tsc.trainer import RunSpec, Schedule
+    from tsc.config import Schedule
+    from tsc.core import RunSpec
 
     torch.set_num_threads(threads)
     raw = yaml.safe_load((Path(__file__).resolve().parents[1] / "conf/scenario/strategy.yaml").read_text())

@@ -20,7 +20,7 @@ import yaml
 
 from tsc.domains.automata import AutomataTrainer
 from tsc.scenarios import parse_scenario
-from tsc.trainer import RunSpec
+from tsc.core import RunSpec
 
 ROOT = Path(__file__).resolve().parents[2]
 DECISIONS = ("g0", "g1", "g2")

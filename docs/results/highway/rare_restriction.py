@@ -15,11 +15,13 @@ import argparse
 
 import torch
 
-from tsc.learner import LearnerConfig, make_learner
+from tsc.learners import LearnerLayout
+from tsc.learners.iosti import LEARNER, IostiConfig
 
 
 def p_restrict(loss_input: str, unsafe: float, epochs: int, seeds: int, every: int) -> list[float]:
-    learner = make_learner(3, 2, list(range(seeds)), LearnerConfig(engine="forward", loss_input=loss_input))
+    layout = LearnerLayout(seeds=list(range(seeds)), num_actions=2, num_states=[3] * seeds)
+    learner = LEARNER.make(IostiConfig(engine="forward", loss_input=loss_input), layout)
     draws = torch.Generator().manual_seed(0)
     mask = torch.ones(seeds, 2, dtype=torch.bool)
     seen, out = [], []
