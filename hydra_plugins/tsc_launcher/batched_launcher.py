@@ -76,7 +76,7 @@ ConfigStore.instance().store(group="hydra/sweeper", name="tsc_batched", node=Bat
 def _warm() -> None:
     """A worker's imports, done while the launcher composes the jobs."""
     import tsc.experiment  # noqa: F401
-    import tsc.fused  # noqa: F401
+    import tsc.engines.fused  # noqa: F401
 
 
 def _run_group(cfgs: list, progress: Any) -> Any:

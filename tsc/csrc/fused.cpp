@@ -6,7 +6,7 @@
 // streams (tsc/rng.py), the agreement protocol's three step cases
 // (tsc/envs/automata.py), table oracles (tsc/oracles.py), the gates
 // (tsc/heuristics.py, tsc/rl_gate.py) and the learner with the reference
-// engine's gradient semantics (tsc/learner.py). The gradient is a backward sweep
+// engine's gradient semantics (tsc/learners/iosti.py). The gradient is a backward sweep
 // through the execution so far, each step with the weights it used (the kept
 // graph), instead of forward sensitivities: O(t·4H·H) per step instead of
 // O(t·2H·2H·4H). Everything is float32, so the numbers equal the Python engines'
@@ -313,7 +313,7 @@ void learn_h(const LearnerConfig& cfg, const Layout& L, const Params& p, const f
   for (int q = step; q <= t; ++q) k += static_cast<float>(irec[q * IREC + 2]);
   const float* rp = rec + static_cast<size_t>(step) * L.size;
   const int chosen = irec[step * IREC + 1];
-  // tsc.learner.loss_weights
+  // tsc.learners.loss_weights
   float w[MAX_ACTIONS], total = 0.0f;
   const float fw = static_cast<float>(window);
   for (int a = 0; a < A; ++a) {
