@@ -38,7 +38,8 @@ def test_the_domain_template_trains_sweeps_and_reports_outside_the_checkout(tmp_
     assert sweep.returncode == 0, sweep.stderr[-2000:]
     report = _tsc("tsc.report", str(tmp_path / "sweep"), "--config-dir", str(mine), cwd=tmp_path)
     assert report.returncode == 0, report.stderr[-2000:]
-    table = (tmp_path / "sweep" / "car_domain.md").read_text()
+    (table_file,) = (tmp_path / "sweep").glob("car_domain*.md")  # the domain's report, named by its Report
+    table = table_file.read_text()
     assert "No Oracle" in table and "Always Train+Test" in table
 
     (mine / "scenario" / "typo.yaml").write_text(SCENARIO.replace("driver_p:", "driver_pq:"))

@@ -59,6 +59,7 @@ def register_config_dir(folder: str) -> None:
     if root not in sys.path:
         sys.path.insert(0, root)
         os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+        _find_our_plugins()  # a namespace package recomputes its path when sys.path changes
     cs = ConfigStore.instance()
     for group, key, builtin in (("scenario", "kind", DOMAINS), ("learner", "name", LEARNERS)):
         for path in sorted(Path(root, group).glob("*.yaml")):

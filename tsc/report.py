@@ -340,7 +340,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tsc.report", description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path, help="a sweep folder (holds job folders with metrics.json)")
     parser.add_argument("--out", type=Path, default=None, help="where to write (default: the sweep folder)")
+    parser.add_argument("--config-dir", default=None,
+                        help="your config folder (as given to tsc.train), whose domain modules the sweep's runs name")
     args = parser.parse_args(argv)
+    if args.config_dir:
+        from tsc.configstore import register_config_dir
+
+        register_config_dir(args.config_dir)
     try:
         for path in report(args.folder, args.out):
             print(path)
