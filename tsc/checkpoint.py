@@ -72,10 +72,12 @@ def load(run_folder: str | os.PathLike) -> dict[str, Any]:
                               "existed); re-run it with checkpoint=true")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # noqa: BLE001 - torch raises several kinds for a damaged file
-        kind = "truncated or corrupt" if path.stat().st_size else "empty"
-        raise CheckpointError(f"{path} is {kind}, or not a torch file ({type(err).__name__}: {str(err)[:200]}); "
-                              "re-run the training to write it again") from None
+    except Exception:  # noqa: BLE001 - torch raises several kinds for a damaged file
+        # torch's own text advises loading with weights_only=False, which would run any code the file holds
+        what = ("truncated or corrupt, or holds objects other than tensors and plain containers"
+                if path.stat().st_size else "empty")
+        raise CheckpointError(f"{path} is not a checkpoint tsc can read safely: it is {what}; re-run the training "
+                              "to write it again") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a tsc checkpoint (no '{FORMAT}' format mark)")
     if data.get("version", 0) > VERSION:
