@@ -60,3 +60,27 @@ def test_a_damaged_checkpoint_says_what_is_wrong_in_tscs_words(tmp_path, damage)
     assert str(path) in message and "re-run the training" in message and "\n" not in message
     assert "weights_only" not in message
     assert ("is empty" if damage == "empty" else "truncated or corrupt") in message
+
+
+# --- tsc.play's arguments --------------------------------------------------------
+
+
+def test_play_refuses_no_episodes_before_it_flies_or_writes(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / checkpoint.NAME).write_bytes(b"")
+    line = refused(tmp_path, "tsc.play", "run", "--episodes", "-1", "--pilot", "heuristic")
+    assert line == "python -m tsc.play: argument --episodes: must be a whole number of at least 1, got '-1' (see --help)"
+
+
+@pytest.mark.parametrize("args", [["--episodes", "0"], ["--episodes", "1.5"], ["--episodes", "two"],
+                                  ["--max-steps", "0"]])
+def test_play_counts_are_whole_numbers_of_at_least_one(tmp_path, capsys, args):
+    from tsc.play import main
+
+    with pytest.raises(SystemExit) as stop:
+        main([str(tmp_path), *args])
+    assert stop.value.code == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert f"argument {args[0]}: must be a whole number of at least 1, got '{args[1]}'" in line
+    assert listing(tmp_path) == {}

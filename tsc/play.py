@@ -179,16 +179,34 @@ def fly(run: Path, pilot_kind: str, control: str, episodes: int, seed_index: int
     return out
 
 
+class Parser(argparse.ArgumentParser):
+    """A bad argument is one line (the usage is what --help is for)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message} (see --help)\n")
+
+
+def at_least_one(text: str) -> int:
+    """A count of episodes or steps (argparse type): zero or fewer would fly nothing and still save a session."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number of at least 1, got '{text}'")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tsc.play", description=__doc__.splitlines()[0])
+    parser = Parser(prog="python -m tsc.play", description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="the run folder of a Lunar Lander run (holds checkpoint.pt)")
     parser.add_argument("--pilot", choices=["keyboard", "heuristic", "laggy", "noisy"], default="keyboard")
     parser.add_argument("--control", choices=["learned", "none"], default="learned",
                         help="none: every firing goes through (the pilot alone)")
-    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("--episodes", type=at_least_one, default=1)
     parser.add_argument("--seed-index", type=int, default=0, help="which of the run's seeds' control to fly with")
     parser.add_argument("--keys", type=Path, default=None, help="scripted keys, a line per step (headless sessions)")
-    parser.add_argument("--max-steps", type=int, default=None, help="steps per episode (default: the scenario's)")
+    parser.add_argument("--max-steps", type=at_least_one, default=None, help="steps per episode (default: the scenario's)")
     args = parser.parse_args(argv)
     from tsc.checkpoint import CheckpointError
 
