@@ -84,3 +84,57 @@ def test_play_counts_are_whole_numbers_of_at_least_one(tmp_path, capsys, args):
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert f"argument {args[0]}: must be a whole number of at least 1, got '{args[1]}'" in line
     assert listing(tmp_path) == {}
+
+
+# --- tsc.report on damaged sweeps ------------------------------------------------
+
+GOOD_JOB = {"test/failure_pct": 1.0, "test/failure_pct_std": 0.0, "test/failure_pct_per_seed": [1.0],
+            "test/queries_per_execution": 0.0, "train/queries_per_epoch_per_seed": [[0.0]],
+            "config": {"scenario": "cases", "oracle": "teacher", "heuristic": "none", "at_test": False,
+                       "num_seeds": 1, "schedule": {"epochs": 2}}}
+
+
+def sweep_with(folder, bad: str):
+    """A sweep of one good job and one whose metrics.json is ``bad``."""
+    for job, text in (("0", json.dumps(GOOD_JOB)), ("1", bad)):
+        (folder / job).mkdir(parents=True)
+        (folder / job / "metrics.json").write_text(text)
+    return folder / "1" / "metrics.json"
+
+
+def test_report_refuses_a_sweep_with_a_truncated_job_and_names_it(tmp_path):
+    bad = sweep_with(tmp_path / "sweep", json.dumps(GOOD_JOB)[:50])
+    line = refused(tmp_path, "tsc.report", "sweep")
+    assert line.startswith(f"tsc.report: 1 job(s) cannot be reported: {bad.relative_to(tmp_path)}: not readable JSON")
+    assert "--skip-bad" in line
+
+
+def test_report_skips_a_bad_job_when_asked_and_says_which(tmp_path):
+    bad = sweep_with(tmp_path, "{}")
+    proc = subprocess.run([sys.executable, "-m", "tsc.report", str(tmp_path), "--skip-bad"], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.strip().splitlines() == [f"tsc.report: skipped {bad}: lacks 'test/failure_pct', "
+                                                "'test/failure_pct_std', 'test/queries_per_execution', "
+                                                "'test/failure_pct_per_seed', 'train/queries_per_epoch_per_seed', "
+                                                "'config' (not a finished tsc job)"]
+    assert "cases/teacher" in (tmp_path / "table1.md").read_text()
+
+
+@pytest.mark.parametrize("metrics, why", [
+    ({**GOOD_JOB, "config": 5}, "'config' is 5, not a mapping"),
+    ({k: v for k, v in GOOD_JOB.items() if k != "config"}, "lacks 'config'"),
+    ({**GOOD_JOB, "config": {"scenario": "cases"}}, "'config' lacks 'oracle', 'heuristic', 'at_test', 'schedule'"),
+    ({**GOOD_JOB, "test/failure_pct": "low"}, "'test/failure_pct' is 'low', not a number"),
+    ({**GOOD_JOB, "test/failure_pct_per_seed": 3}, "'test/failure_pct_per_seed' is 3, not a list"),
+    ([1, 2], "holds a JSON list, not a job's metrics"),
+])
+def test_report_names_the_file_and_the_field_of_a_foreign_job(tmp_path, metrics, why):
+    from tsc.report import ReportError, report
+
+    bad = sweep_with(tmp_path, json.dumps(metrics))
+    before = listing(tmp_path)
+    with pytest.raises(ReportError) as err:
+        report(tmp_path)
+    assert f"{bad}: {why}" in str(err.value) and "\n" not in str(err.value)
+    assert listing(tmp_path) == before

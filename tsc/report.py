@@ -6,7 +6,9 @@ Collects every job's ``metrics.json`` below the folder and writes, into it (or
 oracle, a column per heuristic) with its stuck fractions and Figure 3, Lunar Lander's
 Table II (a row per metric) with its plot, as Markdown, CSV and LaTeX; and
 ``ours_vs_paper.md`` beside the paper's published values (``tsc/data/paper_results.json``)
-for the tables the paper has. Every cell is mean ± sample std over seeds.
+for the tables the paper has. Every cell is mean ± sample std over seeds. A job whose
+``metrics.json`` cannot be read (truncated, or not a finished tsc job's) is named and
+refused; ``--skip-bad`` reports the others.
 """
 
 from __future__ import annotations
@@ -53,15 +55,47 @@ def _ordered(columns, report: Report) -> list[str]:
     return [c for c in first if c in columns] + [c for c in columns if c not in first]
 
 
-def collect(folder: Path) -> pd.DataFrame:
-    """One row per job: its config, its domain and its metrics."""
-    rows = []
+# What the tables read of a job's metrics.json
+CONFIG_KEYS = ("scenario", "oracle", "heuristic", "at_test", "schedule", "num_seeds")
+NUMBERS = ("test/failure_pct", "test/failure_pct_std", "test/queries_per_execution")
+LISTS = ("test/failure_pct_per_seed", "train/queries_per_epoch_per_seed")
+
+
+def read_job(path: Path) -> dict:
+    """A job's metrics, checked for what the tables read; a ReportError says what is wrong with the file."""
+    try:
+        m = json.loads(path.read_text())
+    except (OSError, ValueError) as err:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        raise ReportError(f"not readable JSON (truncated or damaged: {err})") from None
+    if not isinstance(m, dict):
+        raise ReportError(f"holds a JSON {type(m).__name__}, not a job's metrics")
+    missing = [k for k in (*NUMBERS, *LISTS, "config") if k not in m]
+    if missing:
+        raise ReportError(f"lacks {', '.join(map(repr, missing))} (not a finished tsc job)")
+    for key in NUMBERS:
+        if isinstance(m[key], bool) or not isinstance(m[key], (int, float)):
+            raise ReportError(f"'{key}' is {m[key]!r:.40}, not a number")
+    for key in LISTS:
+        if not isinstance(m[key], list):
+            raise ReportError(f"'{key}' is {m[key]!r:.40}, not a list")
+    c = m["config"]
+    if not isinstance(c, dict):
+        raise ReportError(f"'config' is {c!r:.40}, not a mapping")
+    missing = [k for k in CONFIG_KEYS if k not in c]
+    if missing:
+        raise ReportError(f"'config' lacks {', '.join(map(repr, missing))}")
+    return m
+
+
+def collect(folder: Path, skip_bad: bool = False) -> pd.DataFrame:
+    """One row per job: its config, its domain and its metrics. A job whose
+    metrics.json cannot be read is refused, or with ``skip_bad`` left out and named."""
+    rows, bad = [], []
     for path in sorted(folder.rglob("metrics.json")):
         try:
-            m = json.loads(path.read_text())
-        except ValueError:
-            continue
-        if "test/failure_pct" not in m:
+            m = read_job(path)
+        except ReportError as err:
+            bad.append(f"{path}: {err}")
             continue
         c = m["config"]
         kind = c.get("kind") or ("lunar" if c["scenario"] == "lunar" else "automata")  # older runs lack it
@@ -75,6 +109,11 @@ def collect(folder: Path) -> pd.DataFrame:
             "reward": m.get("test/total_reward"), "reward_per_seed": m.get("test/total_reward_per_seed"),
             "metrics": m,
         })
+    if bad and not skip_bad:
+        raise ReportError(f"{len(bad)} job(s) cannot be reported: {'; '.join(bad)}; re-run or delete them, or pass "
+                          "--skip-bad to report the others")
+    for line in bad:
+        print(f"tsc.report: skipped {line}", file=sys.stderr)
     if not rows:
         raise ReportError(f"no runs under {folder}: no complete metrics.json found (did the sweep finish?)")
     df = pd.DataFrame(rows)
@@ -299,13 +338,13 @@ def write_table(table: pd.DataFrame, stem: Path) -> list[Path]:
     return [stem.with_suffix(e) for e in (".md", ".csv", ".tex")]
 
 
-def report(folder: Path, out: Path | None = None) -> list[Path]:
+def report(folder: Path, out: Path | None = None, skip_bad: bool = False) -> list[Path]:
     folder = Path(folder)
     if not folder.is_dir():
         raise ReportError(f"{folder} is not a folder; pass the sweep folder (hydra.sweep.dir)")
+    df = collect(folder, skip_bad)
     out = Path(out or folder)
     out.mkdir(parents=True, exist_ok=True)
-    df = collect(folder)
     written, tables = [], {}
     for kind, jobs in df.groupby("kind"):
         spec = domain_for(kind).report
@@ -340,9 +379,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tsc.report", description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path, help="a sweep folder (holds job folders with metrics.json)")
     parser.add_argument("--out", type=Path, default=None, help="where to write (default: the sweep folder)")
+    parser.add_argument("--skip-bad", action="store_true",
+                        help="report the jobs that can be read, naming the others (default: refuse)")
     args = parser.parse_args(argv)
     try:
-        for path in report(args.folder, args.out):
+        for path in report(args.folder, args.out, args.skip_bad):
             print(path)
     except ReportError as err:
         print(f"tsc.report: {err}", file=sys.stderr)
