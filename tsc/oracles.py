@@ -18,6 +18,8 @@ and a ``panel`` asks one of several members chosen by the trust it learned in th
 
 from __future__ import annotations
 
+import logging
+import time
 from dataclasses import dataclass
 
 import torch
@@ -30,6 +32,7 @@ PEOPLE = ("human",)  # oracles that are people: asked only when the gate queries
 COMPOSITE = ("drifting", "panel")  # oracles made of table oracles (tsc.panel)
 CHOOSERS = ("trust", "uniform")
 MAX_MEMBERS = 4  # as tsc/csrc/fused.cpp
+PROGRESS_EVERY = 2.0  # seconds of value iteration between progress lines
 
 
 @dataclass(frozen=True)
@@ -62,37 +65,82 @@ class PanelSpec:
                 for m in self.members]
 
 
+class _JointMDP:
+    """The joint MDP's Bellman backup as gathers over ``[control_state, black_box_state]``
+    value tables: per action, the rows the control moves to and the columns the black
+    box moves to. A value table padded with a row and a column of ``-inf`` stands for
+    the moves that are not enabled, so no ``[c, e, a]`` index is ever built."""
+
+    def __init__(self, scenario: SharedAutomata, gamma: float):
+        control_next, black_box_next = scenario.control_next, scenario.black_box_next
+        self.n_c, self.n_a = control_next.shape
+        self.n_e = black_box_next.shape[0]
+        self.gamma = gamma
+        self.rows = torch.where(control_next >= 0, control_next, self.n_c).T.contiguous()  # [a, c]
+        self.cols = torch.where(black_box_next >= 0, black_box_next, self.n_e).T.contiguous()  # [a, e]
+        self.moved = black_box_next.clamp(min=0).T.contiguous()  # [a, e]: where the black box goes on its own
+        own = (black_box_next >= 0).double()
+        self.own = (own / own.sum(-1, keepdim=True)).T.contiguous()  # [a, e]: its uniform choice on a failure
+        self.control_ok = control_next >= 0
+        # a failure is possible where an action the control can execute is one the black box cannot
+        self.can_fail = (self.control_ok[:, None, :] & (black_box_next < 0)[None, :, :]).any(-1)
+        self.padded = torch.full((self.n_c + 1, self.n_e + 1), float("-inf"), dtype=torch.float64)
+
+    def _next(self, a: int) -> torch.Tensor:
+        """``value[control_next, black_box_next]`` for action ``a`` (-inf where it does not succeed)."""
+        return self.padded.index_select(0, self.rows[a]).index_select(1, self.cols[a])
+
+    def _fail(self, value: torch.Tensor) -> torch.Tensor:
+        """On a failure the control stays and the black box moves by its own choice."""
+        fail = torch.zeros_like(value)
+        for a in range(self.n_a):
+            fail.addcmul_(value.index_select(1, self.moved[a]), self.own[a])
+        return fail
+
+    def backup(self, value: torch.Tensor) -> torch.Tensor:
+        """The value of the best action in every joint state."""
+        self.padded[: self.n_c, : self.n_e] = value
+        best = self._next(0)
+        for a in range(1, self.n_a):
+            torch.maximum(best, self._next(a), out=best)
+        fail = self._fail(value).mul_(self.gamma).masked_fill_(~self.can_fail, float("-inf"))
+        return torch.maximum(best.mul_(self.gamma).add_(1.0), fail)  # rounding is monotone: max commutes
+
+    def q(self, value: torch.Tensor) -> torch.Tensor:
+        """Every action's value ``[c, e, a]`` (-inf where the control cannot execute it)."""
+        self.padded[: self.n_c, : self.n_e] = value
+        fail = self._fail(value).mul_(self.gamma)
+        columns = []
+        for a in range(self.n_a):
+            after = self._next(a)
+            columns.append(torch.where(after > float("-inf"), 1.0 + self.gamma * after, fail))
+        return torch.stack(columns, dim=-1).masked_fill_(~self.control_ok[:, None, :], float("-inf"))
+
+
 def teacher_values(scenario: SharedAutomata, gamma: float = 0.9, tol: float = 1e-10) -> torch.Tensor:
     """The joint MDP's action values ``[control_state, black_box_state, action]``
     (``-inf`` where the control cannot execute the action).
 
     Value iteration on the fully observed joint MDP: reward 1 per successful step,
-    on a failure the black box moves uniformly among its enabled actions.
+    on a failure the black box moves uniformly among its enabled actions. A long one
+    (large automata) says how far it is on the ``tsc`` logger.
     """
-    control_next = scenario.control_next
-    black_box_next = scenario.black_box_next
-    n_c, n_a = control_next.shape
-    n_e = black_box_next.shape[0]
-    control_ok = (control_next >= 0)[:, None, :].expand(n_c, n_e, n_a)
-    black_box_ok = (black_box_next >= 0)[None, :, :].expand(n_c, n_e, n_a)
-    success = control_ok & black_box_ok
-    c_idx = torch.arange(n_c)[:, None, None].expand(n_c, n_e, n_a)
-    c_after = torch.where(success, control_next.clamp(min=0)[:, None, :].expand(n_c, n_e, n_a), c_idx)
-    e_after = black_box_next.clamp(min=0)[None, :, :].expand(n_c, n_e, n_a)
-    own = (black_box_next >= 0).double()
-    own = own / own.sum(-1, keepdim=True)  # [e, a_E]: the black box's uniform choice on a failure
-    value = torch.zeros(n_c, n_e, dtype=torch.float64)
-    for _ in range(100_000):
-        # On a failure the control stays and the black box moves by its own choice.
-        fail_value = (value[:, black_box_next.clamp(min=0)] * own[None]).sum(-1)  # [c, e]
-        q = torch.where(success, 1.0 + gamma * value[c_after, e_after], gamma * fail_value[:, :, None])
-        q = q.masked_fill(~control_ok, float("-inf"))
-        new_value = q.max(-1).values
-        if (new_value - value).abs().max() < tol:
-            value = new_value
+    mdp = _JointMDP(scenario, gamma)
+    value = torch.zeros(mdp.n_c, mdp.n_e, dtype=torch.float64)
+    start = said = time.perf_counter()
+    for sweep in range(1, 100_001):
+        new_value = mdp.backup(value)
+        change = float((new_value - value).abs().max())
+        if change < tol:
             break
         value = new_value
-    return q
+        now = time.perf_counter()
+        if now - said >= PROGRESS_EVERY:
+            said = now
+            logging.getLogger("tsc").info(
+                f"[tsc] teacher's value iteration over {mdp.n_c} x {mdp.n_e} joint states: sweep {sweep}, largest "
+                f"change {change:.1e} (done below {tol:.0e}), {now - start:.0f} s")
+    return mdp.q(value)
 
 
 def teacher_answers(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:
