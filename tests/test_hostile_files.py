@@ -138,3 +138,75 @@ def test_report_names_the_file_and_the_field_of_a_foreign_job(tmp_path, metrics,
         report(tmp_path)
     assert f"{bad}: {why}" in str(err.value) and "\n" not in str(err.value)
     assert listing(tmp_path) == before
+
+
+# --- a person's answers: answers.jsonl and oracle.answers ------------------------
+
+NAMES = {"actions": ["a", "b", "c"], "control_states": ["g0"], "black_box_states": ["s0"]}
+HEADER = json.dumps({"run": {"seeds": [0], "sees": "all"}})
+ANSWER = {"run": 0, "copy": 0, "phase": "train", "execution": 0, "step": 0, "answer": "a", "latency": 0.5}
+
+
+def person(folder, answers=None):
+    from tsc.people import LOG, PersonOracle, PersonSettings
+
+    return PersonOracle(torch.tensor([True]), [0], NAMES, PersonSettings(answers and str(answers), folder / LOG))
+
+
+def asked_once(oracle):
+    from tensordict import TensorDict
+
+    td = TensorDict({"gate": {"query": torch.tensor([True])}, "control_state": torch.tensor([0]),
+                     "action_mask": torch.tensor([[True, True, False]]),
+                     "learner": {"probs": torch.tensor([[0.5, 0.5, 0.0]])}, "oracle": {"action": torch.tensor([-1])},
+                     "black_box": {"state": torch.tensor([0])}}, batch_size=[1])
+    oracle(td)
+
+
+@pytest.mark.parametrize("lines, why", [
+    ([json.dumps({"run": {"seeds": [3], "sees": "all"}}), json.dumps(ANSWER)], "holds the answers of another run: its "
+                                                                               "seeds is [3]"),
+    ([json.dumps({"run": {"seeds": [0], "sees": "control"}})], "holds the answers of another run: its sees"),
+    ([json.dumps(ANSWER)], ", line 1: records no run these answers belong to"),
+    (["[1, 2]", json.dumps(ANSWER)], ", line 1: records no run"),
+    ([HEADER, '{"run": 0, "co', json.dumps(ANSWER)], ", line 2: not JSON (torn or edited)"),
+    ([HEADER, "\udcff\udcfe", json.dumps(ANSWER)], ", line 2: not JSON"),
+    ([HEADER, json.dumps({**ANSWER, "answer": "zz"})], ", line 2: the saved answer 'zz' is not an action the control "
+                                                       "can execute in control state g0"),
+    ([HEADER, json.dumps({**ANSWER, "answer": "c"})], ", line 2: the saved answer 'c' is not an action"),
+    ([HEADER, json.dumps({**ANSWER, "answer": None})], ", line 2: not a saved answer"),
+    ([HEADER, json.dumps({**ANSWER, "latency": "fast"})], ", line 2: not a saved answer"),
+    ([HEADER, json.dumps({k: v for k, v in ANSWER.items() if k != "step"})], ", line 2: not a saved answer"),
+    ([HEADER, json.dumps({**ANSWER, "phase": "test"})], ", line 2: this answer was given at"),
+    ([HEADER, "7"], ", line 2: not a saved answer"),
+])
+def test_a_hostile_answers_jsonl_is_refused_naming_the_file_and_changes_nothing(tmp_path, lines, why):
+    from tsc.people import AnswerError
+
+    log = tmp_path / "answers.jsonl"
+    log.write_bytes("\n".join(lines).encode("utf-8", "surrogateescape") + b"\n")
+    before = listing(tmp_path)
+    with pytest.raises(AnswerError) as err:
+        asked_once(person(tmp_path))
+    message = str(err.value)
+    assert message.startswith(f"{log}") and why in message and "\n" not in message
+    assert err.value.exit_code == 2
+    assert listing(tmp_path) == before
+
+
+@pytest.mark.parametrize("content, why", [(None, ": no such file"), ("folder", ": no such file"),
+                                          (b"\xff\xfe\x00a\n", ": cannot be read as text"),
+                                          (b"\n\n", " ran out of answers (add lines)")])
+def test_a_hostile_answers_file_is_refused_naming_it_and_changes_nothing(tmp_path, content, why):
+    from tsc.people import AnswerError
+
+    given = tmp_path / "given.txt"
+    if content == "folder":
+        given.mkdir()
+    elif content is not None:
+        given.write_bytes(content)
+    before = listing(tmp_path)
+    with pytest.raises(AnswerError) as err:
+        asked_once(person(tmp_path, given))
+    assert str(err.value).startswith(f"oracle.answers={given}{why}") and "\n" not in str(err.value)
+    assert listing(tmp_path) == before
