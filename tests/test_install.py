@@ -116,8 +116,10 @@ def test_the_wheel_resolves_its_own_dependencies_and_runs_outside_the_checkout(t
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     python = venv / "bin" / "python"
-    install = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-index",
-                              *(f"--find-links={link}" for link in links), str(wheel)], capture_output=True, text=True)
+    # --no-compile: byte-compiling torch and sympy here would take minutes; imports compile what they use
+    install = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-compile",
+                              "--no-index", *(f"--find-links={link}" for link in links), str(wheel)],
+                             capture_output=True, text=True)
     assert install.returncode == 0, install.stderr[-3000:]
     site = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                           check=True, capture_output=True, text=True).stdout.strip()
