@@ -66,40 +66,41 @@ class PanelSpec:
 
 
 class _JointMDP:
-    """The joint MDP's Bellman backup as gathers over ``[control_state, black_box_state]``
-    value tables: per action, the rows the control moves to and the columns the black
-    box moves to. A value table padded with a row and a column of ``-inf`` stands for
-    the moves that are not enabled, so no ``[c, e, a]`` index is ever built."""
+    """The joint MDP's Bellman backup as gathers over ``[black_box_state, control_state]``
+    value tables (black box first: a failure's moves are then whole rows): per action,
+    the rows the black box moves to and the columns the control moves to. A value table
+    padded with a row and a column of ``-inf`` stands for the moves that are not
+    enabled, so no ``[c, e, a]`` index is ever built."""
 
     def __init__(self, scenario: SharedAutomata, gamma: float):
         control_next, black_box_next = scenario.control_next, scenario.black_box_next
         self.n_c, self.n_a = control_next.shape
         self.n_e = black_box_next.shape[0]
         self.gamma = gamma
-        self.rows = torch.where(control_next >= 0, control_next, self.n_c).T.contiguous()  # [a, c]
-        self.cols = torch.where(black_box_next >= 0, black_box_next, self.n_e).T.contiguous()  # [a, e]
+        self.rows = torch.where(black_box_next >= 0, black_box_next, self.n_e).T.contiguous()  # [a, e]
+        self.cols = torch.where(control_next >= 0, control_next, self.n_c).T.contiguous()  # [a, c]
         self.moved = black_box_next.clamp(min=0).T.contiguous()  # [a, e]: where the black box goes on its own
         own = (black_box_next >= 0).double()
-        self.own = (own / own.sum(-1, keepdim=True)).T.contiguous()  # [a, e]: its uniform choice on a failure
+        self.own = (own / own.sum(-1, keepdim=True)).T[:, :, None].contiguous()  # [a, e, 1]: its uniform choice
         self.control_ok = control_next >= 0
         # a failure is possible where an action the control can execute is one the black box cannot
-        self.can_fail = (self.control_ok[:, None, :] & (black_box_next < 0)[None, :, :]).any(-1)
-        self.padded = torch.full((self.n_c + 1, self.n_e + 1), float("-inf"), dtype=torch.float64)
+        self.can_fail = (self.control_ok[None, :, :] & (black_box_next < 0)[:, None, :]).any(-1)  # [e, c]
+        self.padded = torch.full((self.n_e + 1, self.n_c + 1), float("-inf"), dtype=torch.float64)
 
     def _next(self, a: int) -> torch.Tensor:
-        """``value[control_next, black_box_next]`` for action ``a`` (-inf where it does not succeed)."""
+        """``value[black_box_next, control_next]`` for action ``a`` (-inf where it does not succeed)."""
         return self.padded.index_select(0, self.rows[a]).index_select(1, self.cols[a])
 
     def _fail(self, value: torch.Tensor) -> torch.Tensor:
         """On a failure the control stays and the black box moves by its own choice."""
         fail = torch.zeros_like(value)
         for a in range(self.n_a):
-            fail.addcmul_(value.index_select(1, self.moved[a]), self.own[a])
+            fail.addcmul_(value.index_select(0, self.moved[a]), self.own[a])
         return fail
 
     def backup(self, value: torch.Tensor) -> torch.Tensor:
         """The value of the best action in every joint state."""
-        self.padded[: self.n_c, : self.n_e] = value
+        self.padded[: self.n_e, : self.n_c] = value
         best = self._next(0)
         for a in range(1, self.n_a):
             torch.maximum(best, self._next(a), out=best)
@@ -108,13 +109,14 @@ class _JointMDP:
 
     def q(self, value: torch.Tensor) -> torch.Tensor:
         """Every action's value ``[c, e, a]`` (-inf where the control cannot execute it)."""
-        self.padded[: self.n_c, : self.n_e] = value
+        self.padded[: self.n_e, : self.n_c] = value
         fail = self._fail(value).mul_(self.gamma)
         columns = []
         for a in range(self.n_a):
             after = self._next(a)
-            columns.append(torch.where(after > float("-inf"), 1.0 + self.gamma * after, fail))
-        return torch.stack(columns, dim=-1).masked_fill_(~self.control_ok[:, None, :], float("-inf"))
+            columns.append(torch.where(after > float("-inf"), 1.0 + self.gamma * after, fail).T)
+        q = torch.stack(columns, dim=-1)
+        return q.masked_fill_(~self.control_ok[:, None, :], float("-inf"))
 
 
 def teacher_values(scenario: SharedAutomata, gamma: float = 0.9, tol: float = 1e-10) -> torch.Tensor:
@@ -126,7 +128,7 @@ def teacher_values(scenario: SharedAutomata, gamma: float = 0.9, tol: float = 1e
     (large automata) says how far it is on the ``tsc`` logger.
     """
     mdp = _JointMDP(scenario, gamma)
-    value = torch.zeros(mdp.n_c, mdp.n_e, dtype=torch.float64)
+    value = torch.zeros(mdp.n_e, mdp.n_c, dtype=torch.float64)
     start = said = time.perf_counter()
     for sweep in range(1, 100_001):
         new_value = mdp.backup(value)
