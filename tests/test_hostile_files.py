@@ -169,6 +169,7 @@ def asked_once(oracle):
     ([json.dumps({"run": {"seeds": [0], "sees": "control"}})], "holds the answers of another run: its sees"),
     ([json.dumps(ANSWER)], ", line 1: records no run these answers belong to"),
     (["[1, 2]", json.dumps(ANSWER)], ", line 1: records no run"),
+    ([json.dumps({"run": 5}), json.dumps(ANSWER)], ", line 1: records no run"),
     ([HEADER, '{"run": 0, "co', json.dumps(ANSWER)], ", line 2: not JSON (torn or edited)"),
     ([HEADER, "\udcff\udcfe", json.dumps(ANSWER)], ", line 2: not JSON"),
     ([HEADER, json.dumps({**ANSWER, "answer": "zz"})], ", line 2: the saved answer 'zz' is not an action the control "

@@ -9,7 +9,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from tests.conftest import ROOT
-from tsc.config import register_configs
+from tsc.configstore import register_configs
 from tsc.experiment import ConfigError, run_experiment
 
 register_configs()

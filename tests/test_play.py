@@ -11,7 +11,7 @@ import numpy as np
 from hydra import compose, initialize_config_dir
 
 from tests.conftest import ROOT, TINY_OVERRIDES
-from tsc.config import register_configs
+from tsc.configstore import register_configs
 from tsc.experiment import run_experiment
 
 register_configs()

@@ -78,10 +78,11 @@ def _first_difference(stored: Any, mine: Any, name: str = "") -> str | None:
             if differs:
                 return differs
         return None
-    return None if stored == mine else name or "run"
+    return None if stored == mine else name
 
 
 def _field(value: Any, name: str) -> Any:
+    """The field at a dotted name (None where there is none)."""
     for key in name.split("."):
         value = value.get(key) if isinstance(value, dict) else None
     return value
@@ -161,7 +162,7 @@ class PersonOracle(TensorDictModuleBase):
         if not entries:
             return []
         (n, header), answers = entries[0], entries[1:]
-        if not isinstance(header, dict) or set(header) != {"run"}:
+        if not isinstance(header, dict) or set(header) != {"run"} or not isinstance(header["run"], dict):
             raise AnswerError(f"{path}, line {n}: records no run these answers belong to (an older tsc's file, or "
                               "not tsc's); use a new run folder (hydra.run.dir), or delete the file to answer again")
         differs = _first_difference(header["run"], self.identity)
