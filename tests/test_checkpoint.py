@@ -10,7 +10,7 @@ from hydra import compose, initialize_config_dir
 
 from tests.conftest import ROOT, TINY_OVERRIDES
 from tsc.checkpoint import CheckpointError, load
-from tsc.config import register_configs
+from tsc.configstore import register_configs
 from tsc.evaluate import evaluate
 from tsc.experiment import run_experiment
 

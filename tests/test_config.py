@@ -8,7 +8,7 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 
 from tests.conftest import ROOT, TINY_OVERRIDES
-from tsc.config import register_configs
+from tsc.configstore import register_configs
 from tsc.experiment import ConfigError, run_experiment
 from tsc.scenarios import ScenarioError
 

@@ -9,7 +9,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from tests.conftest import ROOT, TINY_OVERRIDES
-from tsc.config import register_configs, short_dirname
+from tsc.configstore import register_configs, short_dirname
 from tsc.report import ReportError, report
 
 register_configs()

@@ -288,7 +288,10 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
         _check(len(cfgs) == 1 and output_dir is not None,
                "oracle=human runs one job at a time, in its own folder (a person answers it, and answers.jsonl keeps "
                "the answers): not in a batch (hydra/launcher=tsc_batched)")
-        person = PersonSettings(first.oracle.answers, output_dir / LOG if output_dir else None, first.oracle.sees)
+        # what decides which questions come, so that the answers are replayed only into the same run
+        run = {**describe(first, scenarios[0].name), "learner": dataclasses.asdict(config_of(first)),
+               "gate": dataclasses.asdict(first.heuristic)}
+        person = PersonSettings(first.oracle.answers, output_dir / LOG if output_dir else None, first.oracle.sees, run)
     trainer = domain.make_trainer([s for s, group in zip(scenarios, specs) for _ in group], runs, first,
                                   person=person, loop=first.loop)
     label = ("+".join(sorted({s.name for s in scenarios})) if len(cfgs) > 1
