@@ -9,12 +9,15 @@ composes the config and passes the run folder down.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import importlib.util
 import json
 import logging
+import math
 import os
 import sys
 import time
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -54,13 +57,51 @@ class ConfigError(ValueError):
     """A config value outside what the experiment accepts."""
 
 
+class DivergedError(ConfigError):
+    """Training made a learner's parameters NaN or infinite (a learning rate too large)."""
+
+
 def _check(ok: bool, message: str) -> None:
     if not ok:
         raise ConfigError(message)
 
 
+INT64 = (-2**63, 2**63 - 1)  # seeds, budgets and counts are int64 tensors
+INT32_MAX = 2**31 - 1  # the native loop counts steps and stores input rows in 32 bits
+
+
+def _numbers(value: Any, path: str = ""):
+    """Every number of a config (dataclasses, dicts, lists inside) with its dotted path."""
+    if dataclasses.is_dataclass(value):
+        value = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        for key, v in value.items():
+            yield from _numbers(v, f"{path}.{key}" if path else str(key))
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            yield from _numbers(v, f"{path}[{i}]")
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        yield path, value
+
+
+def check_numbers(cfg: TrainConfig) -> None:
+    """Every float finite and every integer within what the engines hold, whatever the
+    field (a new one included)."""
+    for path, value in _numbers(cfg):
+        if isinstance(value, float):
+            _check(math.isfinite(value), f"{path}={value} must be a finite number")
+        else:
+            _check(INT64[0] <= value <= INT64[1], f"{path}={value} is outside the 64-bit integers [-2^63, 2^63-1]")
+    _check(cfg.seed + cfg.num_seeds - 1 <= INT64[1],
+           f"seed={cfg.seed} with num_seeds={cfg.num_seeds}: the last run's seed, seed + num_seeds - 1, exceeds 2^63-1")
+    for name in ("max_length", "test_steps"):
+        value = getattr(cfg.schedule, name)
+        _check(value <= INT32_MAX, f"schedule.{name}={value} must be <= 2^31-1 (the native loop counts steps in 32 bits)")
+
+
 def validate(cfg: TrainConfig) -> None:
     """Range and name checks that a schema's types cannot express."""
+    check_numbers(cfg)
     h, o, s = cfg.heuristic, cfg.oracle, cfg.schedule
     _check(h.name in HEURISTICS, f"heuristic.name='{h.name}' is unknown; choose one of {list(HEURISTICS)}")
     _check(o.name in ORACLES + COMPOSITE, f"oracle.name='{o.name}' is unknown; choose one of {list(ORACLES + COMPOSITE)}")
@@ -102,24 +143,81 @@ def validate(cfg: TrainConfig) -> None:
     for name in ("max_length", "repeats", "test_executions", "test_steps"):
         value = getattr(s, name)
         _check(value >= 1, f"schedule.{name}={value} must be >= 1")
+    _check(cfg.learner.clip_norm >= 0, f"learner.clip_norm={cfg.learner.clip_norm} must be >= 0")
     _check(cfg.rollouts in ROLLOUT_MODES, f"rollouts='{cfg.rollouts}' is unknown; choose one of {list(ROLLOUT_MODES)}")
     _check(cfg.logger in LOGGERS, f"logger='{cfg.logger}' is unknown; choose one of {list(LOGGERS)}")
     if cfg.logger in ("tensorboard", "wandb"):  # fail before training, not when logging after it
         _check(importlib.util.find_spec(cfg.logger) is not None,
                f"logger={cfg.logger} needs the {cfg.logger} package: pip install {cfg.logger}")
+    check_memory(cfg)
 
 
-def to_config(cfg: DictConfig | TrainConfig) -> TrainConfig:
-    """Turn a composed DictConfig into typed dataclasses (runs their own checks)."""
+MEMORY_SHARE = 0.5  # of the machine's memory, at most, for one job
+
+
+def memory_estimate(cfg: TrainConfig) -> tuple[int, str]:
+    """Bytes a job's tensors take, roughly, and how they were counted: every seed's
+    learner input weights (with their gradient), RL gate Q-table, training records
+    and test copies, all float32."""
+    scenario = scenario_of(cfg)
+    states, actions = domain_for(_raw_scenario(cfg).get("kind")).control_size(scenario)
+    runs, gates, rows = cfg.num_seeds, 4 * cfg.learner.hidden_size, states * actions
+    _check(rows <= INT32_MAX, f"the learner would have {rows} input rows ({states} control states x {actions} "
+                              "actions): the native loop stores rows in 32 bits (at most 2^31-1)")
+    per_run = 2 * rows * gates + 2 * states + (cfg.schedule.max_length + cfg.schedule.test_executions) * 2 * gates
+    how = f"{runs} runs of {rows} learner input rows: {states} control states x {actions} actions"
+    return 4 * runs * per_run, how
+
+
+def check_memory(cfg: TrainConfig) -> None:
+    """Refuse a job that would not fit in memory, before anything is allocated."""
+    need, how = memory_estimate(cfg)
+    have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    _check(need <= MEMORY_SHARE * have,
+           f"this job needs about {need / 2**30:.1f} GiB ({how}), more than half of this machine's "
+           f"{have / 2**30:.1f} GiB: use fewer seeds (num_seeds), fewer control states or a smaller learner")
+
+
+def _schema_of(schema: type, name: str, value: Any) -> type | None:
+    """The dataclass that types field ``name`` of ``schema`` (None: an open field);
+    the scenario's is its domain's schema."""
+    if schema is TrainConfig and name == "scenario":
+        return domain_for(value.get("kind") if isinstance(value, dict) else None).schema
+    hint = typing.get_type_hints(schema)[name]
+    hint = next((a for a in typing.get_args(hint) if dataclasses.is_dataclass(a)), hint)  # Optional[...]
+    return hint if dataclasses.is_dataclass(hint) else None
+
+
+def check_fields(node: Any, schema: type = TrainConfig, path: str = "") -> None:
+    """Refuse keys a schema does not have, naming the closest field: Hydra lets ``+``
+    add any key to a typed node, and the dataclass would keep it, unread."""
+    if not isinstance(node, dict):
+        return
+    known = [f.name for f in dataclasses.fields(schema)]
+    for key, value in node.items():
+        where = f"{path}{key}"
+        if key not in known:
+            close = difflib.get_close_matches(str(key), known, n=1)
+            raise ConfigError(f"{where} is not a known field: did you mean {path}{close[0]}?" if close
+                              else f"{where} is not a known field; the fields there are {known}")
+        sub = _schema_of(schema, key, value)
+        if sub is not None:
+            check_fields(value, sub, f"{where}.")
+
+
+def to_config(cfg: DictConfig | TrainConfig, scenario_file: str | None = None) -> TrainConfig:
+    """Turn a composed DictConfig into typed dataclasses (runs their own checks).
+    ``scenario_file``: the scenario option composed, when Hydra's runtime does not say."""
     if isinstance(cfg, TrainConfig):
         return cfg
+    check_fields(OmegaConf.to_container(cfg, resolve=False))
     try:
         obj = OmegaConf.to_object(cfg)
     except ValueError as err:  # a dataclass __post_init__ refused a value
         raise ConfigError(str(err)) from err
     if not isinstance(obj, TrainConfig):
         raise ConfigError("the config does not follow the train schema")
-    choice = _scenario_file()
+    choice = scenario_file or _scenario_file()
     if choice and not _raw_scenario(obj).get("name"):  # named now: a worker parses it where Hydra says nothing
         if isinstance(obj.scenario, dict):
             obj.scenario["name"] = choice
@@ -295,6 +393,7 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
     test_rec = RolloutRecorder() if modes & {"test", "all"} else None
     start = time.perf_counter()
     trainer.train(progress=on_epoch, on_step=train_rec)
+    check_finite(trainer)
     train_seconds = time.perf_counter() - start
     bar.close()
     if progress and train_seconds >= PROGRESS_EVERY:  # a long training has a long test too
@@ -322,6 +421,19 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
             metrics["_checkpoint"] = (checkpoint.state_of(trainer, mine), scenario.name)
         out.append(metrics)
     return out
+
+
+def check_finite(trainer) -> None:
+    """Refuse to report numbers of learners whose parameters diverged in training."""
+    tensors = [*trainer.learner.params.values(), *([trainer.q_table] if trainer.q_table is not None else [])]
+    bad = torch.zeros(len(trainer.runs), dtype=torch.bool)
+    for tensor in tensors:
+        bad |= ~torch.isfinite(tensor.reshape(len(trainer.runs), -1)).all(-1)
+    if bad.any():
+        seeds = [run.seed for run, b in zip(trainer.runs, bad.tolist()) if b]
+        raise DivergedError(f"training diverged: the learner of seed(s) {seeds} has NaN or infinite parameters "
+                            f"(learner.lr={trainer.learner.cfg.lr}, learner.clip_norm={trainer.learner.cfg.clip_norm} "
+                            "too large?); no metrics written")
 
 
 def completed_metrics(output_dir: Path) -> dict[str, Any] | None:

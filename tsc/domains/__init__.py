@@ -70,6 +70,11 @@ class Domain:
         :class:`~tsc.scenarios.ScenarioError` (or ``ValueError``) saying what and where."""
         raise NotImplementedError
 
+    def control_size(self, scenario) -> tuple[int, int]:
+        """The control's states and actions: the learner's input rows are their
+        product (what a job's memory is estimated from before it is built)."""
+        raise NotImplementedError
+
     def batch_key(self, raw: dict[str, Any]) -> Any:
         """JSON-able: scenarios with equal keys can train side by side in one batch."""
         return raw

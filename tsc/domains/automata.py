@@ -99,6 +99,9 @@ class AutomataDomain(Domain):
     def parse(self, raw: dict[str, Any], name: str, where: str) -> SharedAutomata:
         return parse_scenario(raw, name=name, where=where)
 
+    def control_size(self, scenario: SharedAutomata) -> tuple[int, int]:
+        return len(scenario.control.states), len(scenario.actions)
+
     def batch_key(self, raw: dict[str, Any]) -> Any:
         # use cases of one alphabet batch together, over the disjoint union of their automata
         return {"kind": "automata", "actions": list(raw.get("actions") or [])}

@@ -11,6 +11,7 @@ build the road."""
 from __future__ import annotations
 
 import importlib.util
+import math
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional
 
@@ -147,6 +148,12 @@ class HighwayDomain(EpisodeDomain):
                 raise ValueError(f"scenario.{field_name}={getattr(scenario, field_name)} must be > 0")
         driver_p(scenario.driver, scenario.driver_p)
         checked_gap_edges(scenario.edges)
+
+    def control_size(self, scenario: HighwayScenario) -> tuple[int, int]:
+        from tsc.envs.highway import checked_gap_edges
+
+        # the gap bins of a signalled lane change, and one state for no signal (GapTransform)
+        return 1 + math.prod(len(e) + 1 for e in checked_gap_edges(scenario.edges).values()), 2  # restrict, allow
 
     def describe(self, scenario: HighwayScenario) -> dict[str, Any]:
         from tsc.envs.highway import checked_gap_edges, driver_p

@@ -4,6 +4,7 @@ per epoch, test episodes with the frozen learner, rewards and outcomes."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional
 
@@ -99,6 +100,11 @@ class LunarDomain(EpisodeDomain):
 
         operator_p(scenario.operator, scenario.operator_p)
         checked_edges(scenario.edges)
+
+    def control_size(self, scenario: LunarScenario) -> tuple[int, int]:
+        from tsc.envs.lunar import checked_edges
+
+        return math.prod(len(e) + 1 for e in checked_edges(scenario.edges).values()), 2  # withhold, inject
 
     def describe(self, scenario: LunarScenario) -> dict[str, Any]:
         from tsc.envs.lunar import checked_edges, operator_p

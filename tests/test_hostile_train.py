@@ -1,0 +1,96 @@
+"""Hostile inputs to tsc.train (single runs and sweeps), tsc.evaluate and scenario
+files: each is refused with an exit status != 0 and one line naming the field or the
+file, without a traceback, and writes or changes nothing."""
+
+import json
+import re
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from tests.conftest import ROOT, TINY_OVERRIDES
+from tsc.config import register_configs
+from tsc.experiment import ConfigError, DivergedError, run_experiment
+
+register_configs()
+
+
+def _compose(overrides, searchpath=None):
+    extra = [f"hydra.searchpath=[file://{searchpath}]"] if searchpath else []
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(config_name="config", overrides=[*overrides, *extra])
+
+
+def _files(root):
+    return {str(p.relative_to(root)): p.stat().st_mtime_ns for p in root.rglob("*")}
+
+
+def _cli(module, *args, cwd, timeout=120):
+    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _refused(out: str, code: int, *named: str) -> None:
+    out = out.strip()
+    assert code != 0, out
+    assert "Traceback" not in out, out
+    assert len(out.splitlines()) == 1, out
+    for name in named:
+        assert name in out, out
+
+
+def _cli_refuses(module, args, named, cwd, timeout=120):
+    before = _files(cwd)
+    proc = _cli(module, *args, cwd=cwd, timeout=timeout)
+    _refused(proc.stdout + proc.stderr, proc.returncode, *named)
+    assert _files(cwd) == before, "a refused command wrote or changed files"
+
+
+# --- values (items 8, 9, 10, 11): refused before any work ---------------------------
+
+BAD_VALUES = [
+    ("+heuristic.betta=0.3", "did you mean heuristic.beta?"),
+    ("+num_sedes=3", "did you mean num_seeds?"),
+    ("+scenario.actoins=[a]", "did you mean scenario.actions?"),
+    ("+learner.hiden_size=3", "did you mean learner.hidden_size?"),
+    ("+oracle.zzz=1", "oracle.zzz is not a known field"),
+    ("learner.lr=nan", "learner.lr=nan must be a finite number"),
+    ("learner.lr=inf", "learner.lr=inf must be a finite number"),
+    ("learner.clip_norm=-1", "learner.clip_norm=-1.0 must be >= 0"),
+    ("learner.forget_bias=-inf", "learner.forget_bias=-inf must be a finite number"),
+    ("heuristic.reward_success=nan", "heuristic.reward_success=nan must be a finite number"),
+    ("heuristic.budget=99999999999999999999", "heuristic.budget=99999999999999999999 is outside the 64-bit"),
+    ("seed=1180591620717411303424", "seed=1180591620717411303424 is outside the 64-bit"),
+    ("num_seeds=2 seed=9223372036854775807", "seed + num_seeds - 1, exceeds 2^63-1"),
+    ("schedule.test_steps=4294967296", "schedule.test_steps=4294967296 must be <= 2^31-1"),
+    ("num_seeds=10000000 schedule.epochs=1", "more than half of this machine's"),
+    ("scenario=lunar scenario.edges.x=[0,nan]", "scenario.edges.x[1]=nan must be a finite number"),
+    ("scenario=lunar num_seeds=1 scenario.edges={" + ",".join(
+        f"{d}:[{','.join(str(v) for v in range(30))}]" for d in ("x", "y", "vx", "vy", "angle", "angular_velocity"))
+     + "}", "887503681 control states x 2 actions"),
+]
+
+
+@pytest.mark.parametrize("override,message", BAD_VALUES, ids=[v[0][:40] for v in BAD_VALUES])
+def test_bad_values_are_refused_before_any_work(tmp_path, override, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        run_experiment(_compose([*TINY_OVERRIDES, *override.split()]), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_run_whose_parameters_become_nan_fails(tmp_path, monkeypatch):
+    from tsc.trainer import Trainer
+
+    train = Trainer.train
+
+    def diverging(self, *args, **kwargs):
+        train(self, *args, **kwargs)
+        self.learner.params["w_out"][1].fill_(float("nan"))
+
+    monkeypatch.setattr(Trainer, "train", diverging)
+    with pytest.raises(DivergedError, match=r"seed\(s\) \[1\] has NaN or infinite parameters"):
+        run_experiment(_compose(["scenario=cases", "num_seeds=2", *TINY_OVERRIDES]), tmp_path)
+    assert not (tmp_path / "metrics.json").exists()
