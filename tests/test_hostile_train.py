@@ -14,8 +14,10 @@ from hydra import compose, initialize_config_dir
 from tests.conftest import ROOT, TINY_OVERRIDES
 from tsc.config import register_configs
 from tsc.experiment import ConfigError, DivergedError, run_experiment
+from tsc.scenarios import ScenarioError, check_scenario_file, parse_scenario
 
 register_configs()
+CASES = (ROOT / "conf" / "scenario" / "cases.yaml").read_text()
 
 
 def _compose(overrides, searchpath=None):
@@ -94,3 +96,58 @@ def test_a_run_whose_parameters_become_nan_fails(tmp_path, monkeypatch):
     with pytest.raises(DivergedError, match=r"seed\(s\) \[1\] has NaN or infinite parameters"):
         run_experiment(_compose(["scenario=cases", "num_seeds=2", *TINY_OVERRIDES]), tmp_path)
     assert not (tmp_path / "metrics.json").exists()
+
+
+# --- scenario files (item 13) ----------------------------------------------------------
+
+def _bomb(levels=9):
+    lines = ['a: &a ["x", "x", "x", "x", "x", "x", "x", "x", "x"]']
+    for i in range(1, levels):
+        prev, cur = chr(ord("a") + i - 1), chr(ord("a") + i)
+        lines.append(f"{cur}: &{cur} [{', '.join(f'*{prev}' for _ in range(9))}]")
+    return "\n".join(lines) + "\n"
+
+
+BAD_FILES = {
+    "duplicate_state": ("actions: [a]\ncontrol: {initial: g1, transitions: {g1: {a: g1}, g1: {a: g1}}}\n",
+                        "line 2: 'control.transitions.g1' is given twice"),
+    "duplicate_move": ("actions: [a, b]\ncontrol:\n  initial: g1\n  transitions:\n    g1: {a: g1, a: g1}\n",
+                       "line 5: 'control.transitions.g1.a' is given twice"),
+    "int_and_str_keys": ("actions: [a]\nblack_box: {initial: 1, transitions: {1: {a: 1}, \"1\": {a: 2}}}\n",
+                         "'black_box.transitions.1' is given as 1 and as '1'"),
+    "a_list": ("- actions\n- control\n", "must be a mapping of fields"),
+    "alias_bomb": (_bomb(), "expand to more than 1,000,000 values"),
+    "not_yaml": ("actions: [a\n", "not valid YAML"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_FILES))
+def test_malformed_scenario_files_name_file_and_entry(tmp_path, case):
+    text, message = BAD_FILES[case]
+    path = tmp_path / f"{case}.yaml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match=f"scenario file '{path}'.*" + message.replace("(", r"\(")):
+        check_scenario_file(path)
+
+
+@pytest.mark.parametrize("raw,message", [
+    ({"actions": ["a", "b"], "control": {"initial": "g1", "transitions": {"g1": ["a", "b"]}},
+      "black_box": {"initial": "e1", "transitions": {"e1": {"a": "e1"}}}},
+     r"mine.yaml: 'control.transitions.g1' must map actions to states \(\{action: state, ...\}\), got \['a', 'b'\]"),
+    (["actions", "control"], "mine.yaml: a scenario must be a mapping of fields"),
+])
+def test_a_list_where_a_mapping_is_needed_names_the_entry(raw, message):
+    with pytest.raises(ScenarioError, match=message):
+        parse_scenario(raw, where="mine.yaml")
+
+
+def test_train_refuses_bad_scenario_files_before_hydra_reads_them(tmp_path):
+    (tmp_path / "mine" / "scenario").mkdir(parents=True)
+    (tmp_path / "mine" / "scenario" / "bomb.yaml").write_text(_bomb())
+    (tmp_path / "mine" / "scenario" / "lists.yaml").write_text(
+        CASES.replace("name: cases\n", "").replace("{g1: {a: g2}, g2: {b: g1, c: g1}}", "{g1: [a, b]}"))
+    _cli_refuses("tsc.train", ["--config-dir", "mine", "scenario=bomb"], ["mine/scenario/bomb.yaml"], tmp_path, timeout=60)
+    _cli_refuses("tsc.train", ["-m", "--config-dir", "mine", "scenario=cases,bomb"], ["bomb.yaml", "aliases"], tmp_path,
+                 timeout=60)
+    _cli_refuses("tsc.train", ["--config-dir", "mine", "scenario=lists", *TINY_OVERRIDES],
+                 ["scenario file 'lists.yaml': 'control.transitions.g1' must map actions to states"], tmp_path)

@@ -9,13 +9,86 @@ instead of as an index error deep inside training.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping
 
 import torch
+import yaml
 
 
 class ScenarioError(ValueError):
     """A scenario definition that cannot describe a shared automaton."""
+
+
+MAX_VALUES = 1_000_000  # a scenario file's values with its aliases expanded (2000 states: ~10^4)
+
+
+def _expanded_size(root: yaml.Node) -> int:
+    """How many values a YAML node graph holds once its aliases are expanded: an
+    alias is one shared node, so each node is counted once, with memory."""
+    sizes: dict[int, int] = {}
+
+    def size(node: yaml.Node) -> int:
+        if id(node) not in sizes:
+            children = [n for pair in node.value for n in pair] if isinstance(node, yaml.MappingNode) else (
+                node.value if isinstance(node, yaml.SequenceNode) else [])
+            sizes[id(node)] = 1 + sum(size(child) for child in children)
+        return sizes[id(node)]
+
+    return size(root)
+
+
+def _check_keys(root: yaml.Node, where: str) -> None:
+    """Each mapping of a YAML node graph names each key once: YAML readers keep the
+    last of two equal keys, and merge ``1`` with ``"1"``, silently."""
+    seen_nodes: set[int] = set()
+
+    def walk(node: yaml.Node, entry: str) -> None:
+        if id(node) in seen_nodes:
+            return
+        seen_nodes.add(id(node))
+        if isinstance(node, yaml.SequenceNode):
+            for i, child in enumerate(node.value):
+                walk(child, f"{entry}[{i}]")
+        if not isinstance(node, yaml.MappingNode):
+            return
+        keys: dict[str, yaml.Node] = {}
+        for key, value in node.value:
+            name = str(key.value)
+            at = f"{entry}.{name}" if entry else name
+            if name in keys:
+                same = keys[name].tag == key.tag
+                raise ScenarioError(f"{where}, line {key.start_mark.line + 1}: " + (
+                    f"'{at}' is given twice (also on line {keys[name].start_mark.line + 1})" if same else
+                    f"'{at}' is given as {name} and as '{name}' (line {keys[name].start_mark.line + 1}), which YAML "
+                    "merges into one key; write one of them"))
+            keys[name] = key
+            walk(value, at)
+
+    walk(root, "")
+
+
+def check_scenario_file(path: str | Path) -> None:
+    """Refuse a scenario file that Hydra would read wrongly or never finish reading:
+    equal keys in one mapping, aliases expanding beyond :data:`MAX_VALUES` values (a
+    "billion laughs"), a file that is not a mapping; one line naming file and entry."""
+    where = f"scenario file '{path}'"
+    try:
+        root = yaml.compose(Path(path).read_text(), Loader=yaml.SafeLoader)
+    except yaml.MarkedYAMLError as err:
+        line = f", line {err.problem_mark.line + 1}" if err.problem_mark else ""
+        raise ScenarioError(f"{where}{line}: not valid YAML: {err.problem}") from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise ScenarioError(f"{where}: cannot be read: {err}") from None
+    if root is None:
+        return
+    if not isinstance(root, yaml.MappingNode):
+        raise ScenarioError(f"{where}: must be a mapping of fields (actions:, control:, black_box:, ...), "
+                            f"not a {'list' if isinstance(root, yaml.SequenceNode) else 'single value'}")
+    if _expanded_size(root) > MAX_VALUES:
+        raise ScenarioError(f"{where}: its aliases (*name) expand to more than {MAX_VALUES:,} values; "
+                            "write the scenario out without nested aliases")
+    _check_keys(root, where)
 
 
 @dataclass(frozen=True)
@@ -92,6 +165,10 @@ def _parse_automaton(raw: Any, role: str, actions: tuple[str, ...], where: str) 
         raise ScenarioError(f"{where}: '{role}.transitions' is missing or empty")
     if "initial" not in raw or raw["initial"] is None:
         raise ScenarioError(f"{where}: '{role}.initial' is missing; name the state the {role} starts in")
+    for state, moves in raw["transitions"].items():
+        if moves is not None and not isinstance(moves, Mapping):
+            raise ScenarioError(f"{where}: '{role}.transitions.{state}' must map actions to states "
+                                f"({{action: state, ...}}), got {list(moves) if isinstance(moves, (list, tuple)) else moves!r}")
     transitions = {str(s): dict(m or {}) for s, m in raw["transitions"].items()}
     targets = {str(t) for moves in transitions.values() for t in moves.values()}
     states = tuple(transitions) + tuple(sorted(targets - set(transitions)))
@@ -118,6 +195,9 @@ def _parse_automaton(raw: Any, role: str, actions: tuple[str, ...], where: str) 
 def parse_scenario(raw: Mapping[str, Any], name: str = "scenario", where: str | None = None) -> SharedAutomata:
     """Validate a scenario mapping (a YAML file's content) into a :class:`SharedAutomata`."""
     where = where or name
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(f"{where}: a scenario must be a mapping of fields (actions:, control:, black_box:), "
+                            f"got {type(raw).__name__}")
     if raw.get("kind", "automata") != "automata":
         raise ScenarioError(f"{where}: kind '{raw.get('kind')}' is not an automata scenario")
     actions = raw.get("actions")

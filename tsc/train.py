@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -13,7 +14,7 @@ from omegaconf import DictConfig
 
 from tsc.config import config_dir, register_configs
 from tsc.experiment import ConfigError, run_experiment
-from tsc.scenarios import ScenarioError
+from tsc.scenarios import ScenarioError, check_scenario_file
 
 register_configs()
 
@@ -31,6 +32,30 @@ def main(cfg: DictConfig) -> float:
     return metrics["test/failure_pct"]
 
 
+def _search_path(args: list[str]) -> list[str]:
+    """The config folders of a command line: ``--config-dir``/``-cd``, the file
+    entries of ``hydra.searchpath=[...]``, then tsc's own."""
+    folders = [value for flag, value in zip(args, args[1:]) if flag in ("--config-dir", "-cd")]
+    folders += [a.split("=", 1)[1] for a in args if a.startswith("--config-dir=")]
+    for arg in args:
+        if arg.startswith("hydra.searchpath="):
+            folders += [p.strip()[len("file://"):] for p in arg.split("=", 1)[1].strip("[]").split(",")
+                        if p.strip().startswith("file://")]
+    return [*folders, config_dir()]
+
+
+def check_scenario_files(args: list[str]) -> None:
+    """The scenario files a command line names (``scenario=a`` or a sweep's ``a,b``),
+    checked before Hydra reads them: Hydra takes equal keys silently or with a long
+    traceback, and expands an alias bomb until memory runs out."""
+    names = [n for a in args if a.startswith("scenario=") for n in a.split("=", 1)[1].split(",")]
+    for folder in _search_path(args):
+        for name in names:
+            path = Path(folder) / "scenario" / f"{name}.yaml"
+            if path.is_file():
+                check_scenario_file(path)
+
+
 def cli() -> None:
     """The console entry point: ``--version``, else Hydra's command line."""
     if "--version" in sys.argv[1:]:
@@ -38,6 +63,11 @@ def cli() -> None:
 
         print(f"tsc {version('tsc')}")
         return
+    try:
+        check_scenario_files(sys.argv[1:])
+    except ScenarioError as err:
+        print(f"[tsc] {err}", file=sys.stderr)
+        sys.exit(2)
     main()
 
 
