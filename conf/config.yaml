@@ -17,6 +17,9 @@ force: false         # re-run a job whose metrics.json is already complete
 rollouts: none       # none | test | all: save rollouts (memory-mapped TensorDicts) in the run folder
 
 hydra:
+  callbacks:
+    preflight:  # checks the config and the run folder before Hydra writes into it
+      _target_: tsc.preflight.Preflight
   run:
     dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${tsc_dirname:${hydra.job.override_dirname}}
   sweep:

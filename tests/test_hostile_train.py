@@ -2,6 +2,7 @@
 files: each is refused with an exit status != 0 and one line naming the field or the
 file, without a traceback, and writes or changes nothing."""
 
+import fcntl
 import json
 import re
 import subprocess
@@ -13,7 +14,7 @@ from hydra import compose, initialize_config_dir
 
 from tests.conftest import ROOT, TINY_OVERRIDES
 from tsc.config import register_configs
-from tsc.experiment import ConfigError, DivergedError, run_experiment
+from tsc.experiment import LOCK, ConfigError, DivergedError, run_experiment
 from tsc.scenarios import ScenarioError, check_scenario_file, parse_scenario
 
 register_configs()
@@ -151,3 +152,46 @@ def test_train_refuses_bad_scenario_files_before_hydra_reads_them(tmp_path):
                  timeout=60)
     _cli_refuses("tsc.train", ["--config-dir", "mine", "scenario=lists", *TINY_OVERRIDES],
                  ["scenario file 'lists.yaml': 'control.transitions.g1' must map actions to states"], tmp_path)
+
+
+# --- run folders (items 3, 14, 15) -------------------------------------------------------
+
+@pytest.mark.parametrize("args,named", [
+    (["num_threads=0"], "num_threads=0 must be >= 1"),  # item 14: no outputs/runs/<time> folder
+    (["+heuristic.betta=0.3"], "heuristic.beta"),
+    (["learner.lr=nan"], "learner.lr=nan"),
+    (["heuristic.budget=99999999999999999999"], "heuristic.budget"),
+    (["num_seeds=10000000", "schedule.epochs=1"], "GiB"),  # fast: no 10^7 runs built first
+    (["hydra.run.dir=/proc/probe"], "cannot write the run folder /proc/probe"),
+    (["output_dir=/proc/probe"], "cannot write the run folder /proc/probe"),
+])
+def test_train_refuses_with_one_line_and_writes_nothing(tmp_path, args, named):
+    _cli_refuses("tsc.train", [*args, *TINY_OVERRIDES], [named], tmp_path, timeout=60)
+
+
+def test_a_folder_of_another_job_is_refused_and_the_same_job_skipped(tmp_path):
+    run = ["hydra.run.dir=run", *TINY_OVERRIDES]
+    first = _cli("tsc.train", "scenario=strategy", "num_seeds=2", *run, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr[-2000:]
+    _cli_refuses("tsc.train", ["scenario=cases", "num_seeds=3", *run],
+                 ["holds another job's results", "force=true"], tmp_path)
+    again = _cli("tsc.train", "scenario=strategy", "num_seeds=2", "progress=false", "logger=csv", *run, cwd=tmp_path)  # run-only settings
+    assert again.returncode == 0 and "skipping" in again.stdout + again.stderr, again.stderr[-2000:]
+    with open(tmp_path / "run" / LOCK) as held:  # a second writer, while another process writes there
+        fcntl.flock(held, fcntl.LOCK_EX)
+        _cli_refuses("tsc.train", ["scenario=strategy", "num_seeds=2", "force=true", *run], ["another tsc run is writing into"],
+                     tmp_path)
+
+
+def test_a_sweep_job_whose_folder_holds_another_job_fails_alone(tmp_path):
+    args = ["-m", "scenario=cases", "heuristic=none,always", "hydra/launcher=tsc_batched", "hydra.sweep.dir=sweep",
+            "num_seeds=2", *TINY_OVERRIDES]
+    assert _cli("tsc.train", *args, cwd=tmp_path).returncode == 0
+    (other,) = (tmp_path / "sweep").glob("*heuristic=always*/metrics.json")
+    metrics = json.loads(other.read_text())
+    other.write_text(json.dumps({**metrics, "job": {**metrics["job"], "seed": 7}}))  # as if another job wrote it
+    before = _files(tmp_path / "sweep")
+    proc = _cli("tsc.train", *args, cwd=tmp_path)
+    assert proc.returncode != 0 and "holds another job's results" in proc.stderr, proc.stderr[-2000:]
+    assert "skipping" in proc.stdout + proc.stderr
+    assert all(before[k] == v for k, v in _files(tmp_path / "sweep").items() if k.endswith("metrics.json"))

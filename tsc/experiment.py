@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import fcntl
 import importlib.util
 import json
 import logging
@@ -446,6 +447,59 @@ def completed_metrics(output_dir: Path) -> dict[str, Any] | None:
     return metrics if "test/failure_pct" in metrics else None
 
 
+# Settings that change how a job runs or what else it writes, not its numbers (the
+# engines compute the same): a folder's job is the same job whatever these are.
+RUN_ONLY = ("progress", "logger", "force", "output_dir", "num_threads", "checkpoint", "rollouts")
+LOCK = ".tsc.lock"
+_locks: dict[Path, Any] = {}  # the run folders this process writes, each with its locked file
+
+
+def job_of(cfg: TrainConfig | dict[str, Any]) -> dict[str, Any]:
+    """What decides a job's numbers, as JSON keeps it (``metrics.json``'s ``job``)."""
+    config = cfg if isinstance(cfg, dict) else OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
+    job = {k: v for k, v in config.items() if k not in RUN_ONLY}
+    job["learner"] = {k: v for k, v in job["learner"].items() if k != "engine"}
+    return json.loads(json.dumps(job, default=str))
+
+
+def finished_job(cfg: TrainConfig, output_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """The metrics of this same job, complete in ``output_dir`` (to skip it), or None;
+    another job's results there are refused (unless ``force``)."""
+    done = None if cfg.force else completed_metrics(Path(output_dir))
+    if done is not None and done.get("job") != job_of(cfg):
+        raise ConfigError(f"{output_dir} holds another job's results (its metrics.json was made by another config): "
+                          "use another folder (hydra.run.dir=...), or force=true to overwrite them")
+    return done
+
+
+def lock_folder(output_dir: str | os.PathLike) -> None:
+    """Make the run folder and keep other processes from writing into it while this
+    one lives (a lock the system drops when the process ends)."""
+    folder = Path(output_dir).resolve()
+    if folder in _locks:
+        return
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        handle = open(folder / LOCK, "a")
+    except OSError as err:
+        raise ConfigError(f"cannot write the run folder {folder}: {err.strerror}") from None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        raise ConfigError(f"another tsc run is writing into {folder}: wait for it, or use another folder") from None
+    _locks[folder] = handle
+
+
+def claim_folder(cfg: TrainConfig, output_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """The same job's complete metrics (skip it), else None with the folder locked."""
+    done = finished_job(cfg, output_dir)
+    if done is None:
+        lock_folder(output_dir)
+        done = finished_job(cfg, output_dir)  # another writer may have finished it meanwhile
+    return done
+
+
 def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathLike) -> dict[str, Any]:
     """Log through the TorchRL logger, write ``metrics.json`` atomically, print a line."""
     output_dir = Path(output_dir)
@@ -472,7 +526,7 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
             if key in metrics:
                 logger.log_scalar(key, metrics[key], step=cfg.schedule.epochs)
         logger.log_scalar("time/total_seconds", metrics["time/total_seconds"], step=cfg.schedule.epochs)
-    write_json_atomic(output_dir / "metrics.json", metrics)
+    write_json_atomic(output_dir / "metrics.json", {**metrics, "job": job_of(cfg)})
     c = metrics["config"]
     say(
         f"[tsc] {c['scenario']} oracle={c['oracle']} heuristic={c['heuristic']} at_test={c['at_test']}: "
@@ -503,14 +557,13 @@ def save_checkpoint(cfg: TrainConfig, state: dict[str, Any], scenario_name: str,
 def run_experiment(cfg: DictConfig | TrainConfig, output_dir: str | os.PathLike) -> dict[str, Any]:
     """Train and test one configuration's seeds; write ``metrics.json``; return it.
 
-    A folder that already holds complete metrics is skipped (a resumed sweep) unless
-    ``force`` is set."""
+    A folder that already holds this job's complete metrics is skipped (a resumed
+    sweep), one holding another job's is refused, unless ``force`` is set."""
     cfg = to_config(cfg)
     validate(cfg)
-    done = None if cfg.force else completed_metrics(Path(output_dir))
+    done = claim_folder(cfg, output_dir)
     if done is not None:
         say(f"[tsc] skipping {output_dir}: metrics.json is complete (force=true re-runs it)")
         return done
-    Path(output_dir).mkdir(parents=True, exist_ok=True)
     metrics = run_batch([cfg], progress=cfg.progress, output_dir=Path(output_dir))[0]
     return finish(cfg, metrics, output_dir)

@@ -7,7 +7,8 @@ in local worker processes (``executor: local``, started while the jobs' configs 
 composed), or as submitit jobs (``executor: submitit_local`` or ``slurm``: one
 cluster job per batch). Every job still gets its own Hydra folder and
 ``metrics.json``, identical to what the job computes alone. Jobs whose
-``metrics.json`` is already complete are skipped (unless ``force=true``), and a job
+``metrics.json`` is already complete are skipped (unless ``force=true``), a folder
+holding another job's results or written by another process is refused, and a job
 that fails (bad config) or a batch that fails (a lost cluster job) fails alone.
 
 ``hydra/sweeper=tsc_batched`` is Hydra's basic sweeper without its pre-pass that
@@ -170,7 +171,7 @@ class BatchedLauncher(Launcher):
         return _SubmititPool(self.executor, self.submitit)
 
     def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:
-        from tsc.experiment import batch_key, completed_metrics, finish, say, scenario_of, to_config, validate
+        from tsc.experiment import batch_key, claim_folder, finish, say, scenario_of, to_config, validate
 
         setup_globals()
         configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
@@ -194,10 +195,10 @@ class BatchedLauncher(Launcher):
                 cfg = to_config(task_cfg)
                 validate(cfg)
                 scenario_of(cfg)
+                done = claim_folder(cfg, output_dir)  # this job's results, another job's refused
             except ValueError as err:  # ConfigError, ScenarioError: this job fails alone
                 outcomes[i] = err
                 continue
-            done = None if cfg.force else completed_metrics(output_dir)
             if done is not None:
                 outcomes[i] = ("skipped", done)
                 continue
