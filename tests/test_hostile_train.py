@@ -5,15 +5,20 @@ file, without a traceback, and writes or changes nothing."""
 import fcntl
 import json
 import re
+import shutil
 import subprocess
 import sys
 import textwrap
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 
 from tests.conftest import ROOT, TINY_OVERRIDES
+from tsc import evaluate as evaluate_cli
+from tsc.checkpoint import CheckpointError
 from tsc.config import register_configs
+from tsc.evaluate import evaluate
 from tsc.experiment import LOCK, ConfigError, DivergedError, run_experiment
 from tsc.scenarios import ScenarioError, check_scenario_file, parse_scenario
 
@@ -195,3 +200,85 @@ def test_a_sweep_job_whose_folder_holds_another_job_fails_alone(tmp_path):
     assert proc.returncode != 0 and "holds another job's results" in proc.stderr, proc.stderr[-2000:]
     assert "skipping" in proc.stdout + proc.stderr
     assert all(before[k] == v for k, v in _files(tmp_path / "sweep").items() if k.endswith("metrics.json"))
+
+
+# --- tsc.evaluate (items 1, 16, 18) ----------------------------------------------------
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    for name in ("cases", "combination_lock"):
+        run_experiment(_compose([f"scenario={name}", "num_seeds=1", "logger=none", *TINY_OVERRIDES]), root / name)
+    return root
+
+
+def _evaluate_cli(capsys, *argv):
+    capsys.readouterr()  # what ran before
+    code = evaluate_cli.main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out + captured.err
+
+
+def _tampered(runs, tmp_path, **changes):
+    """A run folder holding the cases run's checkpoint with ``changes`` to its stored config."""
+    folder = tmp_path / "shared"
+    folder.mkdir()
+    data = torch.load(runs / "cases" / "checkpoint.pt", weights_only=True)
+    data["config"]["scenario"].update(changes.pop("scenario", {}))
+    data.update(changes)
+    torch.save(data, folder / "checkpoint.pt")
+    return folder
+
+
+def test_a_checkpoint_cannot_make_evaluate_import_a_module(runs, tmp_path):
+    folder = _tampered(runs, tmp_path, scenario={"kind": "evilmod"})
+    (folder / "evilmod.py").write_text(f"open({str(folder / 'marker')!r}, 'w').write('ran')\n")
+    _cli_refuses("tsc.evaluate", ["."], ["scenario kind 'evilmod'", "--domain evilmod"], folder)
+    assert not (folder / "marker").exists()
+
+
+@pytest.mark.parametrize("changes", [{"scenario": {"kind": "this"}},
+                                     {"overrides": ["scenario=cases", "scenario.kind=this"]}])
+def test_stored_kinds_and_overrides_name_only_built_in_domains(runs, tmp_path, capsys, changes):
+    folder = _tampered(runs, tmp_path, **changes)
+    before = _files(folder)
+    code, out = _evaluate_cli(capsys, folder)
+    _refused(out, code, "scenario kind 'this'", "--domain this")
+    assert "Beautiful is better" not in out and "this" not in sys.modules
+    assert _files(folder) == before
+
+
+def test_a_domain_module_runs_when_the_user_names_it(tmp_path, capsys):
+    (tmp_path / "scenario").mkdir()
+    (tmp_path / "scenario" / "pattern.yaml").write_text("kind: tests.toy_domain\npattern: abb\n")
+    run_experiment(_compose(["scenario=pattern", "num_seeds=1", *TINY_OVERRIDES], tmp_path), tmp_path / "run")
+    code, out = _evaluate_cli(capsys, tmp_path / "run")
+    _refused(out, code, "--domain tests.toy_domain")
+    assert evaluate(tmp_path / "run", domains=["tests.toy_domain"])["test/failure_pct_per_seed"]
+    assert evaluate(tmp_path / "run", config_dirs=[str(tmp_path)], name="mine")["test/failure_pct_per_seed"]
+
+
+def test_a_checkpoint_of_another_run_is_refused(runs, tmp_path, capsys):
+    folder = tmp_path / "mixed"
+    shutil.copytree(runs / "cases", folder)
+    shutil.copy(runs / "combination_lock" / "checkpoint.pt", folder / "checkpoint.pt")
+    before = _files(folder)
+    code, out = _evaluate_cli(capsys, folder)
+    _refused(out, code, "is not the checkpoint of the run in", "combination_lock")
+    assert _files(folder) == before
+    with pytest.raises(CheckpointError, match="is not the checkpoint"):  # a run of older tsc: no job in its metrics
+        metrics = json.loads((folder / "metrics.json").read_text())
+        del metrics["job"]
+        (folder / "metrics.json").write_text(json.dumps(metrics))
+        evaluate(folder)
+
+
+def test_a_run_of_a_scenario_file_without_a_name_evaluates(tmp_path):
+    (tmp_path / "mine" / "scenario").mkdir(parents=True)
+    (tmp_path / "mine" / "scenario" / "doors.yaml").write_text(CASES.replace("name: cases\n", ""))
+    run = _cli("tsc.train", "--config-dir", "mine", "scenario=doors", "num_seeds=1", "hydra.run.dir=run",
+               *TINY_OVERRIDES, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr[-2000:]
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["config"]["scenario"] == "doors"
+    assert evaluate(tmp_path / "run")["test/failure_pct_per_seed"] == metrics["test/failure_pct_per_seed"]

@@ -9,7 +9,11 @@ change the test — ``schedule.test_executions=1000``, ``heuristic.at_test=true`
 go to ``evaluation.json`` beside the checkpoint (never over ``metrics.json``); a
 ``--name`` gives ``evaluation_<name>.json``. What was learned (the scenario, the
 learner, the seeds) must stay as trained: a checkpoint whose scenario file changed
-since is refused.
+since is refused, and so is one beside another run's ``metrics.json``.
+
+A checkpoint is data, never code: one whose scenario ``kind`` is not a built-in domain
+is evaluated only when you name that module (``--domain my_package.my_domain``, or
+``--config-dir`` with your scenario file naming it); tsc never imports it otherwise.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from omegaconf import OmegaConf
+import yaml
+from omegaconf import OmegaConf, open_dict, read_write
 
 from tsc import checkpoint
 from tsc.checkpoint import CheckpointError
@@ -30,13 +35,50 @@ LEARNED = ("scenario", "learner", "seed", "num_seeds")
 GROUPS = ("scenario", "oracle", "heuristic", "experiment")
 
 
-def compose(data: dict[str, Any], overrides: list[str]):
-    """The run's config again, with ``overrides`` on top (a TrainConfig)."""
+def trusted_kinds(domains: list[str], config_dirs: list[str]) -> set[str]:
+    """The domain modules the user named: with ``--domain``, or as the kind of a
+    scenario file in their own ``--config-dir``."""
+    from tsc.scenarios import check_scenario_file
+
+    kinds = set(domains)
+    for folder in config_dirs:
+        for path in sorted(Path(folder, "scenario").glob("*.yaml")):
+            check_scenario_file(path)
+            raw = yaml.safe_load(path.read_text())
+            if isinstance(raw, dict) and isinstance(raw.get("kind"), str):
+                kinds.add(raw["kind"])
+    return kinds
+
+
+def check_belongs(folder: Path, data: dict[str, Any]) -> None:
+    """The checkpoint is the run of the folder's ``metrics.json``, when there is one
+    (a checkpoint copied beside another run's metrics would be evaluated as that run)."""
+    from tsc.experiment import completed_metrics, job_of
+
+    metrics = completed_metrics(folder)
+    if metrics is None:
+        return
+    recorded = metrics.get("config", {})
+    if "job" in metrics:
+        same = metrics["job"] == job_of(data["config"])
+    else:  # a run made before metrics.json recorded its job
+        same = [recorded.get(k) for k in ("scenario", "seed", "num_seeds")] == [
+            data["scenario_name"], data["config"].get("seed"), data["config"].get("num_seeds")]
+    if not same:
+        raise CheckpointError(f"{folder / checkpoint.NAME} is not the checkpoint of the run in {folder / 'metrics.json'}: "
+                              f"it was trained with another config (scenario '{data['scenario_name']}' beside metrics "
+                              f"of '{recorded.get('scenario')}'); evaluate the folder it came from")
+
+
+def compose(data: dict[str, Any], overrides: list[str], config_dirs: list[str] = (), trusted: set[str] = frozenset()):
+    """The run's config again, with ``overrides`` on top (a TrainConfig); the config
+    folders given replace the run's. A kind that is not built-in must be ``trusted``."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.errors import HydraException
 
     from tsc.config import TrainConfig, config_dir, register_configs
+    from tsc.domains import domain_for
     from tsc.experiment import to_config
 
     if data.get("overrides") is None:  # made without Hydra: the saved config, with field overrides only
@@ -46,13 +88,19 @@ def compose(data: dict[str, Any], overrides: list[str]):
         base = OmegaConf.merge(OmegaConf.structured(TrainConfig), data["config"])
         return to_config(OmegaConf.merge(base, OmegaConf.from_dotlist(overrides)))
     register_configs()
-    dirs = [f"hydra.searchpath=[{','.join('file://' + d for d in data['config_dirs'])}]"] if data["config_dirs"] else []
+    folders = [str(Path(d).resolve()) for d in config_dirs] or data["config_dirs"]
+    dirs = [f"hydra.searchpath=[{','.join('file://' + d for d in folders)}]"] if folders else []
     try:
         with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
-            cfg = hydra_compose(config_name="config", overrides=[*data["overrides"], *dirs, *overrides])
+            cfg = hydra_compose(config_name="config", overrides=[*data["overrides"], *dirs, *overrides],
+                                return_hydra_config=True)
     except HydraException as err:
         raise CheckpointError(f"cannot compose the run's config with {overrides}: {err}") from None
-    return to_config(cfg)
+    scenario_file = cfg.hydra.runtime.choices.get("scenario")  # a file without a name is named by it, as in training
+    with read_write(cfg), open_dict(cfg):
+        del cfg["hydra"]
+    domain_for(OmegaConf.select(cfg, "scenario.kind"), trusted)  # the stored overrides may name another kind
+    return to_config(cfg, scenario_file)
 
 
 def check_learned_unchanged(data: dict[str, Any], cfg) -> None:
@@ -70,8 +118,10 @@ def check_learned_unchanged(data: dict[str, Any], cfg) -> None:
                                   f"an evaluation changes the test, not what was learned ({', '.join(LEARNED)})")
 
 
-def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None = None) -> dict[str, Any]:
-    """Re-test the run's checkpoint; write and return ``evaluation.json``'s content."""
+def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None = None, domains: list[str] = (),
+             config_dirs: list[str] = ()) -> dict[str, Any]:
+    """Re-test the run's checkpoint; write and return ``evaluation.json``'s content.
+    ``domains``, ``config_dirs``: what the user trusts, as ``--domain``, ``--config-dir``."""
     from tsc.domains import domain_for
     from tsc.experiment import ConfigError, _raw_scenario, run_specs, summarise, validate
     from tsc.files import write_json_atomic
@@ -80,7 +130,10 @@ def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None
         raise ConfigError(f"--name '{name}' must be letters, digits, '-' or '_'")
     folder = Path(run_folder)
     data = checkpoint.load(folder)
-    cfg = compose(data, list(overrides))
+    check_belongs(folder, data)
+    trusted = trusted_kinds(list(domains), list(config_dirs))
+    domain_for((data["config"].get("scenario") or {}).get("kind"), trusted)  # before anything imports it
+    cfg = compose(data, list(overrides), list(config_dirs), trusted)
     validate(cfg)
     check_learned_unchanged(data, cfg)
     raw = _raw_scenario(cfg)
@@ -105,12 +158,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run", type=Path, help="a run folder (holds checkpoint.pt)")
     parser.add_argument("overrides", nargs="*", help="config overrides for the test, e.g. schedule.test_executions=1000")
     parser.add_argument("--name", default=None, help="write evaluation_<name>.json instead of evaluation.json")
+    parser.add_argument("--domain", action="append", default=[], metavar="MODULE",
+                        help="a domain module the checkpoint's scenario names, which you trust to import")
+    parser.add_argument("--config-dir", "-cd", action="append", default=[], dest="config_dirs",
+                        help="your config folder (its scenario files), instead of the run's")
     args = parser.parse_args(argv)
     from tsc.experiment import ConfigError
     from tsc.scenarios import ScenarioError
 
     try:
-        out = evaluate(args.run, args.overrides, args.name)
+        out = evaluate(args.run, args.overrides, args.name, args.domain, args.config_dirs)
     except (CheckpointError, ConfigError, ScenarioError) as err:
         print(f"tsc.evaluate: {err}", file=sys.stderr)
         return 2

@@ -15,6 +15,7 @@ the functions that need them, so a run imports only its own domain's.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any
 
@@ -102,9 +103,17 @@ class Domain:
         return {}
 
 
-def domain_for(kind: str | None) -> Domain:
-    """The domain of a scenario ``kind``: a built-in name or a module path."""
+def domain_for(kind: str | None, trusted: Collection[str] | None = None) -> Domain:
+    """The domain of a scenario ``kind``: a built-in name or a module path.
+
+    ``trusted``: for a kind read from a stored config (a checkpoint, a run folder),
+    which a shared folder can write: the module paths the user named; any other
+    module is refused, never imported (importing runs its code)."""
     kind = kind or "automata"
+    if trusted is not None and kind not in BUILTIN and kind not in trusted:
+        raise ScenarioError(f"the stored config names scenario kind '{kind}', not a built-in domain {sorted(BUILTIN)}: "
+                            f"tsc imports a domain module only when you name it; if you trust it, pass "
+                            f"--domain {kind} (or --config-dir with your scenario file that names it)")
     path = BUILTIN.get(kind, kind)
     try:
         module = importlib.import_module(path)
