@@ -467,7 +467,8 @@ def finished_job(cfg: TrainConfig, output_dir: str | os.PathLike) -> dict[str, A
     another job's results there are refused (unless ``force``)."""
     done = None if cfg.force else completed_metrics(Path(output_dir))
     if done is not None and done.get("job") != job_of(cfg):
-        raise ConfigError(f"{output_dir} holds another job's results (its metrics.json was made by another config): "
+        why = "made by another config" if "job" in done else "from an older tsc, records no job"
+        raise ConfigError(f"{output_dir} holds another job's results (its metrics.json: {why}): "
                           "use another folder (hydra.run.dir=...), or force=true to overwrite them")
     return done
 

@@ -22,7 +22,7 @@ from tsc.scenarios import ScenarioError
 
 class Preflight(Callback):
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        HydraConfig.instance().set_config(config)  # the scenario file's name, as the task sees it
+        HydraConfig.instance().cfg = config  # scenario errors name the file, as in the task (run_job sets it again)
         task = config.copy()
         with read_write(task), open_dict(task):
             del task["hydra"]
