@@ -9,12 +9,16 @@ composes the config and passes the run folder down.
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import fcntl
 import importlib.util
 import json
 import logging
+import math
 import os
 import sys
 import time
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -52,13 +56,51 @@ def say(line: str) -> None:
 ROLLOUT_MODES = ("none", "test", "all")
 
 
+class DivergedError(ConfigError):
+    """Training made a learner's parameters NaN or infinite (a learning rate too large)."""
+
+
 def _check(ok: bool, message: str) -> None:
     if not ok:
         raise ConfigError(message)
 
 
+INT64 = (-2**63, 2**63 - 1)  # seeds, budgets and counts are int64 tensors
+INT32_MAX = 2**31 - 1  # the native loop counts steps and stores input rows in 32 bits
+
+
+def _numbers(value: Any, path: str = ""):
+    """Every number of a config (dataclasses, dicts, lists inside) with its dotted path."""
+    if dataclasses.is_dataclass(value):
+        value = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        for key, v in value.items():
+            yield from _numbers(v, f"{path}.{key}" if path else str(key))
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            yield from _numbers(v, f"{path}[{i}]")
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        yield path, value
+
+
+def check_numbers(cfg: TrainConfig) -> None:
+    """Every float finite and every integer within what the engines hold, whatever the
+    field (a new one included)."""
+    for path, value in _numbers(cfg):
+        if isinstance(value, float):
+            _check(math.isfinite(value), f"{path}={value} must be a finite number")
+        else:
+            _check(INT64[0] <= value <= INT64[1], f"{path}={value} is outside the 64-bit integers [-2^63, 2^63-1]")
+    _check(cfg.seed + cfg.num_seeds - 1 <= INT64[1],
+           f"seed={cfg.seed} with num_seeds={cfg.num_seeds}: the last run's seed, seed + num_seeds - 1, exceeds 2^63-1")
+    for name in ("max_length", "test_steps"):
+        value = getattr(cfg.schedule, name)
+        _check(value <= INT32_MAX, f"schedule.{name}={value} must be <= 2^31-1 (the native loop counts steps in 32 bits)")
+
+
 def validate(cfg: TrainConfig) -> None:
     """Range and name checks that a schema's types cannot express."""
+    check_numbers(cfg)
     h, o, s = cfg.heuristic, cfg.oracle, cfg.schedule
     _check(h.name in HEURISTICS, f"heuristic.name='{h.name}' is unknown; choose one of {list(HEURISTICS)}")
     _check(o.name in ORACLES + COMPOSITE, f"oracle.name='{o.name}' is unknown; choose one of {list(ORACLES + COMPOSITE)}")
@@ -112,12 +154,75 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.logger in ("tensorboard", "wandb"):  # fail before training, not when logging after it
         _check(importlib.util.find_spec(cfg.logger) is not None,
                f"logger={cfg.logger} needs the {cfg.logger} package: pip install {cfg.logger}")
+    check_memory(cfg)
 
 
-def to_config(cfg: DictConfig | TrainConfig) -> TrainConfig:
-    """Turn a composed DictConfig into typed dataclasses (runs their own checks)."""
+MEMORY_SHARE = 0.5  # of the machine's memory, at most, for one job
+
+
+def memory_estimate(cfg: TrainConfig) -> tuple[int, str]:
+    """Bytes a job's tensors take, roughly, and how they were counted: every seed's
+    learner input weights (with their gradient), RL gate Q-table, training records
+    and test copies, all float32."""
+    size = domain_of(cfg).control_size(scenario_of(cfg))
+    if size is None:
+        return 0, "the domain gives no size"
+    states, actions = size
+    learner = config_of(cfg)
+    # the Iosti learner's input weights are a row of 4 x hidden per (state, action); a network's are a few layers
+    gates = 4 * getattr(learner, "hidden_size", 16)
+    runs, rows = cfg.num_seeds, states * actions if learner_for(learner.name).discrete else 1
+    _check(rows <= INT32_MAX, f"the learner would have {rows} input rows ({states} control states x {actions} "
+                              "actions): the native loop stores rows in 32 bits (at most 2^31-1)")
+    per_run = 2 * rows * gates + 2 * states + (cfg.schedule.max_length + cfg.schedule.test_executions) * 2 * gates
+    how = f"{runs} runs of {rows} learner input rows: {states} control states x {actions} actions"
+    return 4 * runs * per_run, how
+
+
+def check_memory(cfg: TrainConfig) -> None:
+    """Refuse a job that would not fit in memory, before anything is allocated."""
+    need, how = memory_estimate(cfg)
+    have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    _check(need <= MEMORY_SHARE * have,
+           f"this job needs about {need / 2**30:.1f} GiB ({how}), more than half of this machine's "
+           f"{have / 2**30:.1f} GiB: use fewer seeds (num_seeds), fewer control states or a smaller learner")
+
+
+def _schema_of(schema: type, name: str, value: Any) -> type | None:
+    """The dataclass that types field ``name`` of ``schema`` (None: an open field);
+    the scenario's is its domain's schema."""
+    if schema is TrainConfig and name == "scenario":
+        return domain_for(value.get("kind") if isinstance(value, dict) else None).schema
+    if schema is TrainConfig and name == "learner":
+        return learner_for(value.get("name") if isinstance(value, dict) else None).schema
+    hint = typing.get_type_hints(schema)[name]
+    hint = next((a for a in typing.get_args(hint) if dataclasses.is_dataclass(a)), hint)  # Optional[...]
+    return hint if dataclasses.is_dataclass(hint) else None
+
+
+def check_fields(node: Any, schema: type = TrainConfig, path: str = "") -> None:
+    """Refuse keys a schema does not have, naming the closest field: Hydra lets ``+``
+    add any key to a typed node, and the dataclass would keep it, unread."""
+    if not isinstance(node, dict):
+        return
+    known = [f.name for f in dataclasses.fields(schema)]
+    for key, value in node.items():
+        where = f"{path}{key}"
+        if key not in known:
+            close = difflib.get_close_matches(str(key), known, n=1)
+            raise ConfigError(f"{where} is not a known field: did you mean {path}{close[0]}?" if close
+                              else f"{where} is not a known field; the fields there are {known}")
+        sub = _schema_of(schema, key, value)
+        if sub is not None:
+            check_fields(value, sub, f"{where}.")
+
+
+def to_config(cfg: DictConfig | TrainConfig, scenario_file: str | None = None) -> TrainConfig:
+    """Turn a composed DictConfig into typed dataclasses (runs their own checks).
+    ``scenario_file``: the scenario option composed, when Hydra's runtime does not say."""
     if isinstance(cfg, TrainConfig):
         return cfg
+    check_fields(OmegaConf.to_container(cfg, resolve=False))
     try:
         obj = OmegaConf.to_object(cfg)
     except ValueError as err:  # a dataclass __post_init__ refused a value
@@ -125,7 +230,7 @@ def to_config(cfg: DictConfig | TrainConfig) -> TrainConfig:
     if not isinstance(obj, TrainConfig):
         raise ConfigError("the config does not follow the train schema")
     obj.learner = config_of(obj)
-    choice = _scenario_file()
+    choice = scenario_file or _scenario_file()
     if choice and not raw_scenario(obj).get("name"):  # named now: a worker parses it where Hydra says nothing
         if isinstance(obj.scenario, dict):
             obj.scenario["name"] = choice
@@ -315,6 +420,7 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
     test_rec = RolloutRecorder() if modes & {"test", "all"} else None
     start = time.perf_counter()
     trainer.train(progress=on_epoch, on_step=train_rec)
+    check_finite(trainer)
     train_seconds = time.perf_counter() - start
     bar.close()
     if progress and train_seconds >= PROGRESS_EVERY:  # a long training has a long test too
@@ -344,6 +450,19 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
     return out
 
 
+def check_finite(trainer) -> None:
+    """Refuse to report numbers of learners whose parameters diverged in training."""
+    tensors = [*trainer.learner.params.values(), *([trainer.q_table] if trainer.q_table is not None else [])]
+    bad = torch.zeros(len(trainer.runs), dtype=torch.bool)
+    for tensor in tensors:
+        bad |= ~torch.isfinite(tensor.reshape(len(trainer.runs), -1)).all(-1)
+    if bad.any():
+        seeds = [run.seed for run, b in zip(trainer.runs, bad.tolist()) if b]
+        raise DivergedError(f"training diverged: the learner of seed(s) {seeds} has NaN or infinite parameters "
+                            f"(learner.lr={trainer.learner.cfg.lr}, learner.clip_norm={trainer.learner.cfg.clip_norm} "
+                            "too large?); no metrics written")
+
+
 def completed_metrics(output_dir: Path) -> dict[str, Any] | None:
     """The metrics of a finished job in ``output_dir``, or None (absent, unreadable)."""
     path = Path(output_dir) / "metrics.json"
@@ -352,6 +471,60 @@ def completed_metrics(output_dir: Path) -> dict[str, Any] | None:
     except (OSError, ValueError):
         return None
     return metrics if "test/failure_pct" in metrics else None
+
+
+# Settings that change how a job runs or what else it writes, not its numbers (the
+# engines compute the same): a folder's job is the same job whatever these are.
+RUN_ONLY = ("progress", "logger", "force", "output_dir", "num_threads", "checkpoint", "rollouts")
+LOCK = ".tsc.lock"
+_locks: dict[Path, Any] = {}  # the run folders this process writes, each with its locked file
+
+
+def job_of(cfg: TrainConfig | dict[str, Any]) -> dict[str, Any]:
+    """What decides a job's numbers, as JSON keeps it (``metrics.json``'s ``job``)."""
+    config = cfg if isinstance(cfg, dict) else OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
+    job = {k: v for k, v in config.items() if k not in RUN_ONLY}
+    job["learner"] = {k: v for k, v in job["learner"].items() if k != "engine"}
+    return json.loads(json.dumps(job, default=str))
+
+
+def finished_job(cfg: TrainConfig, output_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """The metrics of this same job, complete in ``output_dir`` (to skip it), or None;
+    another job's results there are refused (unless ``force``)."""
+    done = None if cfg.force else completed_metrics(Path(output_dir))
+    if done is not None and done.get("job") != job_of(cfg):
+        why = "made by another config" if "job" in done else "from an older tsc, records no job"
+        raise ConfigError(f"{output_dir} holds another job's results (its metrics.json: {why}): "
+                          "use another folder (hydra.run.dir=...), or force=true to overwrite them")
+    return done
+
+
+def lock_folder(output_dir: str | os.PathLike) -> None:
+    """Make the run folder and keep other processes from writing into it while this
+    one lives (a lock the system drops when the process ends)."""
+    folder = Path(output_dir).resolve()
+    if folder in _locks:
+        return
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        handle = open(folder / LOCK, "a")
+    except OSError as err:
+        raise ConfigError(f"cannot write the run folder {folder}: {err.strerror}") from None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        raise ConfigError(f"another tsc run is writing into {folder}: wait for it, or use another folder") from None
+    _locks[folder] = handle
+
+
+def claim_folder(cfg: TrainConfig, output_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """The same job's complete metrics (skip it), else None with the folder locked."""
+    done = finished_job(cfg, output_dir)
+    if done is None:
+        lock_folder(output_dir)
+        done = finished_job(cfg, output_dir)  # another writer may have finished it meanwhile
+    return done
 
 
 def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathLike) -> dict[str, Any]:
@@ -380,7 +553,7 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
             if key in metrics:
                 logger.log_scalar(key, metrics[key], step=cfg.schedule.epochs)
         logger.log_scalar("time/total_seconds", metrics["time/total_seconds"], step=cfg.schedule.epochs)
-    write_json_atomic(output_dir / "metrics.json", metrics)
+    write_json_atomic(output_dir / "metrics.json", {**metrics, "job": job_of(cfg)})
     c = metrics["config"]
     say(
         f"[tsc] {c['scenario']} oracle={c['oracle']} heuristic={c['heuristic']} at_test={c['at_test']}: "
@@ -411,14 +584,13 @@ def save_checkpoint(cfg: TrainConfig, state: dict[str, Any], scenario_name: str,
 def run_experiment(cfg: DictConfig | TrainConfig, output_dir: str | os.PathLike) -> dict[str, Any]:
     """Train and test one configuration's seeds; write ``metrics.json``; return it.
 
-    A folder that already holds complete metrics is skipped (a resumed sweep) unless
-    ``force`` is set."""
+    A folder that already holds this job's complete metrics is skipped (a resumed
+    sweep), one holding another job's is refused, unless ``force`` is set."""
     cfg = to_config(cfg)
     validate(cfg)
-    done = None if cfg.force else completed_metrics(Path(output_dir))
+    done = claim_folder(cfg, output_dir)
     if done is not None:
         say(f"[tsc] skipping {output_dir}: metrics.json is complete (force=true re-runs it)")
         return done
-    Path(output_dir).mkdir(parents=True, exist_ok=True)
     metrics = run_batch([cfg], progress=cfg.progress, output_dir=Path(output_dir))[0]
     return finish(cfg, metrics, output_dir)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -15,7 +16,8 @@ from tsc.config import config_dir
 from tsc.configstore import named_learners, register_config_dir, register_configs, register_learner
 from tsc.experiment import ConfigError, run_experiment
 from tsc.learners import learner_for
-from tsc.scenarios import ScenarioError
+from tsc.people import AnswerError
+from tsc.scenarios import ScenarioError, check_scenario_file
 
 register_configs()
 
@@ -30,18 +32,39 @@ def main(cfg: DictConfig) -> float:
             raise  # a sweep's job fails alone, reported by its launcher
         logging.getLogger("tsc").error(f"[tsc] {err}")
         sys.exit(2)
+    except AnswerError as err:  # a person's run that stopped: where, and how to resume, without a traceback
+        logging.getLogger("tsc").error(f"[tsc] {err}")
+        sys.exit(err.exit_code)
     return metrics["test/failure_pct"]
 
 
 def config_dirs(args: list[str]) -> list[str]:
     """The folders given with ``--config-dir``/``-cd`` (Hydra's own option)."""
-    folders = []
-    for i, arg in enumerate(args):
-        if arg in ("--config-dir", "-cd") and i + 1 < len(args):
-            folders.append(args[i + 1])
-        elif arg.startswith("--config-dir="):
-            folders.append(arg.split("=", 1)[1])
-    return folders
+    folders = [value for flag, value in zip(args, args[1:]) if flag in ("--config-dir", "-cd")]
+    return folders + [a.split("=", 1)[1] for a in args if a.startswith("--config-dir=")]
+
+
+def _search_path(args: list[str]) -> list[str]:
+    """The config folders of a command line: ``--config-dir``/``-cd``, the file
+    entries of ``hydra.searchpath=[...]``, then tsc's own."""
+    folders = config_dirs(args)
+    for arg in args:
+        if arg.startswith("hydra.searchpath="):
+            folders += [p.strip()[len("file://"):] for p in arg.split("=", 1)[1].strip("[]").split(",")
+                        if p.strip().startswith("file://")]
+    return [*folders, config_dir()]
+
+
+def check_scenario_files(args: list[str]) -> None:
+    """The scenario files a command line names (``scenario=a`` or a sweep's ``a,b``),
+    checked before Hydra reads them: Hydra takes equal keys silently or with a long
+    traceback, and expands an alias bomb until memory runs out."""
+    names = [n for a in args if a.startswith("scenario=") for n in a.split("=", 1)[1].split(",")]
+    for folder in _search_path(args):
+        for name in names:
+            path = Path(folder) / "scenario" / f"{name}.yaml"
+            if path.is_file():
+                check_scenario_file(path)
 
 
 def cli() -> None:
@@ -53,6 +76,7 @@ def cli() -> None:
         print(f"tsc {version('tsc')}")
         return
     try:
+        check_scenario_files(sys.argv[1:])
         for folder in config_dirs(sys.argv[1:]):
             register_config_dir(folder)
         for name in named_learners(sys.argv[1:]):

@@ -452,6 +452,8 @@ class IostiLearner(LearnerPlugin):
             raise ConfigError(f"learner.lookahead={cfg.lookahead} must be >= 0")
         if not cfg.lr > 0:
             raise ConfigError(f"learner.lr={cfg.lr} must be > 0")
+        if not cfg.clip_norm >= 0:
+            raise ConfigError(f"learner.clip_norm={cfg.clip_norm} must be >= 0")
         if cfg.hidden_size < 1:
             raise ConfigError(f"learner.hidden_size={cfg.hidden_size} must be >= 1")
 
