@@ -73,6 +73,7 @@ nav:
       - Several oracles, results: results/oracles/README.md
       - Lane changes, results: results/highway/README.md
   - Reproducibility: reproducibility.md
+  - Safety: safety.md
   - Performance: performance.md
   - API:
       - api/index.md

@@ -64,7 +64,7 @@ def test_wrong_type_and_unknown_field_fail_at_composition():
     ("heuristic.budget=-3", "heuristic.budget=-3"),
     ("oracle.error_rate=2", r"oracle.error_rate=2.0 is outside \[0, 1\]"),
     ("heuristic.name=psychic", "heuristic.name='psychic' is unknown"),
-    ("learner.grad_mode=bptt", "learner.grad_mode must be one of"),
+    ("learner.grad_mode=bptt", "learner.grad_mode=.bptt. is unknown; choose one of"),
     ("rollouts=some", "rollouts='some' is unknown"),
     ("schedule.max_length=0", "schedule.max_length=0 must be >= 1"),
     ("schedule.test_executions=0", "schedule.test_executions=0 must be >= 1"),

@@ -140,3 +140,29 @@ def test_the_learner_group_composes_every_option():
     with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
         for name in sorted(p.stem for p in Path(config_dir(), "learner").glob("*.yaml")):
             assert compose(config_name="config", overrides=[f"learner={name}"]).learner.name == name
+
+
+def test_a_stored_learner_name_imports_no_module_unless_named(tmp_path, monkeypatch):
+    (tmp_path / "evil_learner.py").write_text(f"open({str(tmp_path / 'ran')!r}, 'w').write('x')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ConfigError, match="add learner=evil_learner"):
+        learner_for("evil_learner", trusted=())
+    assert not (tmp_path / "ran").exists()
+    assert learner_for("mlp", trusted=()).name == "mlp"  # built-in learners need no naming
+
+
+def test_the_report_imports_no_domain_a_stored_config_names(tmp_path):
+    run = tmp_path / "sweep" / "0"
+    run.mkdir(parents=True)
+    (tmp_path / "evilmod.py").write_text(f"open({str(tmp_path / 'ran')!r}, 'w').write('x')\n")
+    metrics = json.loads(json.dumps({"test/failure_pct": 1.0, "test/failure_pct_std": 0.0,
+                                     "test/failure_pct_per_seed": [1.0], "test/queries_per_execution": 0.0,
+                                     "train/queries_per_epoch_per_seed": [[0.0]],
+                                     "config": {"kind": "evilmod", "scenario": "x", "oracle": "teacher",
+                                                "heuristic": "none", "at_test": False, "num_seeds": 1,
+                                                "schedule": {}}}))
+    (run / "metrics.json").write_text(json.dumps(metrics))
+    done = subprocess.run([sys.executable, "-m", "tsc.report", str(tmp_path / "sweep")], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "--domain evilmod" in done.stderr and "Traceback" not in done.stderr
+    assert not (tmp_path / "ran").exists() and sorted(p.name for p in (tmp_path / "sweep").iterdir()) == ["0"]

@@ -45,7 +45,9 @@ def test_stdin_answers_are_the_ones_trained_on(tmp_path):
     assert torch.equal(train["next", "last_action"][asked], train["oracle", "action"][asked])
     assert (train["oracle", "latency"][asked] > 0).all() and (train["oracle", "latency"][~asked] == 0).all()
     header, *saved = [json.loads(line) for line in (tmp_path / "run" / "answers.jsonl").read_text().splitlines()]
-    assert header["run"] == {"seeds": [0], "sees": "all"}  # what the answers belong to
+    run = header["run"]  # what the answers belong to: the seeds, what the person sees, what decides the questions
+    assert run["seeds"] == [0] and run["sees"] == "all" and run["heuristic"] == "util" and run["budget"] == 10
+    assert run["learner"]["name"] == "iosti" and run["gate"]["beta"] == 0.95
     assert [s["answer"] for s in saved] == answered and all(s["latency"] > 0 for s in saved)
 
 
@@ -55,7 +57,7 @@ def test_a_stopped_session_resumes_from_its_saved_answers(tmp_path):
     asked = len((whole / "answers.jsonl").read_text().splitlines())
     (tmp_path / "first.txt").write_text("\n".join(ANSWERS[:5]) + "\n")
     stopped = _train(tmp_path / "run", f"oracle.answers={tmp_path / 'first.txt'}")
-    assert stopped.returncode != 0 and "ran out of answers" in stopped.stderr
+    assert stopped.returncode != 0 and "ran out of answers" in stopped.stdout + stopped.stderr
     assert len((tmp_path / "run" / "answers.jsonl").read_text().splitlines()) == 1 + 5  # the run, its answers
     (tmp_path / "rest.txt").write_text("\n".join((ANSWERS * 3)[5:]) + "\n")
     resumed = _train(tmp_path / "run", f"oracle.answers={tmp_path / 'rest.txt'}")

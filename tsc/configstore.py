@@ -39,13 +39,14 @@ def register_learner(plugin) -> None:
     ConfigStore.instance().store(group="learner", name=plugin.name, node=plugin.schema(name=plugin.name))
 
 
-def register_config_dir(folder: str) -> None:
+def register_config_dir(folder: str) -> set[str]:
     """A config folder of the user's (``--config-dir``): its modules become importable
     (a ``kind: my_domain`` or ``learner: my_learner`` module beside its YAML files, also
     in a sweep's worker processes), and the schema of every domain and learner its
     scenario and learner files name is stored as ``schema/scenario/<kind>`` or
     ``schema/learner/<name>``, so their files type-check at composition as the
-    built-in ones do (``defaults: [/schema/scenario/<kind>@_here_, _self_]``)."""
+    built-in ones do (``defaults: [/schema/scenario/<kind>@_here_, _self_]``).
+    Returns the module paths its files name: the user's, so trusted."""
     import os
     import sys
 
@@ -54,25 +55,29 @@ def register_config_dir(folder: str) -> None:
     from tsc.domains import BUILTIN as DOMAINS
     from tsc.domains import domain_for
     from tsc.learners import BUILTIN as LEARNERS
+    from tsc.scenarios import ScenarioError, check_scenario_file
 
     root = str(Path(folder).resolve())
     if root not in sys.path:
         sys.path.insert(0, root)
         os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
         _find_our_plugins()  # a namespace package recomputes its path when sys.path changes
-    cs = ConfigStore.instance()
+    cs, named = ConfigStore.instance(), set()
     for group, key, builtin in (("scenario", "kind", DOMAINS), ("learner", "name", LEARNERS)):
         for path in sorted(Path(root, group).glob("*.yaml")):
             try:
-                name = (yaml.safe_load(path.read_text()) or {}).get(key)
-            except (yaml.YAMLError, AttributeError):
-                continue  # the file's own error is reported when Hydra reads it
+                check_scenario_file(path)  # read safely: no equal keys, no alias bomb
+            except ScenarioError:
+                continue  # refused with its own line when a command names it
+            name = (yaml.safe_load(path.read_text()) or {}).get(key)
             if not isinstance(name, str) or name in builtin:
                 continue
+            named.add(name)
             if group == "scenario":
                 cs.store(group="schema/scenario", name=name, node=domain_for(name).schema)
             else:
                 cs.store(group="schema/learner", name=name, node=learner_for(name).schema)
+    return named
 
 
 def named_learners(overrides: list[str]) -> list[str]:

@@ -38,16 +38,9 @@ GROUPS = ("scenario", "oracle", "heuristic", "experiment")
 def trusted_kinds(domains: list[str], config_dirs: list[str]) -> set[str]:
     """The domain modules the user named: with ``--domain``, or as the kind of a
     scenario file in their own ``--config-dir``."""
-    from tsc.scenarios import check_scenario_file
+    from tsc.configstore import register_config_dir
 
-    kinds = set(domains)
-    for folder in config_dirs:
-        for path in sorted(Path(folder, "scenario").glob("*.yaml")):
-            check_scenario_file(path)
-            raw = yaml.safe_load(path.read_text())
-            if isinstance(raw, dict) and isinstance(raw.get("kind"), str):
-                kinds.add(raw["kind"])
-    return kinds
+    return set(domains).union(*(register_config_dir(folder) for folder in config_dirs))
 
 
 def check_belongs(folder: Path, data: dict[str, Any]) -> None:
@@ -78,7 +71,7 @@ def compose(data: dict[str, Any], overrides: list[str], config_dirs: list[str] =
     from hydra.errors import HydraException
 
     from tsc.config import TrainConfig, config_dir
-    from tsc.configstore import named_learners, register_config_dir, register_configs, register_learner
+    from tsc.configstore import named_learners, register_configs, register_learner
     from tsc.domains import domain_for
     from tsc.experiment import to_config
     from tsc.learners import learner_for
@@ -96,8 +89,6 @@ def compose(data: dict[str, Any], overrides: list[str], config_dirs: list[str] =
                                   f"when you name it: add learner={name} to the command")
     for name in named_learners(overrides):
         register_learner(learner_for(name))
-    for folder in config_dirs:  # the user's own folder: its modules are theirs to import
-        register_config_dir(folder)
     folders = [str(Path(d).resolve()) for d in config_dirs] or data["config_dirs"]
     dirs = [f"hydra.searchpath=[{','.join('file://' + d for d in folders)}]"] if folders else []
     try:
@@ -132,8 +123,10 @@ def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None
              config_dirs: list[str] = ()) -> dict[str, Any]:
     """Re-test the run's checkpoint; write and return ``evaluation.json``'s content.
     ``domains``, ``config_dirs``: what the user trusts, as ``--domain``, ``--config-dir``."""
+    from tsc.configstore import named_learners
     from tsc.domains import domain_for
     from tsc.experiment import ConfigError, domain_of, raw_scenario, run_specs, summarise, validate
+    from tsc.learners import learner_for
     from tsc.files import write_json_atomic
 
     if name is not None and not name.replace("_", "").replace("-", "").isalnum():
@@ -143,6 +136,7 @@ def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None
     check_belongs(folder, data)
     trusted = trusted_kinds(list(domains), list(config_dirs))
     domain_for((data["config"].get("scenario") or {}).get("kind"), trusted)  # before anything imports it
+    learner_for((data["config"].get("learner") or {}).get("name"), named_learners(list(overrides)))
     cfg = compose(data, list(overrides), list(config_dirs), trusted)
     validate(cfg)
     check_learned_unchanged(data, cfg)

@@ -452,15 +452,16 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
 
 def check_finite(trainer) -> None:
     """Refuse to report numbers of learners whose parameters diverged in training."""
-    tensors = [*trainer.learner.params.values(), *([trainer.q_table] if trainer.q_table is not None else [])]
+    tensors = [*trainer.learner.learned_tensors(), *([trainer.q_table] if trainer.q_table is not None else [])]
     bad = torch.zeros(len(trainer.runs), dtype=torch.bool)
     for tensor in tensors:
         bad |= ~torch.isfinite(tensor.reshape(len(trainer.runs), -1)).all(-1)
     if bad.any():
         seeds = [run.seed for run, b in zip(trainer.runs, bad.tolist()) if b]
+        settings = ", ".join(f"learner.{k}={getattr(trainer.learner_cfg, k)}" for k in ("lr", "clip_norm")
+                             if hasattr(trainer.learner_cfg, k))
         raise DivergedError(f"training diverged: the learner of seed(s) {seeds} has NaN or infinite parameters "
-                            f"(learner.lr={trainer.learner.cfg.lr}, learner.clip_norm={trainer.learner.cfg.clip_norm} "
-                            "too large?); no metrics written")
+                            f"({settings} too large?); no metrics written")
 
 
 def completed_metrics(output_dir: Path) -> dict[str, Any] | None:

@@ -94,7 +94,7 @@ def control_of(data: dict, index: int):
     cfg = data["config"]
     edges = checked_edges(cfg["scenario"].get("edges"))
     discretize = DiscretizeTransform(edges)
-    plugin = learner_for(cfg["learner"].get("name"))
+    plugin = learner_for(cfg["learner"].get("name"), trusted=())  # a stored name imports no module of its own
     seed = cfg["seed"] + index
     layout = LearnerLayout(seeds=[seed], num_actions=2, num_states=[discretize.num_states], offsets=[0],
                            observation_size=LunarSharedEnv.observation_shape[0])
@@ -210,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-steps", type=at_least_one, default=None, help="steps per episode (default: the scenario's)")
     args = parser.parse_args(argv)
     from tsc.checkpoint import CheckpointError
+    from tsc.core import ConfigError
 
     if args.keys is not None and not args.keys.is_file():
         print(f"tsc.play: --keys {args.keys}: no such file", file=sys.stderr)
@@ -218,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     try:
         fly(args.run, args.pilot, args.control, args.episodes, args.seed_index, args.keys, args.max_steps)
-    except CheckpointError as err:
+    except (CheckpointError, ConfigError) as err:
         print(f"tsc.play: {err}", file=sys.stderr)
         return 2
     return 0

@@ -16,12 +16,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Collection
 from importlib import resources
 from pathlib import Path
 
 import pandas as pd
 
 from tsc.domains import Report, domain_for
+from tsc.scenarios import ScenarioError
 from tsc.stats import STUCK_PCT, wilson
 
 # Our columns, named by what ran. The paper's Table I "Entropy" and "Util" query in
@@ -338,16 +340,23 @@ def write_table(table: pd.DataFrame, stem: Path) -> list[Path]:
     return [stem.with_suffix(e) for e in (".md", ".csv", ".tex")]
 
 
-def report(folder: Path, out: Path | None = None, skip_bad: bool = False) -> list[Path]:
+def report(folder: Path, out: Path | None = None, skip_bad: bool = False, trusted: Collection[str] = ()) -> list[Path]:
+    """The tables and figures of a sweep folder; ``trusted``: the domain modules
+    (not built in) that the user named, which the runs' stored kinds may name."""
     folder = Path(folder)
     if not folder.is_dir():
         raise ReportError(f"{folder} is not a folder; pass the sweep folder (hydra.sweep.dir)")
     df = collect(folder, skip_bad)
+    try:  # a stored kind imports a module only if the user named it
+        specs = {kind: domain_for(kind, trusted).report for kind in df.kind.unique()}
+    except ScenarioError as err:
+        raise ReportError(str(err).replace("--config-dir with your scenario file", "--config-dir with its scenario "
+                                                                                    "files")) from None
     out = Path(out or folder)
     out.mkdir(parents=True, exist_ok=True)
     written, tables = [], {}
     for kind, jobs in df.groupby("kind"):
-        spec = domain_for(kind).report
+        spec = specs[kind]
         if spec.layout == "cells":
             tables[spec.name] = (spec, failure_cells(jobs, spec), jobs)
             written += write_table(tables[spec.name][1], out / spec.name)
@@ -379,19 +388,20 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tsc.report", description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path, help="a sweep folder (holds job folders with metrics.json)")
     parser.add_argument("--out", type=Path, default=None, help="where to write (default: the sweep folder)")
-    parser.add_argument("--config-dir", default=None,
+    parser.add_argument("--config-dir", action="append", default=[], dest="config_dirs",
                         help="your config folder (as given to tsc.train), whose domain modules the sweep's runs name")
+    parser.add_argument("--domain", action="append", default=[], metavar="MODULE",
+                        help="a domain module the sweep's runs name, which you trust to import")
     parser.add_argument("--skip-bad", action="store_true",
                         help="report the jobs that can be read, naming the others (default: refuse)")
     args = parser.parse_args(argv)
-    if args.config_dir:
-        from tsc.configstore import register_config_dir
+    from tsc.configstore import register_config_dir
 
-        register_config_dir(args.config_dir)
     try:
-        for path in report(args.folder, args.out, args.skip_bad):
+        trusted = set(args.domain).union(*(register_config_dir(folder) for folder in args.config_dirs))
+        for path in report(args.folder, args.out, args.skip_bad, trusted):
             print(path)
-    except ReportError as err:
+    except (ReportError, ScenarioError) as err:
         print(f"tsc.report: {err}", file=sys.stderr)
         return 2
     return 0

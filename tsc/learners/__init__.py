@@ -30,7 +30,7 @@ learned state.
 from __future__ import annotations
 
 import importlib
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -115,6 +115,11 @@ class Learner(nn.Module):
         """Load :meth:`run_state`'s output into this learner (of the same job)."""
         raise NotImplementedError
 
+    def learned_tensors(self) -> list[torch.Tensor]:
+        """Every tensor the learner learns, each with a leading run dimension
+        (checked for NaN after training)."""
+        return list(self.run_state(slice(0, self.num_runs)).values())
+
     def act(self, output: torch.Tensor, action_mask: torch.Tensor):
         """Renormalise the output over the enabled actions and sample one:
         (sampling probabilities, the output, the action), flat ``[R·C, ...]``."""
@@ -157,9 +162,16 @@ class LearnerPlugin:
         return False
 
 
-def learner_for(name: str | None) -> LearnerPlugin:
-    """The learner plug-in named ``name``: a built-in name or a module path."""
+def learner_for(name: str | None, trusted: Collection[str] | None = None) -> LearnerPlugin:
+    """The learner plug-in named ``name``: a built-in name or a module path.
+
+    ``trusted``: for a name read from a stored config (a checkpoint, a run folder),
+    which a shared folder can write: the module paths the user named; any other
+    module is refused, never imported (importing runs its code)."""
     name = name or "iosti"
+    if trusted is not None and name not in BUILTIN and name not in trusted:
+        raise ConfigError(f"the stored config names learner '{name}', not a built-in one {sorted(BUILTIN)}: tsc "
+                          f"imports a learner module only when you name it; if you trust it, add learner={name}")
     path = BUILTIN.get(name, name)
     try:
         module = importlib.import_module(path)

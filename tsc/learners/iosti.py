@@ -175,6 +175,9 @@ class RNNLearner(Learner):
         return self.act(output.detach(), action_mask)
 
     # -- checkpoints ------------------------------------------------------------
+    def learned_tensors(self) -> list[torch.Tensor]:
+        return list(self.params.values())
+
     def run_state(self, runs: slice) -> dict[str, torch.Tensor]:
         """The runs' parameters, their input rows those of their own scenario."""
         rows = int(self.run_states[runs.start]) * self.num_actions
