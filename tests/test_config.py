@@ -157,7 +157,7 @@ def test_a_domain_of_one_module_and_one_yaml(tmp_path):
                                                        "num_seeds=2"] + TINY_OVERRIDES)
     metrics = run_experiment(cfg, tmp_path / "sweep" / "job")
     assert metrics["config"]["kind"] == "tests.toy_domain" and len(metrics["test/failure_pct_per_seed"]) == 2
-    assert "pattern/teacher" in report(tmp_path / "sweep")[0].read_text()
+    assert "pattern/teacher" in report(tmp_path / "sweep", trusted={"tests.toy_domain"})[0].read_text()
     (tmp_path / "scenario" / "bad.yaml").write_text("kind: tests.toy_domain\npattern: abc\n")
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         cfg = compose(config_name="config", overrides=["scenario=bad", "hydra.searchpath=[file://" + str(tmp_path) + "]"])

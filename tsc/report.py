@@ -350,8 +350,7 @@ def report(folder: Path, out: Path | None = None, skip_bad: bool = False, truste
     try:  # a stored kind imports a module only if the user named it
         specs = {kind: domain_for(kind, trusted).report for kind in df.kind.unique()}
     except ScenarioError as err:
-        raise ReportError(str(err).replace("--config-dir with your scenario file", "--config-dir with its scenario "
-                                                                                    "files")) from None
+        raise ReportError(str(err)) from None
     out = Path(out or folder)
     out.mkdir(parents=True, exist_ok=True)
     written, tables = [], {}
