@@ -38,6 +38,20 @@ class ConfigError(ValueError):
     """A config value outside what the experiment accepts (exit status 2)."""
 
 
+class AnswerError(RuntimeError):
+    """A person's run that cannot go on: the answers stopped, or do not belong to it.
+    The message is one line saying what and how to go on; ``exit_code`` is the exit
+    status for it (2: bad or missing input)."""
+
+    exit_code = 2
+
+
+class AnswersInterrupted(AnswerError):
+    """The person stopped the run (Ctrl-C)."""
+
+    exit_code = 130
+
+
 @dataclass(frozen=True)
 class PanelSpec:
     """Several oracles and how the control deals with them (one member: a single

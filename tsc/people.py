@@ -33,22 +33,12 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from tsc.core import AnswerError, AnswersInterrupted
+
+__all__ = ["AnswerError", "AnswersInterrupted", "PersonOracle", "PersonSettings"]
+
 LOG = "answers.jsonl"
 WHERE = ("run", "copy", "phase", "execution", "step")  # what a saved answer was given at
-
-
-class AnswerError(RuntimeError):
-    """A person's run that cannot go on: the answers stopped, or do not belong to it.
-    The message is one line saying what and how to go on; ``exit_code`` is the exit
-    status for it (2: bad or missing input)."""
-
-    exit_code = 2
-
-
-class AnswersInterrupted(AnswerError):
-    """The person stopped the run (Ctrl-C)."""
-
-    exit_code = 130
 
 
 @dataclass

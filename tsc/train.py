@@ -13,10 +13,10 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from tsc.config import config_dir
+from tsc.core import AnswerError
 from tsc.configstore import named_learners, register_config_dir, register_configs, register_learner
 from tsc.experiment import ConfigError, run_experiment
 from tsc.learners import learner_for
-from tsc.people import AnswerError
 from tsc.scenarios import ScenarioError, check_scenario_file
 
 register_configs()
