@@ -52,8 +52,10 @@ def _automata(scenario, engine, runs=EVERY_HEURISTIC, schedule=SCHEDULE, rl=None
 
 @pytest.mark.parametrize("learner", [
     {}, {"lookahead": 2}, {"grad_mode": "truncated"}, {"loss_input": "logits", "lookahead": 1},
-    {"failure_sign": False}])
+    {"failure_sign": False}, {"action_weights": "first x3"}])
 def test_fused_loop_equals_autograd(scenario, learner):
+    if learner.get("action_weights") == "first x3":  # the scenario's first action weighs 3 as the right answer
+        learner = {"action_weights": {scenario.actions[0]: 3.0}, "lookahead": 1}
     reference = _numbers(_automata(scenario, "autograd", **learner))
     trainer = _automata(scenario, "fused", **learner)
     assert engines.choose(trainer) is engines.FUSED_AGREEMENT  # the whole loop runs natively

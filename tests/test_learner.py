@@ -1,6 +1,7 @@
 import pytest
 import torch
 
+from tsc.core import ConfigError
 from tsc.learners import LearnerLayout, loss_weights
 from tsc.learners.iosti import LEARNER, ForwardAccumulationLearner, IostiConfig as LearnerConfig, RNNLearner
 
@@ -46,6 +47,58 @@ def test_loss_takes_log_softmax_of_the_softmax_output():
     before = learner.params["b_out"].clone()
     learner.learn(torch.tensor([1]), mask, torch.tensor([False]), torch.tensor([True]))
     assert torch.allclose(learner.params["b_out"] - before, -0.1 * g, atol=1e-6)
+
+
+def _head_step(action_weights, chosen: int, failed: bool):
+    """The head bias's change after one step from the zero state, with the logits loss
+    and no clipping: -lr * dL/db_out."""
+    names = ["a", "b", "c"]
+    cfg = LearnerConfig(engine="autograd", loss_input="logits", clip_norm=1e9, action_weights=action_weights)
+    learner = LEARNER.make(cfg, LearnerLayout(seeds=[5], num_actions=3, num_states=[2], action_names=names))
+    learner.begin(1)
+    mask = torch.tensor([[True, True, True]])
+    _, output, _ = learner(torch.tensor([0]), torch.tensor([0]), torch.tensor([False]), mask, torch.tensor([True]))
+    before = learner.params["b_out"].clone()
+    learner.learn(torch.tensor([chosen]), mask, torch.tensor([failed]), torch.tensor([True]))
+    return learner.params["b_out"] - before, output.detach()
+
+
+def test_action_weights_scale_the_right_answers_gradient_on_a_hand_built_step():
+    """With the logits loss, dL/dlogits = -w + sum(w) softmax(logits), w the paper's
+    weights times each action's weight as the right answer: a success trains the
+    chosen action with its weight, a failure the others with theirs."""
+    lr = 0.1
+    step, p = _head_step({"b": 4.0}, chosen=1, failed=False)  # success of b: w = (0, 4, 0)
+    w = torch.tensor([[0.0, 4.0, 0.0]])
+    assert torch.allclose(step, -lr * (-w + w.sum() * p), atol=1e-6)
+    plain, _ = _head_step(None, chosen=1, failed=False)
+    assert torch.allclose(step, 4 * plain, atol=1e-6)
+    step, p = _head_step({"b": 4.0, "c": 0.5}, chosen=0, failed=True)  # a failed: the others b (x4) and c (x0.5)
+    w = torch.tensor([[0.0, 4.0, 0.5]])
+    assert torch.allclose(step, -lr * (-w + w.sum() * p), atol=1e-6)
+
+
+def test_action_weights_name_the_domains_actions():
+    names = LearnerLayout(seeds=[1], num_actions=2, num_states=[2], action_names=["restrict", "allow"])
+    with pytest.raises(ConfigError, match=r"action 'restrcit'.*\['restrict', 'allow'\]"):
+        LEARNER.make(LearnerConfig(action_weights={"restrcit": 2.0}), names)
+    for bad in (0.0, -1.0, float("nan"), "x"):
+        with pytest.raises(ConfigError, match="must be a finite number > 0"):
+            LEARNER.make(LearnerConfig(action_weights={"restrict": bad}), names)
+    with pytest.raises(ConfigError, match="a map of action names"):
+        LEARNER.make(LearnerConfig(action_weights=[1.0, 2.0]), names)
+
+
+@pytest.mark.parametrize("lookahead,loss_input", [(0, "probs"), (2, "logits")])
+def test_forward_engine_equals_autograd_with_action_weights(lookahead, loss_input):
+    cfg = dict(lookahead=lookahead, loss_input=loss_input, action_weights={"1": 5.0, "2": 0.5})
+    a = _drive(RNNLearner(layout(4, 3, [1, 2, 3]), LearnerConfig(engine="autograd", **cfg)), steps=9, executions=5)
+    b = _drive(ForwardAccumulationLearner(layout(4, 3, [1, 2, 3]), LearnerConfig(**cfg)), steps=9, executions=5)
+    plain = _drive(RNNLearner(layout(4, 3, [1, 2, 3]), LearnerConfig(engine="autograd", lookahead=lookahead,
+                                                                      loss_input=loss_input)), steps=9, executions=5)
+    for k in a.params:
+        assert torch.allclose(a.params[k], b.params[k], atol=2e-6), k
+    assert not torch.allclose(a.params["b_out"], plain.params["b_out"])  # the weights change what is learned
 
 
 def _drive(learner, steps, executions, seed=0):

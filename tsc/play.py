@@ -97,7 +97,8 @@ def control_of(data: dict, index: int):
     plugin = learner_for(cfg["learner"].get("name"), trusted=())  # a stored name imports no module of its own
     seed = cfg["seed"] + index
     layout = LearnerLayout(seeds=[seed], num_actions=2, num_states=[discretize.num_states], offsets=[0],
-                           observation_size=LunarSharedEnv.observation_shape[0])
+                           observation_size=LunarSharedEnv.observation_shape[0],
+                           action_names=list(LunarSharedEnv.control_actions))
     learner = plugin.make(plugin.schema(**cfg["learner"]), layout)
     learner.load_run_state({name: value[index:index + 1] for name, value in data["learner"].items()})
     return learner, discretize, seed

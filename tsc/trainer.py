@@ -58,7 +58,8 @@ class Trainer:
         self.learner_cfg = learner if learner is not None else self.learner_plugin.schema()
         states = None if self.num_states is None else (run_states or [self.num_states] * len(runs))
         layout = LearnerLayout(seeds=[r.seed for r in runs], num_actions=self.num_actions, num_states=states,
-                               offsets=run_offsets or [0] * len(runs), observation_size=self.observation_size)
+                               offsets=run_offsets or [0] * len(runs), observation_size=self.observation_size,
+                               action_names=self.names()["actions"])
         self.learner = self.learner_plugin.make(self.learner_cfg, layout)
         # the RL gate's Q-table [run, {learned, query}, control state] or its DQN, shared by every loop
         rl_runs = any(r.heuristic == "rl" for r in runs)

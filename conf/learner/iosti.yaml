@@ -10,3 +10,4 @@ grad_mode: history   # history (the reference engine's) | truncated (one step) |
 loss_input: probs    # probs: log-softmax of the softmax output (the reference engine's) | logits
 engine: fused        # fused (native) | forward (forward sensitivities in torch) | autograd (the literal reference)
 failure_sign: true   # the input entry is -1 after a failed step; false: always +1
+action_weights: null   # an action's weight in the loss as the right answer, by name (e.g. {restrict: 10}); null: all 1 (the paper's)

@@ -7,3 +7,4 @@ optimizer: adam      # adam | sgd
 lr: 0.01
 clip_norm: 5.0
 failure_sign: true
+action_weights: null   # an action's weight in the loss as the right answer, by name (e.g. {restrict: 10}); null: all 1 (the paper's)

@@ -138,6 +138,8 @@ struct LearnerConfig {
   float lr = 0.1f, clip = 5.0f, forget_bias = 1.0f;
   int lookahead = 0;
   bool history = true, probs_loss = true, failure_sign = true;
+  bool weighted = false;               // learner.action_weights: each action's weight as the right answer
+  float action_weight[MAX_ACTIONS] = {};
 };
 
 // One run's parameters: views into the [R, ...] tensors of RNNLearner.params.
@@ -320,6 +322,7 @@ void learn_h(const LearnerConfig& cfg, const Layout& L, const Params& p, const f
     const float chosen_1h = a == chosen ? 1.0f : 0.0f;
     const float others = rp[L.mask + a] * (1.0f - chosen_1h);
     w[a] = (fw - k) / fw * chosen_1h + k / fw * others;
+    if (cfg.weighted) w[a] *= cfg.action_weight[a];
     total += w[a];
   }
   // dl/dlogits
@@ -770,6 +773,10 @@ LearnerConfig learner_config(const Args& a) {
   cfg.failure_sign = a.i("failure_sign") != 0;
   if (cfg.H < 1 || cfg.H > MAX_HIDDEN) throw std::invalid_argument("fused engine: hidden_size must be in [1, 64]");
   if (cfg.A < 1 || cfg.A > MAX_ACTIONS) throw std::invalid_argument("fused engine: at most 16 actions");
+  if (const float* weights = a.ptr<float>("action_weights", true)) {
+    cfg.weighted = true;
+    std::copy(weights, weights + cfg.A, cfg.action_weight);
+  }
   return cfg;
 }
 

@@ -84,7 +84,7 @@ class _FusedRuns:
     def _args(self) -> dict:
         t = self.trainer
         learned = {"trust": t.trust, "asked": t.asked} if t.trust is not None else {}
-        return {**self.static, **native_args(t.learner.cfg, t.learner.params, t.learner.num_actions),
+        return {**self.static, **native_args(t.learner.cfg, t.learner.params, t.learner.num_actions, t.learner.action_weights),
                 **{k: addr(v) for k, v in learned.items()},
                 "q_table": addr(t.q_table) if t.q_table is not None else None, "threads": torch.get_num_threads()}
 

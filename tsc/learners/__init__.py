@@ -30,6 +30,7 @@ learned state.
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -54,13 +55,15 @@ class LearnerLayout:
     what the control sees; None where the domain has none) starting at ``offsets``
     in the batch's numbering (a mixed batch of use cases numbers their states one
     after another); ``observation_size``: the length of the domain's observation
-    vector (None: the control sees only its discrete state)."""
+    vector (None: the control sees only its discrete state); ``action_names``: the
+    control's actions by name (what ``action_weights`` are keyed by)."""
 
     seeds: list[int]
     num_actions: int
     num_states: list[int] | None = None
     offsets: list[int] | None = None
     observation_size: int | None = None
+    action_names: list[str] | None = None
 
     @property
     def num_runs(self) -> int:
@@ -129,17 +132,44 @@ class Learner(nn.Module):
         return probs, flat, self.rng.categorical(probs)
 
 
-def loss_weights(chosen: torch.Tensor, mask: torch.Tensor, failures: torch.Tensor, window: int) -> torch.Tensor:
+def loss_weights(chosen: torch.Tensor, mask: torch.Tensor, failures: torch.Tensor, window: int,
+                 action_weights: torch.Tensor | None = None) -> torch.Tensor:
     """Weights of each action's NLL in the paper's loss with lookahead ``L``.
 
     ``(L+1-k)/(L+1)`` on the chosen action and ``k/(L+1)`` on every other enabled
     action, ``k`` the failures among the last ``L+1 = window`` steps: with L = 0 a
     success reinforces the chosen action and a failure the alternatives.
+    ``action_weights`` (``[A]``, from :func:`action_weight_vector`): each action's
+    weight as the right answer, multiplied in (None: the paper's loss, all 1).
     """
     chosen_1h = nn.functional.one_hot(chosen, mask.shape[-1]).to(torch.float32)
     others = mask.to(torch.float32) * (1 - chosen_1h)
     k = failures.to(torch.float32).unsqueeze(-1)
-    return (window - k) / window * chosen_1h + k / window * others
+    weights = (window - k) / window * chosen_1h + k / window * others
+    return weights if action_weights is None else weights * action_weights
+
+
+def action_weight_vector(weights: Mapping[str, float] | None, layout: LearnerLayout) -> torch.Tensor | None:
+    """A learner's ``action_weights`` config (action name -> weight of that action as
+    the right answer: what a mistake that withholds it costs) as an ``[A]`` float
+    vector in action order, the actions not named at 1; None when none is named (the
+    paper's loss). Raises :class:`~tsc.core.ConfigError` for a name the domain does
+    not have or a weight that is not a finite number > 0."""
+    if weights is None or (isinstance(weights, Mapping) and not weights):
+        return None
+    if not isinstance(weights, Mapping):
+        raise ConfigError(f"learner.action_weights={weights!r} must be a map of action names to weights, e.g. "
+                          f"learner.action_weights='{{restrict: 10}}'")
+    names = list(layout.action_names or [str(a) for a in range(layout.num_actions)])
+    vector = torch.ones(layout.num_actions)
+    for name, value in dict(weights).items():
+        if str(name) not in names:
+            raise ConfigError(f"learner.action_weights names the action '{name}', which this domain does not have; "
+                              f"its actions are {names}")
+        if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ConfigError(f"learner.action_weights.{name}={value} must be a finite number > 0")
+        vector[names.index(str(name))] = float(value)
+    return vector
 
 
 class LearnerPlugin:

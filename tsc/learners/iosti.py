@@ -29,14 +29,15 @@ native loops of :mod:`tsc.engines.fused` run), all computing the same numbers.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import torch
 from torch import nn
 
 from tsc import native
 from tsc.core import ConfigError
-from tsc.learners import Learner, LearnerLayout, LearnerPlugin, loss_weights
+from tsc.learners import Learner, LearnerLayout, LearnerPlugin, action_weight_vector, loss_weights
 
 GRAD_MODES = ("history", "truncated", "recompute")
 ENGINES = ("fused", "forward", "autograd")
@@ -57,6 +58,8 @@ class IostiConfig:
     loss_input: str = "probs"
     engine: str = "fused"
     failure_sign: bool = True  # the input entry is -1 after a failed step (Iosti et al.); false: always +1
+    # an action's weight in the loss as the right answer, by name (e.g. {restrict: 10}); {}: all 1 (the paper's)
+    action_weights: Any = None
 
 
 PARAM_NAMES = ("w_input", "w_hidden", "bias", "w_out", "b_out")
@@ -110,6 +113,7 @@ class RNNLearner(Learner):
         self.num_states = max(run_states)
         self.params = init_params([n * self.num_actions for n in run_states], self.num_actions, self.cfg.hidden_size,
                                   layout.seeds)
+        self.action_weights = action_weight_vector(self.cfg.action_weights, layout)
         self.begin(1)
 
     # -- executions -------------------------------------------------------------
@@ -217,7 +221,8 @@ class RNNLearner(Learner):
         output, chosen, mask, _ = self.pending[-window]
         k = torch.stack([p[3] for p in self.pending[-window:]]).sum(0)
         nll = -torch.log_softmax(output, dim=-1)
-        weights = loss_weights(chosen, mask, k, window) * active.float().repeat_interleave(self.copies).unsqueeze(-1)
+        weights = loss_weights(chosen, mask, k, window, self.action_weights)
+        weights = weights * active.float().repeat_interleave(self.copies).unsqueeze(-1)
         loss = (weights * nll).sum()
         leaves = self.delta if self.delta is not None else self.w_used
         retain = self.cfg.grad_mode == "history"
@@ -312,7 +317,8 @@ class ForwardAccumulationLearner(RNNLearner):
         output, logits, h, head, sens_h, trace, chosen, mask, _ = self.pending[-window]
         k_fail = torch.stack([p[-1] for p in self.pending[-window:]]).sum(0).view(self.num_runs, self.copies)
         shape = (self.num_runs, self.copies, self.num_actions)
-        weights = loss_weights(chosen, mask, k_fail.flatten(), window).view(shape) * active.float().view(-1, 1, 1)
+        weights = loss_weights(chosen, mask, k_fail.flatten(), window, self.action_weights)
+        weights = weights.view(shape) * active.float().view(-1, 1, 1)
         total = weights.sum(-1, keepdim=True)
         if self.cfg.loss_input == "probs":
             g_p = -weights + total * torch.softmax(output, dim=-1)
@@ -362,13 +368,17 @@ def _row_sum_norm2(rows: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
     return segment.pow(2).sum((1, 2))
 
 
-def native_args(cfg: IostiConfig, params: dict[str, torch.Tensor], num_actions: int) -> dict:
-    """The learner's settings and parameter buffers as the native calls read them."""
+def native_args(cfg: IostiConfig, params: dict[str, torch.Tensor], num_actions: int,
+                action_weights: torch.Tensor | None = None) -> dict:
+    """The learner's settings and parameter buffers as the native calls read them
+    (``action_weights``: the learner's ``[A]`` vector, None for the paper's loss; the
+    caller keeps it alive while the call runs)."""
     return {
         "hidden_size": cfg.hidden_size, "num_actions": num_actions, "num_inputs": params["w_input"].shape[1],
         "lr": float(cfg.lr), "clip_norm": float(cfg.clip_norm), "forget_bias": float(cfg.forget_bias),
         "lookahead": cfg.lookahead, "history": int(cfg.grad_mode == "history"),
         "probs_loss": int(cfg.loss_input == "probs"), "failure_sign": int(cfg.failure_sign),
+        "action_weights": None if action_weights is None else native.addr(action_weights),
         **{name: native.addr(params[name]) for name in PARAM_NAMES},
     }
 
@@ -407,7 +417,7 @@ class FusedLearner(RNNLearner):
 
     def _args(self) -> dict:
         train = self.train_mode
-        return {**native_args(self.cfg, self.params, self.num_actions), "runs": self.num_runs,
+        return {**native_args(self.cfg, self.params, self.num_actions, self.action_weights), "runs": self.num_runs,
                 "copies": self.copies, "max_steps": self.records.shape[1] if train else 0,
                 "h": native.addr(self.h), "c": native.addr(self.c), "t": self.t,
                 "records": native.addr(self.records) if train else None,

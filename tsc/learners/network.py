@@ -21,14 +21,14 @@ gradient's global norm clipped to ``clip_norm``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import torch
 from torch import nn
 
 from tsc.core import ConfigError
-from tsc.learners import Learner, LearnerLayout, LearnerPlugin, loss_weights
+from tsc.learners import Learner, LearnerLayout, LearnerPlugin, action_weight_vector, loss_weights
 
 OPTIMIZERS = {"sgd": torch.optim.SGD, "adam": torch.optim.Adam}
 
@@ -36,14 +36,16 @@ OPTIMIZERS = {"sgd": torch.optim.SGD, "adam": torch.optim.Adam}
 @dataclass
 class NetworkConfig:
     """What every network learner takes: the optimiser (``sgd`` or ``adam``) and
-    its learning rate, the gradient-norm clip, and whether the input's sign
-    tells a failure (``failure_sign``)."""
+    its learning rate, the gradient-norm clip, whether the input's sign
+    tells a failure (``failure_sign``), and each action's weight in the loss as the
+    right answer (``action_weights``, by name; {}: all 1)."""
 
     name: str = ""
     lr: float = 0.01
     optimizer: str = "adam"
     clip_norm: float = 5.0
     failure_sign: bool = True
+    action_weights: Any = None
 
 
 class NetworkLearner(Learner):
@@ -54,6 +56,7 @@ class NetworkLearner(Learner):
     def __init__(self, plugin: "NetworkPlugin", cfg: NetworkConfig, layout: LearnerLayout):
         super().__init__(layout)
         self.cfg = cfg
+        self.action_weights = action_weight_vector(cfg.action_weights, layout)
         self.observation_key = "observation" if layout.observation_size is not None else "control_state"
         seen = ([layout.observation_size] * self.num_runs if layout.observation_size is not None
                 else list(layout.num_states))
@@ -101,7 +104,8 @@ class NetworkLearner(Learner):
         return self.act(output, action_mask)
 
     def learn(self, chosen: torch.Tensor, action_mask: torch.Tensor, failure: torch.Tensor, active: torch.Tensor) -> None:
-        weights = loss_weights(chosen.reshape(-1), action_mask.reshape(-1, self.num_actions), failure.reshape(-1), 1)
+        weights = loss_weights(chosen.reshape(-1), action_mask.reshape(-1, self.num_actions), failure.reshape(-1), 1,
+                               self.action_weights)
         learning = [r for r in range(self.num_runs) if bool(active[r])]
         if not learning:
             return
