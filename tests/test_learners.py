@@ -42,12 +42,45 @@ def test_mlp_on_lunar_reads_the_continuous_observation_and_learns():
     runs = [RunSpec(seed=0, heuristic="util", beta=0.9), RunSpec(seed=1, heuristic="always")]
     trainer = LunarTrainer(LunarScenario(episode_steps=15, test_episodes=2), runs, Schedule(epochs=2),
                            MLPConfig(hidden_sizes=[16]))
-    assert trainer.learner.observation_key == "observation"
+    assert trainer.learner.observation_key == "features"
     assert trainer.learner.nets[0].module[0].in_features == 8 + 2  # the 8 coordinates, the last action's one-hot
     before = [p.detach().clone() for p in trainer.learner.nets[0].parameters()]
     trainer.train()
     after = list(trainer.learner.nets[0].parameters())
     assert any(not torch.equal(a, b) for a, b in zip(before, after))
+
+
+def test_highway_features_scale_the_rows_drop_the_road_position_and_add_the_signal():
+    pytest.importorskip("highway_env")
+    from tsc.envs.highway import SIGNAL_LEFT, HighwaySharedEnv
+
+    observation = torch.zeros(1, 8, 5)
+    observation[0, 0] = torch.tensor([1.0, 1234.0, 4.0, 25.0, 0.0])  # the ego: absolute x, lane 1, 25 m/s
+    observation[0, 1] = torch.tensor([1.0, -12.0, -4.0, 3.0, 0.0])  # one vehicle behind in the lane to the left
+    features = HighwaySharedEnv.features(observation, torch.tensor([SIGNAL_LEFT]))
+    assert features.shape == (1, HighwaySharedEnv.feature_size) == (1, 43)
+    assert features[0, :10].tolist() == pytest.approx([1.0, 0.0, 1.0, 2.5, 0.0, 1.0, -0.12, -1.0, 0.3, 0.0])
+    assert features[0, 40:].tolist() == [0.0, 1.0, 0.0]  # the turn signal, one-hot
+    assert observation[0, 0, 1] == 1234.0  # the env's observation is left as it was
+
+
+def test_mlp_on_highway_reads_the_features_with_the_signal_and_trains(tmp_path):
+    pytest.importorskip("highway_env")
+    from tsc.domains.highway import HighwayScenario, HighwayTrainer
+
+    trainer = HighwayTrainer(HighwayScenario(episode_steps=3, test_episodes=1), [RunSpec(seed=0, heuristic="always")],
+                             Schedule(epochs=1), MLPConfig(hidden_sizes=[8]))
+    assert trainer.learner.observation_key == "features"
+    assert trainer.learner.nets[0].module[0].in_features == 43 + 2  # the features, the last action's one-hot
+    before = [p.detach().clone() for p in trainer.learner.nets[0].parameters()]
+    trainer.train()
+    assert any(not torch.equal(a, b) for a, b in zip(before, trainer.learner.nets[0].parameters()))
+    scenario = {**_scenario("highway"), "episode_steps": 6, "test_episodes": 1}
+    cfg = _cfg(scenario, MLPConfig(hidden_sizes=[8], action_weights={"restrict": 5.0}), "always")
+    cfg.schedule = Schedule(epochs=2)
+    metrics = run_experiment(cfg, tmp_path)
+    assert metrics["config"]["learner"] == "mlp" and metrics["train/queries_total"] > 0
+    assert len(metrics["test/crashes_per_100_episodes_per_seed"]) == 2
 
 
 @pytest.mark.parametrize("heuristic", ["none", "random", "always", "entropy", "util", "rl"])

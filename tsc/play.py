@@ -97,7 +97,7 @@ def control_of(data: dict, index: int):
     plugin = learner_for(cfg["learner"].get("name"), trusted=())  # a stored name imports no module of its own
     seed = cfg["seed"] + index
     layout = LearnerLayout(seeds=[seed], num_actions=2, num_states=[discretize.num_states], offsets=[0],
-                           observation_size=LunarSharedEnv.observation_shape[0],
+                           observation_size=LunarSharedEnv.feature_size,
                            action_names=list(LunarSharedEnv.control_actions))
     learner = plugin.make(plugin.schema(**cfg["learner"]), layout)
     learner.load_run_state({name: value[index:index + 1] for name, value in data["learner"].items()})
@@ -110,7 +110,7 @@ def fly(run: Path, pilot_kind: str, control: str, episodes: int, seed_index: int
     import pygame
 
     from tsc import checkpoint
-    from tsc.envs.lunar import INJECT, NOOP, annotate
+    from tsc.envs.lunar import INJECT, NOOP, LunarSharedEnv, annotate
     from tsc.rng import derive_keys, stream_id
 
     data = checkpoint.load(run)
@@ -139,7 +139,7 @@ def fly(run: Path, pilot_kind: str, control: str, episodes: int, seed_index: int
             choice = INJECT
             if control == "learned":
                 seen = torch.as_tensor(obs, dtype=torch.float32)
-                seen = discretize.state_of(seen).view(1) if learner.observation_key == "control_state" else seen[None]
+                seen = discretize.state_of(seen).view(1) if learner.observation_key == "control_state" else LunarSharedEnv.features(seen[None])
                 with torch.no_grad():
                     _, _, action = learner(seen, torch.tensor([last]), torch.tensor([failed]),
                                            torch.ones(1, 2, dtype=torch.bool), torch.tensor([step == 0]))

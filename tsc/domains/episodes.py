@@ -34,7 +34,7 @@ class EpisodeTrainer(Trainer):
         self.transform = transform
         self.num_states = transform.num_states
         self.num_actions = len(self.env_class.control_actions)
-        self.observation_size = math.prod(self.env_class.observation_shape)
+        self.observation_size = self.env_class.feature_size
         self.frames: list = []
         super().__init__(runs, schedule, learner, rl, **kwargs)
 
@@ -55,8 +55,11 @@ class EpisodeTrainer(Trainer):
     def make_env(self, copies: int, phase: str):
         from torchrl.envs import Compose, InitTracker, TransformedEnv
 
+        from tsc.envs.episodes import FeatureTransform
+
         return TransformedEnv(self.base_env(copies, phase),
-                              Compose(InitTracker(), self.transform.clone(), self.oracle_transform(copies)))
+                              Compose(InitTracker(), self.transform.clone(), FeatureTransform(self.env_class),
+                                      self.oracle_transform(copies)))
 
     def plain_env(self, copies: int, phase: str) -> "EpisodeSteps":
         return EpisodeSteps(self.base_env(copies, phase), self.transform.of)

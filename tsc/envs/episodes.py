@@ -26,6 +26,7 @@ hooks into TorchRL resets and steps.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable, Mapping
 
 import gymnasium as gym
@@ -45,6 +46,21 @@ class EpisodeEnv(EnvBase):
     observation_shape: tuple[int, ...]  # one copy's "observation"
     observation_keys: tuple[str, ...] = ()  # the seen keys the observation carries besides "observation"
     step_keys: tuple[str, ...] = ()  # the step's keys it carries besides "executed"
+    feature_keys: tuple[str, ...] = ("observation",)  # what an observation learner's "features" are made of
+    feature_size: int  # the length of one copy's "features" (default: the flattened observation's)
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "feature_size" not in cls.__dict__ and hasattr(cls, "observation_shape"):
+            cls.feature_size = math.prod(cls.observation_shape)
+
+    @classmethod
+    def features(cls, observation: torch.Tensor, *extra: torch.Tensor) -> torch.Tensor:
+        """What an observation learner reads, ``[..., feature_size]`` from the values of
+        ``feature_keys``: by default the observation, flattened. A domain whose raw
+        observation is badly scaled, or whose control needs another key to decide
+        (the driver's turn signal), overrides it."""
+        return observation.flatten(-len(cls.observation_shape)).float()
 
     def __init__(self, num_copies: int, make: Callable[[str | None], gym.Env], black_box: Any, max_steps: int,
                  render_first: bool = False):
@@ -159,6 +175,27 @@ class EpisodeEnv(EnvBase):
     def close(self, *args, **kwargs):
         self.vec.close()
         return super().close(*args, **kwargs)
+
+
+class FeatureTransform(Transform):
+    """The observation learners' view: ``env_class.features(*feature_keys)`` as
+    ``features`` (``[N, feature_size]``), declared in the observation spec."""
+
+    def __init__(self, env_class: type[EpisodeEnv]):
+        super().__init__(in_keys=list(env_class.feature_keys), out_keys=["features"])
+        self.env_class = env_class
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set("features", self.env_class.features(*(next_tensordict[k] for k in self.in_keys)))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec["features"] = Unbounded(shape=observation_spec.shape + (self.env_class.feature_size,),
+                                                 dtype=torch.float32)
+        return observation_spec
 
 
 class ControlStateTransform(Transform):

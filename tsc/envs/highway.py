@@ -30,6 +30,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from tensordict import TensorDictBase
+from torch import nn
 from torchrl.data import Categorical
 
 from tsc.envs.episodes import ControlStateTransform, EpisodeEnv
@@ -211,6 +212,19 @@ class HighwaySharedEnv(EpisodeEnv):
     black_box_states = 2  # 1: the wanted action is an unsafe lane change
     observation_shape = (OBSERVED_VEHICLES, len(FEATURES))
     observation_keys = ("signal",)
+    feature_keys = ("observation", "signal")
+    feature_size = OBSERVED_VEHICLES * len(FEATURES) + 3
+    FEATURE_SCALE = (1.0, 100.0, LANE_WIDTH, 10.0, LANE_WIDTH)  # presence, x [m], y [m], vx, vy [m/s]
+
+    @classmethod
+    def features(cls, observation: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+        """The kinematics rows scaled to about unit size (x by 100 m, y and vy by a
+        lane's width, vx by 10 m/s), the ego's absolute x (its distance along the road,
+        which grows without bound) zeroed, and the turn signal one-hot: what the
+        control needs to tell a lane change from none and where the neighbours are."""
+        rows = observation.float() / observation.new_tensor(cls.FEATURE_SCALE)
+        rows[..., 0, 1] = 0.0
+        return torch.cat([rows.flatten(-2), nn.functional.one_hot(signal, 3).to(rows.dtype)], -1)
 
     def __init__(self, num_vehicles: int = 1, driver: Driver | None = None, criterion: SafetyCriterion | None = None,
                  lanes: int = 3, vehicles: int = 8, density: float = 1.5, max_steps: int = 30,

@@ -7,8 +7,8 @@ action". In tsc a learner is a module of its own, found by name like a domain:
 - built in (:data:`BUILTIN`): ``iosti`` (the paper's LSTM over the one-hot
   (last action, control state), the default, with its engines ``fused``,
   ``forward`` and ``autograd``), ``mlp`` and ``gru`` (torch networks over the
-  domain's observation: the one-hot control state for automata, the raw
-  observation vector for gymnasium domains);
+  domain's observation: the one-hot control state for automata, the
+  gymnasium domains' feature vector, ``EpisodeEnv.features``);
 - your own: any importable module that defines ``LEARNER``, an instance of
   :class:`LearnerPlugin`, named on the command line (``learner=my_package.my_learner``).
 
@@ -16,7 +16,7 @@ The contract (the docs' "Adding a learner" page says it at length). A learner
 :class:`Learner` is batched over the runs of a batch, each run with its own
 parameters, seed and optimiser, so that a run computes what it computes alone.
 Each step it reads, for every copy, what the control sees (``observation_key``:
-``control_state`` or ``observation``), the last action, whether that step failed,
+``control_state`` or ``features``), the last action, whether that step failed,
 the enabled-action mask and whether this is an execution's first step; it returns
 the sampling probabilities over the enabled actions, its output over all actions
 and the sampled action, which the loop writes to ``("learner", "probs")``,
@@ -54,7 +54,7 @@ class LearnerLayout:
     ``num_actions``; per run, its control states (``num_states``, a discrete view of
     what the control sees; None where the domain has none) starting at ``offsets``
     in the batch's numbering (a mixed batch of use cases numbers their states one
-    after another); ``observation_size``: the length of the domain's observation
+    after another); ``observation_size``: the length of the domain's feature
     vector (None: the control sees only its discrete state); ``action_names``: the
     control's actions by name (what ``action_weights`` are keyed by)."""
 
@@ -78,7 +78,7 @@ class Learner(nn.Module):
     learner's counter stream, which the loop reseeds per run and execution (so a
     run's draws never depend on the rest of its batch)."""
 
-    observation_key = "control_state"  # what the control sees: "control_state" or "observation"
+    observation_key = "control_state"  # what the control sees: "control_state" or "features"
 
     def __init__(self, layout: LearnerLayout):
         super().__init__()

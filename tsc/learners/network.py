@@ -57,7 +57,7 @@ class NetworkLearner(Learner):
         super().__init__(layout)
         self.cfg = cfg
         self.action_weights = action_weight_vector(cfg.action_weights, layout)
-        self.observation_key = "observation" if layout.observation_size is not None else "control_state"
+        self.observation_key = "features" if layout.observation_size is not None else "control_state"
         seen = ([layout.observation_size] * self.num_runs if layout.observation_size is not None
                 else list(layout.num_states))
         self.own_states = torch.tensor(layout.num_states or [0] * self.num_runs)
@@ -85,7 +85,7 @@ class NetworkLearner(Learner):
         out = []
         for r in range(self.num_runs):
             rows = slice(r * self.copies, (r + 1) * self.copies)
-            if self.observation_key == "observation":
+            if self.observation_key == "features":
                 seen = observation[rows].reshape(self.copies, -1).float()
             else:
                 seen = nn.functional.one_hot(observation[rows] - self.offsets[r], int(self.own_states[r])).float()
