@@ -1,0 +1,5 @@
+# @package _global_
+# The teacher with heuristic=rl (a column of +experiment=highway_learned).
+defaults:
+  - override /oracle: teacher
+  - override /heuristic: rl

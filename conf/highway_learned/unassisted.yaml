@@ -1,0 +1,6 @@
+# @package _global_
+# The unassisted driver: a control that allows every wish (the expert, who allows whatever
+# the driver wants, asked at every training and test step).
+defaults:
+  - override /oracle: expert
+  - override /heuristic: always_test
