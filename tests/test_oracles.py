@@ -159,12 +159,18 @@ def test_teacher_values_are_the_loops_on_random_automata(sizes, seed, actions):
     _same(teacher_values(s), teacher_values_loop(s))
 
 
-def test_a_2000_state_automaton_is_solved_in_seconds_and_says_how_far_it_is(caplog, monkeypatch):
+@pytest.mark.parametrize("path", ["native", "torch"])
+def test_a_2000_state_automaton_is_solved_in_seconds_and_says_how_far_it_is(path, caplog, monkeypatch):
     import time
 
-    from tsc import oracles
+    from tsc import native, oracles
 
-    monkeypatch.setattr(oracles, "PROGRESS_EVERY", 0.5)
+    if path == "native" and native.module is None:
+        pytest.skip("the native module is not built")
+    if path == "torch":
+        monkeypatch.setattr(native, "available", lambda: False)
+    # the native sweeps take well under a second here: a line after every call of them
+    monkeypatch.setattr(oracles, "PROGRESS_EVERY", 0.5 if path == "torch" else 0.0)
     s = random_scenario(2000, 60)
     start = time.perf_counter()
     with caplog.at_level("INFO", logger="tsc"):
@@ -172,3 +178,137 @@ def test_a_2000_state_automaton_is_solved_in_seconds_and_says_how_far_it_is(capl
     assert time.perf_counter() - start < 20
     assert q.shape == (2000, 60, 3) and (q.max(-1).values > 0).all()
     assert any("teacher's value iteration over 2000 x 60 joint states: sweep" in r.message for r in caplog.records)
+
+
+# -- the native sweeps (tsc/csrc/fused.cpp): the torch path's numbers ---------------------------
+
+native_only = pytest.mark.skipif("not __import__('tsc.native').native.module", reason="the native module is not built")
+
+
+def _both_paths(s, gamma=0.9):
+    """The value tables of the torch path and of the native sweeps, and their action values."""
+    from tsc.oracles import _JointMDP, _native_iteration, _Progress, _torch_iteration
+
+    mdp = _JointMDP(s, gamma)
+    torch_values = _torch_iteration(mdp, 1e-10, _Progress(mdp, 1e-10))
+    native_values = _native_iteration(mdp, 1e-10, _Progress(mdp, 1e-10))
+    return torch_values, native_values, mdp.q(torch_values), mdp.q(native_values)
+
+
+def _native_is_torch(s, gamma=0.9):
+    from tsc.oracles import _best, _worst
+
+    torch_values, native_values, torch_q, native_q = _both_paths(s, gamma)
+    assert native_values.dtype == torch.float64 and native_values.shape == torch_values.shape
+    assert (native_values - torch_values).abs().max() <= 1e-12
+    assert torch.equal(native_values, torch_values)  # bit for bit: the same roundings (FMA where torch fuses)
+    assert torch.equal(_best(native_q), _best(torch_q)) and torch.equal(_worst(native_q), _worst(torch_q))
+
+
+@native_only
+def test_native_values_are_the_torch_paths_on_the_use_cases(scenario):
+    for gamma in (0.9, 0.5):
+        _native_is_torch(scenario, gamma)
+
+
+@native_only
+@pytest.mark.parametrize("sizes, seed, actions", [((300, 150), 5, "abc"), ((40, 70), 6, "abcdefg"), ((7, 5), 0, "abc")])
+def test_native_values_are_the_torch_paths_on_random_automata(sizes, seed, actions):
+    _native_is_torch(random_scenario(*sizes, seed=seed, actions=tuple(actions)))
+
+
+@native_only
+def test_teacher_values_use_the_native_sweeps_where_built(monkeypatch):
+    from tsc import oracles
+
+    def refused(*args):
+        raise AssertionError("the torch path ran")
+
+    monkeypatch.setattr(oracles, "_torch_iteration", refused)
+    s = random_scenario(30, 40, seed=1)
+    _same(oracles.teacher_values(s), teacher_values_loop(s))
+
+
+def test_without_the_native_module_teacher_values_use_torch(monkeypatch):
+    from tsc import native, oracles
+
+    def refused(*args):
+        raise AssertionError("the native sweeps ran")
+
+    monkeypatch.setattr(native, "available", lambda: False)
+    monkeypatch.setattr(oracles, "_native_iteration", refused)
+    for s in (load_scenario("strategy"), random_scenario(30, 40, seed=1)):
+        _same(oracles.teacher_values(s), teacher_values_loop(s))
+
+
+def _sweeps_against_backups(mdp, value, count, threads=1):
+    """``count`` native sweeps (none stopping) against ``count`` of :meth:`_JointMDP.backup`."""
+    from tsc.oracles import _NativeSweeps
+
+    native = value.clone()
+    done, change = _NativeSweeps(mdp)(native, float("-inf"), count, threads=threads)
+    reference = value
+    for _ in range(count):
+        new = mdp.backup(reference)
+        last = float((new - reference).abs().max())
+        reference = new
+    assert done == count
+    torch.testing.assert_close(native, reference, rtol=0, atol=0, equal_nan=True)
+    assert change == last or (change != change and last != last)
+    return native
+
+
+@native_only
+def test_native_sweeps_keep_torchs_infinities_and_nans():
+    """Tables the value iteration of a use case never holds: -inf (a control state with
+    no action), NaN; the sweeps are still torch's, entry by entry."""
+    from tsc.oracles import _JointMDP
+
+    s = random_scenario(40, 30, seed=7, actions=tuple("abcd"))
+    mdp = _JointMDP(s, 0.9)
+    gen = torch.Generator().manual_seed(0)
+    value = torch.rand(mdp.n_e, mdp.n_c, generator=gen, dtype=torch.float64) * 10
+    _sweeps_against_backups(mdp, value, 3)  # finite
+    value[torch.rand(value.shape, generator=gen) < 0.02] = float("-inf")
+    value[torch.rand(value.shape, generator=gen) < 0.01] = float("nan")
+    value[:, 3] = float("-inf")  # a column of -inf: x * 0 is NaN, so no term may be skipped
+    _sweeps_against_backups(mdp, value, 3)
+    # a control state with no action: its column becomes -inf in the first sweep (finite before)
+    from tsc.scenarios import Automaton, SharedAutomata
+
+    control = Automaton(s.control.states + ("dead",), s.control.initial, s.control.transitions)
+    mdp = _JointMDP(SharedAutomata("dead end", s.actions, control, s.black_box), 0.9)
+    _sweeps_against_backups(mdp, torch.rand(mdp.n_e, mdp.n_c, generator=gen, dtype=torch.float64), 4)
+
+
+@native_only
+def test_native_sweeps_do_not_depend_on_threads():
+    from tsc.oracles import _JointMDP
+
+    s = random_scenario(1100, 1000, seed=8)  # over 2^20 entries: 4 threads get rows
+    mdp = _JointMDP(s, 0.9)
+    value = torch.rand(mdp.n_e, mdp.n_c, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    one = _sweeps_against_backups(mdp, value, 2, threads=1)
+    assert torch.equal(_sweeps_against_backups(mdp, value, 2, threads=4), one)
+
+
+@native_only
+def test_native_sweeps_stop_when_asked():
+    """In calls of a time budget (the progress lines): the same table as in one call."""
+    from tsc.oracles import _JointMDP, _NativeSweeps
+
+    mdp = _JointMDP(random_scenario(30, 40, seed=1), 0.9)
+    sweeps = _NativeSweeps(mdp)
+    whole, chunked = torch.zeros(mdp.n_e, mdp.n_c, dtype=torch.float64), torch.zeros(mdp.n_e, mdp.n_c, dtype=torch.float64)
+    total, change = sweeps(whole, 1e-10, 100_000)
+    assert change < 1e-10 and 100 < total < 1000
+    done, calls = 0, 0
+    while True:
+        count, last = sweeps(chunked, 1e-10, 100_000, seconds=0.0)  # one sweep a call
+        done, calls = done + count, calls + 1
+        assert count == 1
+        if last < 1e-10:
+            break
+    assert done == calls == total and last == change and torch.equal(chunked, whole)
+    count, last = sweeps(torch.zeros_like(whole), 1e-10, 7)  # at most max_sweeps
+    assert count == 7 and last > 1e-10

@@ -27,7 +27,7 @@ CHOOSERS = ("trust", "uniform")
 STREAMS = ("learner", "env", "oracle", "random", "rl", "panel")
 
 # -- limits (compiled into the native engine) ---------------------------------
-NATIVE_ABI = 4  # the native module's interface version
+NATIVE_ABI = 5  # the native module's interface version
 MAX_MEMBERS = 4  # oracles in a panel
 MAX_HORIZON = 32  # steps a followed answer is judged over
 MAX_ACTIONS = 16  # the control's actions the native loops handle

@@ -23,10 +23,13 @@ import time
 
 import torch
 
+from tsc import native
 from tsc.core import ORACLES
+from tsc.native import addr
 from tsc.scenarios import SharedAutomata
 
 PROGRESS_EVERY = 2.0  # seconds of value iteration between progress lines
+MAX_SWEEPS = 100_000  # value iteration stops here if it has not converged
 
 
 class _JointMDP:
@@ -88,25 +91,98 @@ def teacher_values(scenario: SharedAutomata, gamma: float = 0.9, tol: float = 1e
     (``-inf`` where the control cannot execute the action).
 
     Value iteration on the fully observed joint MDP: reward 1 per successful step,
-    on a failure the black box moves uniformly among its enabled actions. A long one
-    (large automata) says how far it is on the ``tsc`` logger.
+    on a failure the black box moves uniformly among its enabled actions. It runs in
+    the native module where it is built (the same numbers, ``tsc/csrc/fused.cpp``),
+    else as torch gathers (:meth:`_JointMDP.backup`); a long one (large automata) says
+    how far it is on the ``tsc`` logger.
     """
     mdp = _JointMDP(scenario, gamma)
+    iterate = _native_iteration if native.available() else _torch_iteration
+    return mdp.q(iterate(mdp, tol, _Progress(mdp, tol)))
+
+
+class _Progress:
+    """A progress line every :data:`PROGRESS_EVERY` seconds of value iteration."""
+
+    def __init__(self, mdp: _JointMDP, tol: float):
+        self.mdp, self.tol = mdp, tol
+        self.start = self.said = time.perf_counter()
+
+    def __call__(self, sweep: int, change: float) -> None:
+        now = time.perf_counter()
+        if now - self.said >= PROGRESS_EVERY:
+            self.said = now
+            logging.getLogger("tsc").info(
+                f"[tsc] teacher's value iteration over {self.mdp.n_c} x {self.mdp.n_e} joint states: sweep {sweep}, "
+                f"largest change {change:.1e} (done below {self.tol:.0e}), {now - self.start:.0f} s")
+
+
+def _torch_iteration(mdp: _JointMDP, tol: float, progress: _Progress) -> torch.Tensor:
+    """Jacobi value iteration to a largest change below ``tol`` (that last sweep not
+    kept), at most :data:`MAX_SWEEPS` sweeps: the value table ``[black_box_state,
+    control_state]``. The reference the native sweeps compute."""
     value = torch.zeros(mdp.n_e, mdp.n_c, dtype=torch.float64)
-    start = said = time.perf_counter()
-    for sweep in range(1, 100_001):
+    for sweep in range(1, MAX_SWEEPS + 1):
         new_value = mdp.backup(value)
         change = float((new_value - value).abs().max())
         if change < tol:
             break
         value = new_value
-        now = time.perf_counter()
-        if now - said >= PROGRESS_EVERY:
-            said = now
-            logging.getLogger("tsc").info(
-                f"[tsc] teacher's value iteration over {mdp.n_c} x {mdp.n_e} joint states: sweep {sweep}, largest "
-                f"change {change:.1e} (done below {tol:.0e}), {now - start:.0f} s")
-    return mdp.q(value)
+        progress(sweep, change)
+    return value
+
+
+def _torch_fuses() -> bool:
+    """Whether torch's ``addcmul_`` (:meth:`_JointMDP._fail`) rounds ``self + t1 * t2``
+    once (an FMA: its AVX2 / AVX512 kernels) or twice (its default kernels); the
+    native sweeps round as it does. Probed on the broadcast shape ``_fail`` uses."""
+    tiny = 2.0 ** -30  # (1 + tiny)(1 - tiny) = 1 - 2^-60 rounds to 1: -1 + it is 0 unless fused
+    probe = torch.full((2, 67), -1.0, dtype=torch.float64)
+    probe.addcmul_(torch.full((2, 67), 1 + tiny, dtype=torch.float64),
+                   torch.full((2, 1), 1 - tiny, dtype=torch.float64))
+    return bool((probe != 0).all())
+
+
+class _NativeSweeps:
+    """The native module's sweeps of :meth:`_JointMDP.backup` (``value_iteration`` in
+    ``tsc/csrc/fused.cpp``) over the buffers this holds."""
+
+    def __init__(self, mdp: _JointMDP):
+        self.mdp = mdp
+        self.own = mdp.own[:, :, 0].contiguous()  # [a, e]
+        self.can_fail = mdp.can_fail.to(torch.uint8).contiguous()  # [e, c]
+        self.sweeps = torch.zeros(1, dtype=torch.int64)
+        self.change = torch.zeros(1, dtype=torch.float64)
+        self.args = {"control_states": mdp.n_c, "black_box_states": mdp.n_e, "num_actions": mdp.n_a,
+                     "rows": addr(mdp.rows), "cols": addr(mdp.cols), "moved": addr(mdp.moved),
+                     "own": addr(self.own), "can_fail": addr(self.can_fail), "gamma": float(mdp.gamma),
+                     "fused": int(_torch_fuses()), "sweeps_out": addr(self.sweeps), "change_out": addr(self.change)}
+
+    def __call__(self, value: torch.Tensor, tol: float, max_sweeps: int, seconds: float = float("inf"),
+                 threads: int | None = None) -> tuple[int, float]:
+        """Sweeps on ``value`` (``[black_box_state, control_state]`` float64, in place)
+        until the largest change is below ``tol`` (that sweep not kept), ``max_sweeps``
+        sweeps, or ``seconds`` have passed: the sweeps done and the last one's largest change."""
+        assert value.dtype == torch.float64 and value.shape == (self.mdp.n_e, self.mdp.n_c)
+        native.module.value_iteration({**self.args, "value": addr(value), "tol": float(tol),
+                                       "max_sweeps": int(max_sweeps), "seconds": float(seconds),
+                                       "threads": threads or torch.get_num_threads()})
+        return int(self.sweeps[0]), float(self.change[0])
+
+
+def _native_iteration(mdp: _JointMDP, tol: float, progress: _Progress) -> torch.Tensor:
+    """:func:`_torch_iteration` in the native module (the same numbers), in calls of
+    at most :data:`PROGRESS_EVERY` seconds, saying how far it is between them."""
+    sweeps = _NativeSweeps(mdp)
+    value = torch.zeros(mdp.n_e, mdp.n_c, dtype=torch.float64)
+    done = 0
+    while done < MAX_SWEEPS:
+        count, change = sweeps(value, tol, MAX_SWEEPS - done, PROGRESS_EVERY)
+        done += count
+        if change < tol:
+            break
+        progress(done, change)
+    return value
 
 
 def teacher_answers(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:

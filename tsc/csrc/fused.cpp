@@ -24,9 +24,11 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -741,6 +743,11 @@ struct Args {
     if (PyErr_Occurred()) throw std::invalid_argument(std::string("fused engine: '") + name + "' is not an int");
     return v;
   }
+  double d(const char* name) const {
+    double v = PyFloat_AsDouble(item(name));
+    if (PyErr_Occurred()) throw std::invalid_argument(std::string("fused engine: '") + name + "' is not a float");
+    return v;
+  }
   float f(const char* name) const {
     double v = PyFloat_AsDouble(item(name));
     if (PyErr_Occurred()) throw std::invalid_argument(std::string("fused engine: '") + name + "' is not a float");
@@ -1111,6 +1118,284 @@ PyObject* agreement_step(PyObject*, PyObject* args) {
   });
 }
 
+// ------------------------------------------------------------ the teacher's value iteration
+// value_iteration(args): Jacobi sweeps of tsc.oracles._JointMDP.backup on the value
+// table value [black_box_state, control_state] (float64, read and written back):
+//   best   = max_a value[rows[a][e], cols[a][c]]   (-inf where rows = n_e or cols = n_c)
+//   fail   = sum_a value[moved[a][e], c] * own[a][e], a in order 0..A-1, from 0
+//   result = max(gamma * best + 1, can_fail[e][c] ? gamma * fail : -inf)
+// with torch's operations one by one, each rounded as torch rounds it: torch's
+// addcmul_ fuses fail + value * own into one FMA where its CPU kernels have FMA
+// (AVX2, AVX512) and not in its default kernels, so Python says which (`fused`, from
+// a probe of torch); nothing else is contracted (setup.py builds with
+// -ffp-contract=off), and torch.maximum's NaN propagation is kept: the numbers are the
+// torch path's, bit for bit (tests/test_oracles.py). A sweep whose largest absolute
+// change is below tol ends the iteration and is not kept (the Python loop keeps the
+// table before it). At most max_sweeps sweeps, and none begun once `seconds` have
+// passed (inf: no limit), so that Python can say how far it is between calls. The
+// rows of the table are split into `threads` fixed blocks: each entry is computed
+// alone, so the result does not depend on threads. sweeps_out [1] (int64): the sweeps
+// done (the last one included when it converged); change_out [1] (float64): the
+// largest change of the last sweep.
+
+// torch.maximum: NaN if either is
+inline double max_nan(double x, double y) {
+  const double larger = x > y ? x : y;  // y where either is NaN
+  return x != x ? x : larger;
+}
+
+struct JointMDP {
+  int64_t n_c = 0, n_e = 0, A = 0;
+  const int64_t *rows = nullptr, *moved = nullptr;
+  std::vector<int32_t> cols;  // [a, c], as 32-bit indices (half the cache the gathers take)
+  const double* own = nullptr;
+  const uint8_t* can_fail = nullptr;
+  double gamma = 0.9;
+};
+
+#if defined(__GNUC__) && defined(__x86_64__)
+#define TSC_VALUE_AVX2 1
+#include <immintrin.h>
+
+// The finite kernel's last pass (below) four entries at a time: the same operations
+// (maxpd is the select x > y ? x : y). NaN if an entry is (a sum that overflowed).
+__attribute__((target("avx2"))) inline double finish_avx2(double* best, const double* sum, const uint8_t* ok,
+                                                          const double* old, int64_t n, double gamma) {
+  const __m256d g = _mm256_set1_pd(gamma), one = _mm256_set1_pd(1.0), sign = _mm256_set1_pd(-0.0);
+  const __m256d minus_inf = _mm256_set1_pd(-std::numeric_limits<double>::infinity());
+  __m256d largest = _mm256_setzero_pd(), nan = _mm256_setzero_pd();
+  int64_t c = 0;
+  for (; c + 4 <= n; c += 4) {
+    const __m256d success = _mm256_add_pd(_mm256_mul_pd(_mm256_loadu_pd(best + c), g), one);
+    const __m256d kept = _mm256_mul_pd(_mm256_loadu_pd(sum + c), g);
+    int32_t four;
+    std::memcpy(&four, ok + c, sizeof four);
+    const __m256i flags = _mm256_cvtepu8_epi64(_mm_cvtsi32_si128(four));
+    const __m256d can = _mm256_castsi256_pd(_mm256_cmpgt_epi64(flags, _mm256_setzero_si256()));
+    const __m256d failure = _mm256_blendv_pd(minus_inf, kept, can);
+    const __m256d v = _mm256_max_pd(success, failure);
+    _mm256_storeu_pd(best + c, v);
+    nan = _mm256_or_pd(nan, _mm256_cmp_pd(v, v, _CMP_UNORD_Q));
+    const __m256d d = _mm256_andnot_pd(sign, _mm256_sub_pd(v, _mm256_loadu_pd(old + c)));
+    largest = _mm256_max_pd(d, largest);
+  }
+  double lanes[4];
+  _mm256_storeu_pd(lanes, largest);
+  double change = 0.0;
+  for (double x : lanes) change = x > change ? x : change;
+  bool any_nan = _mm256_movemask_pd(nan) != 0;
+  for (; c < n; ++c) {
+    const double scaled = best[c] * gamma;
+    const double success = scaled + 1.0;
+    const double failure = ok[c] ? sum[c] * gamma : -std::numeric_limits<double>::infinity();
+    const double v = success > failure ? success : failure;
+    best[c] = v;
+    any_nan = any_nan || v != v;
+    const double d = std::fabs(v - old[c]);
+    change = d > change ? d : change;
+  }
+  return any_nan ? std::numeric_limits<double>::quiet_NaN() : change;
+}
+#else
+#define TSC_VALUE_AVX2 0
+#endif
+
+#if defined(__GNUC__)
+#define TSC_ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define TSC_ALWAYS_INLINE __forceinline
+#endif
+
+// Rows [e0, e1) of `next` from `value` (both padded: n_c + 1 columns, the last -inf);
+// returns their largest absolute change (NaN if any is). Per action, the failure's row
+// is read first, in order: it is the row the success gathers from, now in cache.
+// FINITE: every entry of `value` is finite, and the black box's own choice never takes
+// an action it cannot: then nothing is NaN (plain maxima, with no branch the data
+// decides), and those actions add nothing (value * 0 leaves a sum that is never -0
+// as it is; their successes are -inf). AVX2: the last pass of a finite table four
+// entries at a time. (The gathers stay scalar: AVX2's vgatherdpd took twice as long
+// on the 2-core Xeon of docs/performance.md.)
+template <bool FUSED, bool FINITE, bool AVX2>
+TSC_ALWAYS_INLINE double sweep_rows(const JointMDP& m, const double* value, double* next, int64_t e0, int64_t e1,
+                                    double* fail) {
+  const int64_t n_c = m.n_c, n_e = m.n_e, w = n_c + 1;
+  const double inf = std::numeric_limits<double>::infinity(), gamma = m.gamma;
+  double change = 0.0;
+  bool nan = false;
+  for (int64_t e = e0; e < e1; ++e) {
+    double* __restrict best = next + e * w;
+    double* __restrict sum = fail;
+    std::fill(best, best + n_c, -inf);
+    std::fill(sum, sum + n_c, 0.0);
+    for (int64_t a = 0; a < m.A; ++a) {
+      const int64_t r = m.rows[a * n_e + e];
+      if (FINITE && r == n_e) continue;
+      const double* __restrict stay = value + m.moved[a * n_e + e] * w;
+      const double p = m.own[a * n_e + e];
+      for (int64_t c = 0; c < n_c; ++c) {
+        if constexpr (FUSED) {
+          sum[c] = std::fma(stay[c], p, sum[c]);
+        } else {
+          const double term = stay[c] * p;
+          sum[c] = sum[c] + term;
+        }
+      }
+      if (r == n_e) continue;  // the black box cannot take a here: every pair's next value is -inf
+      const double* __restrict row = value + r * w;
+      const int32_t* __restrict col = m.cols.data() + a * n_c;
+      for (int64_t c = 0; c < n_c; ++c) {
+        const double x = row[col[c]];
+        best[c] = FINITE ? (x > best[c] ? x : best[c]) : max_nan(best[c], x);
+      }
+    }
+    const uint8_t* __restrict ok = m.can_fail + e * n_c;
+    const double* __restrict old = value + e * w;
+#if TSC_VALUE_AVX2
+    if constexpr (FINITE && AVX2) {
+      const double d = finish_avx2(best, sum, ok, old, n_c, gamma);
+      change = d > change ? d : change;
+      nan = nan || d != d;
+      continue;
+    }
+#endif
+    for (int64_t c = 0; c < n_c; ++c) {
+      const double scaled = best[c] * gamma;
+      const double success = scaled + 1.0;
+      const double failure = ok[c] ? sum[c] * gamma : -inf;
+      const double v = FINITE ? (success > failure ? success : failure) : max_nan(success, failure);
+      best[c] = v;
+      const double d = std::fabs(v - old[c]);
+      change = d > change ? d : change;
+      nan = nan || d != d;
+    }
+  }
+  return nan ? std::numeric_limits<double>::quiet_NaN() : change;
+}
+
+using SweepRows = double (*)(const JointMDP&, const double*, double*, int64_t, int64_t, double*);
+template <bool FUSED, bool FINITE>
+double sweep_generic(const JointMDP& m, const double* v, double* n, int64_t e0, int64_t e1, double* f) {
+  return sweep_rows<FUSED, FINITE, false>(m, v, n, e0, e1, f);  // std::fma: libm's where the target has no FMA
+}
+#if TSC_VALUE_AVX2
+// the same for AVX2, std::fma one instruction (and nothing contracted: -ffp-contract=off)
+template <bool FINITE>
+__attribute__((target("avx2"))) double sweep_plain_avx2(const JointMDP& m, const double* v, double* n, int64_t e0,
+                                                        int64_t e1, double* f) {
+  return sweep_rows<false, FINITE, true>(m, v, n, e0, e1, f);
+}
+template <bool FINITE>
+__attribute__((target("avx2,fma"))) double sweep_fused_avx2(const JointMDP& m, const double* v, double* n, int64_t e0,
+                                                            int64_t e1, double* f) {
+  return sweep_rows<true, FINITE, true>(m, v, n, e0, e1, f);
+}
+#endif
+
+SweepRows sweep_for(bool fused, bool finite) {
+#if TSC_VALUE_AVX2
+  if (__builtin_cpu_supports("avx2")) {
+    if (!fused) return finite ? sweep_plain_avx2<true> : sweep_plain_avx2<false>;
+    if (__builtin_cpu_supports("fma")) return finite ? sweep_fused_avx2<true> : sweep_fused_avx2<false>;
+  }
+#endif
+  if (fused) return finite ? sweep_generic<true, true> : sweep_generic<true, false>;
+  return finite ? sweep_generic<false, true> : sweep_generic<false, false>;
+}
+
+PyObject* value_iteration(PyObject*, PyObject* args) {
+  PyObject* d = nullptr;
+  if (!PyArg_ParseTuple(args, "O!", &PyDict_Type, &d)) return nullptr;
+  int64_t done = 0;
+  double change = 0.0;
+  try {
+    const Args a{d};
+    JointMDP m;
+    m.n_c = a.i("control_states");
+    m.n_e = a.i("black_box_states");
+    m.A = a.i("num_actions");
+    m.rows = a.ptr<int64_t>("rows");
+    const int64_t* cols = a.ptr<int64_t>("cols");
+    m.moved = a.ptr<int64_t>("moved");
+    m.own = a.ptr<double>("own");
+    m.can_fail = a.ptr<uint8_t>("can_fail");
+    m.gamma = a.d("gamma");
+    const bool fused = a.i("fused") != 0;
+    const double tol = a.d("tol"), seconds = a.d("seconds");
+    const int64_t max_sweeps = a.i("max_sweeps");
+    int threads = static_cast<int>(a.i("threads"));
+    double* value = a.ptr<double>("value");
+    int64_t* sweeps_out = a.ptr<int64_t>("sweeps_out");
+    double* change_out = a.ptr<double>("change_out");
+    if (m.n_c < 1 || m.n_e < 1 || m.A < 1) throw std::invalid_argument("value iteration: empty automata");
+    bool own_zero = true;  // a black box's own choice never takes an action it cannot (FINITE skips those)
+    for (int64_t i = 0; i < m.A * m.n_e; ++i) {
+      if (m.rows[i] < 0 || m.rows[i] > m.n_e || m.moved[i] < 0 || m.moved[i] >= m.n_e)
+        throw std::invalid_argument("value iteration: a black-box move out of range");
+      own_zero = own_zero && (m.rows[i] < m.n_e || m.own[i] == 0.0);
+    }
+    if (m.n_c >= INT32_MAX) throw std::invalid_argument("value iteration: too many control states");
+    m.cols.resize(static_cast<size_t>(m.A * m.n_c));
+    for (int64_t i = 0; i < m.A * m.n_c; ++i) {
+      if (cols[i] < 0 || cols[i] > m.n_c) throw std::invalid_argument("value iteration: a control move out of range");
+      m.cols[i] = static_cast<int32_t>(cols[i]);
+    }
+    // a thread per 2^18 entries at least (a few milliseconds a sweep): threads are started every sweep
+    threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>({threads, m.n_e, m.n_e * m.n_c >> 18})));
+    const int64_t w = m.n_c + 1;
+    std::vector<double> first(static_cast<size_t>(m.n_e * w)), second(first.size());
+    for (int64_t e = 0; e < m.n_e; ++e) {
+      std::copy(value + e * m.n_c, value + (e + 1) * m.n_c, first.data() + e * w);
+      first[e * w + m.n_c] = second[e * w + m.n_c] = -std::numeric_limits<double>::infinity();
+    }
+    double *cur = first.data(), *nxt = second.data();
+    std::vector<std::vector<double>> fails(threads, std::vector<double>(m.n_c));
+    std::vector<double> changes(threads);
+    const auto start = std::chrono::steady_clock::now();
+    std::string failed;  // an exception may not leave the block that released the GIL
+    Py_BEGIN_ALLOW_THREADS
+    try {
+      // the table is finite where the sweep before changed by a finite amount (then both were)
+      bool finite = own_zero && std::all_of(value, value + m.n_e * m.n_c, [](double x) { return std::isfinite(x); });
+      while (done < max_sweeps) {
+        const SweepRows sweep = sweep_for(fused, finite);
+        if (threads == 1) {
+          changes[0] = sweep(m, cur, nxt, 0, m.n_e, fails[0].data());
+        } else {
+          std::vector<std::thread> pool;
+          try {
+            for (int t = 0; t < threads; ++t)
+              pool.emplace_back([&, t] {
+                changes[t] = sweep(m, cur, nxt, m.n_e * t / threads, m.n_e * (t + 1) / threads, fails[t].data());
+              });
+          } catch (...) {
+            for (auto& th : pool) th.join();
+            throw;
+          }
+          for (auto& th : pool) th.join();
+        }
+        change = 0.0;
+        for (double x : changes) change = max_nan(change, x);
+        ++done;
+        finite = own_zero && std::isfinite(change);
+        if (change < tol) break;  // not kept
+        std::swap(cur, nxt);
+        if (std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() >= seconds) break;
+      }
+    } catch (const std::exception& err) {
+      failed = err.what();
+    }
+    Py_END_ALLOW_THREADS
+    if (!failed.empty()) throw std::runtime_error("value iteration: " + failed);
+    for (int64_t e = 0; e < m.n_e; ++e) std::copy(cur + e * w, cur + e * w + m.n_c, value + e * m.n_c);
+    sweeps_out[0] = done;
+    change_out[0] = change;
+  } catch (const std::exception& err) {
+    if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, err.what());
+    return nullptr;
+  }
+  Py_RETURN_NONE;
+}
+
 // The constants this module was built with (tsc.native checks them against tsc.core).
 PyObject* constants(PyObject*, PyObject*) {
   PyObject* d = PyDict_New();
@@ -1161,6 +1446,7 @@ PyMethodDef methods[] = {
     {"constants", constants, METH_NOARGS, "The constants (tsc/core.py's) this module was built with."},
     {"record_size", record_size, METH_VARARGS, "Floats a training step records, for (hidden_size, num_actions)."},
     {"derive_key", derive, METH_VARARGS, "rng.derive_keys(seed, stream_id, copy) as an int64."},
+    {"value_iteration", value_iteration, METH_VARARGS, "Sweeps of the teacher's value iteration (tsc.oracles)."},
     {nullptr, nullptr, 0, nullptr},
 };
 
