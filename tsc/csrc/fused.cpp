@@ -1,6 +1,7 @@
 // The fused engine (learner.engine=fused): the learner (docs: model.md) in native
 // code and, for the automata domain, the whole training and test loop (learner
-// forward -> gate -> env step -> oracle -> learner update), one run per task.
+// forward -> gate -> env step -> oracle -> learner update), one run per task; and the
+// teacher oracle's value iteration (tsc/oracles.py), in float64 with torch's roundings.
 //
 // It computes what the Python engines compute: the same counter-based random
 // streams (tsc/rng.py), the agreement protocol's three step cases
@@ -35,6 +36,9 @@
 #include <thread>
 #include <utility>
 #include <vector>
+#if defined(__GNUC__) && defined(__x86_64__)
+#include <immintrin.h>  // the value iteration's AVX2 pass (compiled for AVX2 only where the CPU has it)
+#endif
 
 namespace {
 
@@ -1155,7 +1159,6 @@ struct JointMDP {
 
 #if defined(__GNUC__) && defined(__x86_64__)
 #define TSC_VALUE_AVX2 1
-#include <immintrin.h>
 
 // The finite kernel's last pass (below) four entries at a time: the same operations
 // (maxpd is the select x > y ? x : y). NaN if an entry is (a sum that overflowed).
