@@ -78,10 +78,11 @@ def main() -> None:
     print(f"torch:  {torch_s:.2f} s (CPU {torch_cpu:.2f} s)", flush=True)
     same = torch.equal(q_native, q_torch)
     finite = q_torch > float("-inf")
+    tables = (torch.equal(oracles._best(q_native), oracles._best(q_torch))
+              and torch.equal(oracles._worst(q_native), oracles._worst(q_torch)))
     print(f"same values bit for bit: {same} (largest difference "
           f"{(q_native[finite] - q_torch[finite]).abs().max().item():.1e}); "
-          f"same teacher and adversary tables: "
-          f"{torch.equal(oracles._best(q_native), oracles._best(q_torch)) and torch.equal(oracles._worst(q_native), oracles._worst(q_torch))}")
+          f"same teacher and adversary tables: {tables}")
     print(f"torch / native: {torch_s / native_s:.1f}x (CPU time: {torch_cpu / native_cpu:.1f}x)")
 
 

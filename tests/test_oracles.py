@@ -4,6 +4,7 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from tests.conftest import load_scenario
+from tsc import native as tsc_native
 from tsc.envs import SharedAutomataEnv
 from tsc.envs.oracle import OracleTransform
 from tsc.oracles import expert_answers, teacher_answers
@@ -182,7 +183,7 @@ def test_a_2000_state_automaton_is_solved_in_seconds_and_says_how_far_it_is(path
 
 # -- the native sweeps (tsc/csrc/fused.cpp): the torch path's numbers ---------------------------
 
-native_only = pytest.mark.skipif("not __import__('tsc.native').native.module", reason="the native module is not built")
+native_only = pytest.mark.skipif(tsc_native.module is None, reason="the native module is not built")
 
 
 def _both_paths(s, gamma=0.9):
@@ -299,7 +300,8 @@ def test_native_sweeps_stop_when_asked():
 
     mdp = _JointMDP(random_scenario(30, 40, seed=1), 0.9)
     sweeps = _NativeSweeps(mdp)
-    whole, chunked = torch.zeros(mdp.n_e, mdp.n_c, dtype=torch.float64), torch.zeros(mdp.n_e, mdp.n_c, dtype=torch.float64)
+    whole = torch.zeros(mdp.n_e, mdp.n_c, dtype=torch.float64)
+    chunked = torch.zeros_like(whole)
     total, change = sweeps(whole, 1e-10, 100_000)
     assert change < 1e-10 and 100 < total < 1000
     done, calls = 0, 0
