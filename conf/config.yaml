@@ -13,6 +13,7 @@ num_seeds: 5
 logger: none         # none | csv | tensorboard | wandb (a TorchRL logger; metrics.json holds every number)
 progress: true
 num_threads: 1       # the learner is tiny: one thread per process is fastest
+env_workers: 1       # processes stepping highway's or Lunar Lander's copies (2: both cores of a 2-core machine); same numbers
 output_dir: null     # null: Hydra's run folder
 force: false         # re-run a job whose metrics.json is already complete
 rollouts: none       # none | test | all: save rollouts (memory-mapped TensorDicts) in the run folder

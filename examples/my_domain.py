@@ -64,25 +64,26 @@ class MyEnv(EpisodeEnv):
     black_box_states = 2  # 1: the driver pushes against the car's motion
     observation_shape = (2,)  # position, velocity
 
-    def __init__(self, n: int, driver: Driver, max_steps: int, render_first: bool = False):
-        super().__init__(n, lambda mode: gym.make("MountainCar-v0", render_mode=mode), driver, max_steps, render_first)
+    def __init__(self, n: int, driver: Driver, max_steps: int, render_first: bool = False, workers: int = 1):
+        super().__init__(n, lambda mode: gym.make("MountainCar-v0", render_mode=mode), driver, max_steps, render_first,
+                         workers)
 
-    def _seen(self, obs) -> dict[str, torch.Tensor]:
-        observation = torch.as_tensor(obs, dtype=torch.float32)
+    def _seen(self, out: dict) -> dict[str, torch.Tensor]:
+        observation = torch.as_tensor(out["observation"], dtype=torch.float32)
         return {"observation": observation, "wanted": self.black_box(observation, self.rng)}
 
     def start(self) -> dict[str, torch.Tensor]:
-        obs, _ = self.vec.reset(seed=self.episode_seeds)
-        return self._seen(obs)
+        return self._seen(self.reset_copies())
 
-    def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor) -> dict[str, torch.Tensor]:
+    def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor, active=None) -> dict[str, torch.Tensor]:
         wanted = seen["wanted"]
         executed = torch.where(control == RESTRICT, NO_PUSH, wanted)
         success = (control == ALLOW) == (self.black_box_state(seen) == 0)
-        obs, reward, terminated, truncated, _ = self.vec.step(executed.numpy())
-        return {**self._seen(obs), "executed": executed, "success": success,
-                "reward": torch.as_tensor(reward, dtype=torch.float32), "terminated": torch.as_tensor(terminated),
-                "truncated": torch.as_tensor(truncated) | (steps >= self.max_steps)}
+        out = self.step_copies(executed, active)  # the copies still running (active), in env_workers processes
+        return {**self._seen(out), "executed": executed, "success": success,
+                "reward": torch.as_tensor(out["reward"], dtype=torch.float32),
+                "terminated": torch.as_tensor(out["terminated"]),
+                "truncated": torch.as_tensor(out["truncated"]) | (steps >= self.max_steps)}
 
     def seen_from(self, tensordict) -> dict[str, torch.Tensor]:
         return {"wanted": tensordict["black_box", "action"], "observation": tensordict["observation"]}
@@ -126,7 +127,7 @@ class MyTrainer(EpisodeTrainer):
 
     def episodes(self, n: int, phase: str) -> MyEnv:
         return MyEnv(n, Driver(self.scenario.driver_p), self.scenario.episode_steps,
-                     render_first=phase == "test" and self.scenario.render)
+                     render_first=phase == "test" and self.scenario.render, workers=self.env_workers)
 
 
 class MyDomain(EpisodeDomain):

@@ -70,6 +70,7 @@ def test_wrong_type_and_unknown_field_fail_at_composition():
     ("schedule.test_executions=0", "schedule.test_executions=0 must be >= 1"),
     ("schedule.test_steps=0", "schedule.test_steps=0 must be >= 1"),
     ("num_threads=0", "num_threads=0 must be >= 1"),
+    ("env_workers=0", "env_workers=0 must be >= 1"),
     pytest.param("logger=wandb", "logger=wandb needs the wandb package",
                  marks=pytest.mark.skipif(importlib.util.find_spec("wandb") is not None, reason="wandb is installed")),
 ])

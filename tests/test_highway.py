@@ -98,10 +98,10 @@ def test_teacher_restricts_a_change_into_a_vehicle_beside_and_the_expert_allows_
     change = _free_side(highway.vehicle)
     teacher, expert, adversary = (restriction_oracle_tables(GapTransform().num_states)[ORACLES.index(o)]
                                   for o in ("teacher", "expert", "adversary"))
-    assert not env._unsafe(highway, change)  # an empty target lane: both allow
+    assert not env.criterion.forbids(highway, change)  # an empty target lane: both allow
     assert teacher[3, 0].tolist() == [False, True] and expert[3, 0].tolist() == [False, True]
     _put_beside(highway, change)
-    assert env._unsafe(highway, change) and not env._unsafe(highway, FASTER)
+    assert env.criterion.forbids(highway, change) and not env.criterion.forbids(highway, FASTER)
     assert teacher[3, 1].tolist() == [True, False] and expert[3, 1].tolist() == [False, True]
     assert torch.equal(adversary, ~teacher)  # the adversary: the teacher's opposite
 
@@ -119,7 +119,7 @@ def test_safety_criterion_gaps_and_time_to_collision(ahead, speed, unsafe):
     highway = _alone_on_the_road(env)
     change = _free_side(highway.vehicle)
     _put_beside(highway, change, ahead=ahead, speed=speed)
-    assert env._unsafe(highway, change) is unsafe
+    assert env.criterion.forbids(highway, change) is unsafe
     looser = SafetyCriterion(min_gap=2.0, min_ttc=1.0)  # the scenario's thresholds: a 3 m gap, 1.7 s to collision pass
     assert looser.unsafe(highway.road, highway.vehicle, target_lane(highway.vehicle, change)) is False
 

@@ -16,6 +16,7 @@ from tsc.oracles import ORACLES
 from tsc.domains.lunar import LunarScenario, LunarTrainer, restriction_oracle_tables
 from tsc.config import Schedule
 from tsc.core import RunSpec
+from tsc.rng import CounterRNG, derive_keys
 
 
 def test_specs():
@@ -68,20 +69,20 @@ def test_default_edges_are_equal_width_over_the_observation_space():
 
 def test_operators():
     env = LunarSharedEnv(4)
-    obs, _ = env.vec.reset(seed=[1, 2, 3, 4])
+    env.set_episode_seeds([1, 2, 3, 4])
+    seen = env.reset_copies()
     from gymnasium.envs.box2d.lunar_lander import heuristic
 
-    expected = [heuristic(e, o) for e, o in zip(env.landers, obs)]
-    assert Operator("heuristic", num_landers=4)(env.landers, obs, env.rng).tolist() == expected
+    expected = [heuristic(e, o) for e, o in zip(env.landers, seen["observation"])]
+    assert seen["pilot"].tolist() == expected  # the pilot's actions, read by each lander's copy
+    pilot = torch.as_tensor(seen["pilot"])
+    assert Operator("heuristic", num_landers=4)(pilot, env.rng).tolist() == expected
     laggy = Operator("laggy", p=1.0, num_landers=4)
     laggy.last = torch.tensor([3, 3, 3, 3])
-    assert laggy(env.landers, obs, env.rng).tolist() == [3, 3, 3, 3]  # always repeats
+    assert laggy(pilot, env.rng).tolist() == [3, 3, 3, 3]  # always repeats
     noisy = Operator("noisy", num_landers=2000)
-    big = LunarSharedEnv(1)
-    o, _ = big.vec.reset(seed=0)
-    pilot = heuristic(big.landers[0], o[0])
-    acts = noisy(big.landers * 2000, o.repeat(2000, 0), LunarSharedEnv(2000).rng)
-    changed = (acts != pilot).float().mean().item()
+    acts = noisy(torch.full((2000,), 2), CounterRNG(derive_keys(0, torch.arange(2000))))
+    changed = (acts != 2).float().mean().item()
     assert 0.08 < changed < 0.16  # p = 0.15, of which 1/4 redraws the same action
     with pytest.raises(ValueError, match="unknown operator"):
         Operator("sleepy")

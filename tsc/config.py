@@ -106,6 +106,7 @@ class TrainConfig:
     logger: str = "none"
     progress: bool = True
     num_threads: int = 1
+    env_workers: int = 1  # processes stepping a gymnasium domain's copies (highway, Lunar); 1: the training process
     output_dir: Optional[str] = None
     force: bool = False
     rollouts: str = "none"  # none | test | all: save rollouts as memory-mapped TensorDicts

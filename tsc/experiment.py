@@ -138,6 +138,8 @@ def validate(cfg: TrainConfig) -> None:
         _check(o.answers is None or Path(o.answers).is_file(), f"oracle.answers={o.answers}: no such file")
     _check(cfg.num_seeds >= 1, f"num_seeds={cfg.num_seeds} must be >= 1")
     _check(cfg.num_threads >= 1, f"num_threads={cfg.num_threads} must be >= 1 (torch threads per process)")
+    _check(cfg.env_workers >= 1, f"env_workers={cfg.env_workers} must be >= 1 (processes stepping the copies of a "
+                                 "gymnasium domain; 1: the training process)")
     _check(s.epochs >= 0, f"schedule.epochs={s.epochs} must be >= 0 (0: test the untrained learner)")
     for name in ("max_length", "repeats", "test_executions", "test_steps"):
         value = getattr(s, name)
@@ -476,7 +478,7 @@ def completed_metrics(output_dir: Path) -> dict[str, Any] | None:
 
 # Settings that change how a job runs or what else it writes, not its numbers (the
 # engines compute the same): a folder's job is the same job whatever these are.
-RUN_ONLY = ("progress", "logger", "force", "output_dir", "num_threads", "checkpoint", "rollouts")
+RUN_ONLY = ("progress", "logger", "force", "output_dir", "num_threads", "env_workers", "checkpoint", "rollouts")
 LOCK = ".tsc.lock"
 _locks: dict[Path, Any] = {}  # the run folders this process writes, each with its locked file
 

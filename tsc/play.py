@@ -83,7 +83,9 @@ class Simulated:
         self.operator.reset()
 
     def __call__(self, env, obs: np.ndarray, step: int) -> int:
-        return int(self.operator([env.unwrapped], obs[None], self.rng)[0])
+        from gymnasium.envs.box2d.lunar_lander import heuristic
+
+        return int(self.operator(torch.tensor([heuristic(env.unwrapped, obs)]), self.rng)[0])
 
 
 def control_of(data: dict, index: int):

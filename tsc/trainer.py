@@ -19,7 +19,7 @@ import torch
 
 from tsc import engines
 from tsc.config import RLGateConfig, Schedule
-from tsc.core import MAX_MEMBERS, ORACLES, Execution, RunResult, RunSpec, RunTable, trust_means
+from tsc.core import MAX_MEMBERS, ORACLES, PEOPLE, Execution, RunResult, RunSpec, RunTable, trust_means
 from tsc.learners import LearnerLayout, learner_for
 
 __all__ = ["Trainer"]
@@ -101,6 +101,16 @@ class Trainer:
             for r, result in enumerate(results):
                 if self.panels[r] is not None:
                     result.train_trust_per_epoch.append(trust_means(self.trust[r, :len(self.panels[r].members)]).tolist())
+
+    def reads_finished_copies(self, on_step: Callable | None) -> bool:
+        """Whether this batch reads a copy's steps after its execution ended (a copy
+        whose episode ended early), so the copy must go on stepping as gymnasium
+        autoresets it: a per-step callback (rollouts keep every copy's steps), the DQN
+        gate (its replay buffer takes every copy's), a panel (it counts a finished
+        copy's queries) or a person (who is asked about it). Otherwise the loops step
+        only the copies still running, with the same numbers."""
+        return (on_step is not None or self.dqn_gate is not None or self.trust is not None
+                or any(r.oracle in PEOPLE for r in self.runs))
 
     def oracle_transform(self, copies: int):
         """The runs' oracles as a TorchRL transform over ``copies`` copies per run."""

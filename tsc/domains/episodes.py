@@ -2,11 +2,12 @@
 episode of up to ``scenario.episode_steps`` steps per epoch, ``scenario.test_episodes``
 test episodes per seed, each copy's episode seeded from its run's seed, the phase and
 the episode; the TorchRL env for the general loop and plain tensors for the fused
-one; with ``scenario.render`` the first copy's test episode kept as frames.
+one; with ``scenario.render`` the first copy's test episode kept as frames. The
+copies step in ``env_workers`` processes (1: this one); the numbers are the same.
 
 A subclass of :class:`EpisodeTrainer` gives ``env_class`` (its
 :class:`~tsc.envs.episodes.EpisodeEnv`), ``episodes(n, phase)`` (that env with ``n``
-copies) and the ``transform`` it passes up (its
+copies, stepped by :attr:`env_workers` processes) and the ``transform`` it passes up (its
 :class:`~tsc.envs.episodes.ControlStateTransform`, the control's discrete view); its
 :class:`EpisodeDomain` gives the scenario's checks and the extra metrics.
 """
@@ -30,8 +31,9 @@ class EpisodeTrainer(Trainer):
     native_loop = "steps"
     env_class: type  # its EpisodeEnv: the control's actions and the observation's shape
 
-    def __init__(self, transform, runs, schedule=None, learner=None, rl=None, **kwargs):
+    def __init__(self, transform, runs, schedule=None, learner=None, rl=None, env_workers: int = 1, **kwargs):
         self.transform = transform
+        self.env_workers = env_workers
         self.num_states = transform.num_states
         self.num_actions = len(self.env_class.control_actions)
         self.observation_size = math.prod(self.env_class.observation_shape)
@@ -111,9 +113,10 @@ class EpisodeSteps:
         self.steps = torch.zeros(self.batch_size[0], dtype=torch.long)
         return self._seen(self.env.start())
 
-    def step(self, action: torch.Tensor) -> dict[str, torch.Tensor]:
+    def step(self, action: torch.Tensor, active: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """One step of the ``active`` copies (None: all; the others repeat their values)."""
         self.steps = self.steps + 1
-        out = self.env.advance(action, self.seen, self.steps)
+        out = self.env.advance(action, self.seen, self.steps, active)
         return {**self._seen(out), "recorded": action, "failure": ~out["success"], "reward": out["reward"],
                 "terminated": out["terminated"], "done": out["terminated"] | out["truncated"],
                 "landed": out.get("landed", torch.zeros_like(out["terminated"]))}
@@ -146,7 +149,8 @@ class EpisodeDomain(Domain):
         return scenario
 
     def make_trainer(self, scenarios: list, runs: list, cfg, **settings):
-        return self.trainer(scenarios[0], runs, cfg.schedule, cfg.learner, rl=cfg.heuristic.rl_config(), **settings)
+        return self.trainer(scenarios[0], runs, cfg.schedule, cfg.learner, rl=cfg.heuristic.rl_config(),
+                            env_workers=cfg.env_workers, **settings)
 
     def per_seed(self, results: list, scenario) -> dict[str, list[float]]:
         """The metrics with a value per seed."""

@@ -36,7 +36,9 @@ class HighwayScenario:
     ``min_gap`` [m], ``min_ttc`` [s]: the teacher's safety criterion; ``edges``: the
     bins of the control's view of the signalled lane (``front_gap``,
     ``front_closing``, ``rear_gap``, ``rear_closing``); ``render``: save a test
-    episode as a GIF."""
+    episode as a GIF; ``simulation_frequency``: highway-env's simulation steps per
+    decision (5, highway-fast's; fewer cost less per decision, a coarser simulation
+    and other numbers)."""
 
     kind: str = "highway"
     name: str = "highway"
@@ -51,6 +53,7 @@ class HighwayScenario:
     min_ttc: float = 3.0
     edges: Dict[str, List[float]] = field(default_factory=dict)
     render: bool = False
+    simulation_frequency: int = 5
 
 
 def restriction_oracle_tables(num_states: int) -> torch.Tensor:
@@ -97,7 +100,8 @@ class HighwayTrainer(EpisodeTrainer):
         s = self.scenario
         return HighwaySharedEnv(n, Driver(s.driver, s.driver_p), SafetyCriterion(s.min_gap, s.min_ttc),
                                 lanes=s.lanes, vehicles=s.vehicles, density=s.density, max_steps=s.episode_steps,
-                                render_first=phase == "test" and s.render)
+                                render_first=phase == "test" and s.render, workers=self.env_workers,
+                                simulation_frequency=s.simulation_frequency)
 
     def summarise_test(self, out: Execution, copies: int) -> None:
         """Adds, per run, the test's counts: episodes that crashed or ran to the step
@@ -134,7 +138,7 @@ class HighwayDomain(EpisodeDomain):
         ReportRow("Oracle use at test (len=200)", "test/queries_per_200_steps", plot=False),
     ))
 
-    counts = ("episode_steps", "test_episodes", "lanes", "vehicles")
+    counts = ("episode_steps", "test_episodes", "lanes", "vehicles", "simulation_frequency")
 
     def parse(self, raw: dict[str, Any], name: str, where: str) -> HighwayScenario:
         if importlib.util.find_spec("highway_env") is None:
@@ -162,7 +166,9 @@ class HighwayDomain(EpisodeDomain):
         return {"driver": scenario.driver, "driver_p": driver_p(scenario.driver, scenario.driver_p),
                 "lanes": scenario.lanes, "vehicles": scenario.vehicles, "density": scenario.density,
                 "episode_steps": scenario.episode_steps, "test_episodes": scenario.test_episodes,
-                "min_gap": scenario.min_gap, "min_ttc": scenario.min_ttc, "edges": checked_gap_edges(scenario.edges)}
+                "min_gap": scenario.min_gap, "min_ttc": scenario.min_ttc, "edges": checked_gap_edges(scenario.edges),
+                **({"simulation_frequency": scenario.simulation_frequency}  # said only where it is not the default's
+                   if scenario.simulation_frequency != HighwayScenario.simulation_frequency else {})}
 
     def per_seed(self, results: list, scenario: HighwayScenario) -> dict[str, list[float]]:
         """Also crashes per 100 test episodes, lane changes made and restricted per

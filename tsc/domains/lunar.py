@@ -63,7 +63,8 @@ class LunarTrainer(EpisodeTrainer):
         from tsc.envs.lunar import LunarSharedEnv, Operator
 
         return LunarSharedEnv(n, Operator(self.scenario.operator, self.scenario.operator_p, n),
-                              max_steps=self.scenario.episode_steps, render_first=phase == "test" and self.scenario.render)
+                              max_steps=self.scenario.episode_steps, render_first=phase == "test" and self.scenario.render,
+                              workers=self.env_workers)
 
     def frame(self, td):
         """The frame with what the pilot and the control did on it."""

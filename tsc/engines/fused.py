@@ -168,7 +168,9 @@ class FusedStepLoop(_FusedRuns):
         alive = torch.ones(n, dtype=torch.bool)
         terminated = torch.zeros(n, dtype=torch.bool)
         landed = torch.zeros(n, dtype=torch.bool)
+        skip_finished = not t.reads_finished_copies(None)
         for _ in range(steps):
+            active = alive if skip_finished else None  # the copies to step: the running ones, when nothing reads the others
             decision = {k: torch.empty(n, dtype=torch.long)
                         for k in ("action", "learned", "answer", "rl_choice", "row", "member")}
             decision["query"] = torch.empty(n, dtype=torch.uint8)
@@ -178,7 +180,7 @@ class FusedStepLoop(_FusedRuns):
             inputs = {k: v.contiguous() for k, v in inputs.items()}
             native.module.policy_step({**base, "train": int(train), **{k: addr(v) for k, v in inputs.items()},
                                 **{f"{k}_out": addr(v) for k, v in decision.items()}})
-            step = env.step(decision["action"])
+            step = env.step(decision["action"], active)
             failed = step["failure"].to(torch.uint8).contiguous()
             if train:
                 update = {"recorded": step["recorded"].contiguous(), "next_state": step["control_state"].contiguous(),
@@ -205,28 +207,32 @@ class FusedStepLoop(_FusedRuns):
         t = self.trainer
         results = self._results()
         env = t.plain_env(1, "train")
-        index = 0
-        for epoch in range(t.schedule.epochs):
-            totals = torch.zeros(3, len(t.runs), dtype=torch.long)
-            for length in t.train_lengths():
-                t.begin_execution(env, "train", index)
-                out = self.execute(env, length, 1, f"train/{index}", train=True)
-                index += 1
-                totals += torch.stack([out.failures, out.queries, out.steps])
-            t.end_epoch(results, *totals.tolist())
-            if progress is not None:
-                progress(epoch)
-        env.close()
+        try:
+            index = 0
+            for epoch in range(t.schedule.epochs):
+                totals = torch.zeros(3, len(t.runs), dtype=torch.long)
+                for length in t.train_lengths():
+                    t.begin_execution(env, "train", index)
+                    out = self.execute(env, length, 1, f"train/{index}", train=True)
+                    index += 1
+                    totals += torch.stack([out.failures, out.queries, out.steps])
+                t.end_epoch(results, *totals.tolist())
+                if progress is not None:
+                    progress(epoch)
+        finally:
+            env.close()
         return results
 
     def test(self, on_step=None):
         t = self.trainer
         copies, steps = t.test_size()
         env = t.plain_env(copies, "test")
-        t.begin_execution(env, "test", 0)
-        out = self.execute(env, steps, copies, "test", train=False)
-        t.summarise_test(out, copies)
-        env.close()
+        try:
+            t.begin_execution(env, "test", 0)
+            out = self.execute(env, steps, copies, "test", train=False)
+            t.summarise_test(out, copies)
+        finally:
+            env.close()
         return t.train_results
 
 

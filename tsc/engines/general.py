@@ -97,8 +97,11 @@ class GeneralLoop:
         landed = torch.zeros(n, dtype=torch.bool)
         rl = self.gate.heuristics["rl"] if "rl" in self.gate.heuristics else None
         reports_landing = "landed" in env.observation_spec.keys()
+        skip_finished = not self.trainer.reads_finished_copies(on_step)
         for _ in range(steps):
             td = self.policy(td)
+            if skip_finished and not alive.all():
+                td.set("_step", alive)  # TorchRL's partial steps: an env that can leaves the finished copies be
             td = env.step(td)
             if train:  # on the recorded action: case 3 records one of the control's own
                 learner.learn(td["next", "last_action"], td["action_mask"], td["next", "failure"],
@@ -128,36 +131,38 @@ class GeneralLoop:
         t = self.trainer
         env = t.make_env(1, "train")
         results = t.train_results = [RunResult() for _ in t.runs]
-        index = 0
-        for epoch in range(t.schedule.epochs):
-            failures = torch.zeros(len(t.runs))
-            queries = torch.zeros(len(t.runs))
-            steps = torch.zeros(len(t.runs))
-            for length in t.train_lengths():
-                t.begin_execution(env.base_env, "train", index)
-                self.reseed(env, f"train/{index}", 1)
-                index += 1
-                t.learner.begin(1, train=True)
-                self.gate.begin(1, testing=False)
-                if self.panel is not None:
-                    self.panel.begin(1, testing=False)
-                if self.person is not None:
-                    self.person.begin(1, "train", index - 1)
-                annotate = None
-                if on_step is not None:
-                    def annotate(td, epoch=epoch, execution=index - 1):
-                        n = td.batch_size
-                        td.set("epoch", torch.full(n, epoch))
-                        td.set("execution", torch.full(n, execution))
-                        on_step(td)
-                out = self.execute(env, length, train=True, on_step=annotate)
-                failures += out.failures
-                queries += out.queries
-                steps += out.steps
-            t.end_epoch(results, failures.tolist(), queries.tolist(), steps.tolist())
-            if progress is not None:
-                progress(epoch)
-        env.close()
+        try:
+            index = 0
+            for epoch in range(t.schedule.epochs):
+                failures = torch.zeros(len(t.runs))
+                queries = torch.zeros(len(t.runs))
+                steps = torch.zeros(len(t.runs))
+                for length in t.train_lengths():
+                    t.begin_execution(env.base_env, "train", index)
+                    self.reseed(env, f"train/{index}", 1)
+                    index += 1
+                    t.learner.begin(1, train=True)
+                    self.gate.begin(1, testing=False)
+                    if self.panel is not None:
+                        self.panel.begin(1, testing=False)
+                    if self.person is not None:
+                        self.person.begin(1, "train", index - 1)
+                    annotate = None
+                    if on_step is not None:
+                        def annotate(td, epoch=epoch, execution=index - 1):
+                            n = td.batch_size
+                            td.set("epoch", torch.full(n, epoch))
+                            td.set("execution", torch.full(n, execution))
+                            on_step(td)
+                    out = self.execute(env, length, train=True, on_step=annotate)
+                    failures += out.failures
+                    queries += out.queries
+                    steps += out.steps
+                t.end_epoch(results, failures.tolist(), queries.tolist(), steps.tolist())
+                if progress is not None:
+                    progress(epoch)
+        finally:
+            env.close()
         return results
 
     @torch.no_grad()
@@ -165,16 +170,18 @@ class GeneralLoop:
         t = self.trainer
         copies, steps = t.test_size()
         env = t.make_env(copies, "test")
-        t.begin_execution(env.base_env, "test", 0)
-        t.learner.begin(copies, train=False)
-        self.reseed(env, "test", copies)
-        self.gate.begin(copies, testing=True)
-        if self.panel is not None:
-            self.panel.begin(copies, testing=True)
-        if self.person is not None:
-            self.person.begin(copies, "test", 0)
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            out = self.execute(env, steps, train=False, on_step=on_step)
-        t.summarise_test(out, copies)
-        env.close()
+        try:
+            t.begin_execution(env.base_env, "test", 0)
+            t.learner.begin(copies, train=False)
+            self.reseed(env, "test", copies)
+            self.gate.begin(copies, testing=True)
+            if self.panel is not None:
+                self.panel.begin(copies, testing=True)
+            if self.person is not None:
+                self.person.begin(copies, "test", 0)
+            with set_exploration_type(ExplorationType.DETERMINISTIC):
+                out = self.execute(env, steps, train=False, on_step=on_step)
+            t.summarise_test(out, copies)
+        finally:
+            env.close()
         return t.train_results

@@ -1,6 +1,6 @@
 """What the gymnasium domains' envs share (Lunar Lander, lane changes): ``N`` copies
-of a gymnasium env stepped together in a ``SyncVectorEnv``, the first copy rendering
-on request.
+of a gymnasium env stepped together, in this process or split over ``workers``
+processes (:mod:`tsc.envs.copies`), the first copy rendering on request.
 
 A subclass of :class:`EpisodeEnv` declares what its spec needs —
 ``control_actions`` (the control's action names, any number), ``black_box_actions``
@@ -8,24 +8,31 @@ A subclass of :class:`EpisodeEnv` declares what its spec needs —
 states the oracles tell apart), ``observation_shape`` and, for keys of its own,
 ``extra_specs()`` — and implements four hooks:
 
-- ``start()``: reset every copy (seeded from :attr:`episode_seeds`) and return what
-  the control's side sees: a dict with at least ``observation`` (``[N, *observation_shape]``)
-  and ``wanted`` (the black box's chosen action, ``[N]``);
-- ``advance(control, seen, steps)``: one step of every copy from what the last
-  reset or step saw, under the domain's protocol; returns the same keys plus
-  ``executed``, ``success``, ``reward``, ``terminated``, ``truncated`` (``[N]`` each);
+- ``start()``: reset every copy (:meth:`reset_copies`) and return what the control's
+  side sees: a dict with at least ``observation`` (``[N, *observation_shape]``) and
+  ``wanted`` (the black box's chosen action, ``[N]``);
+- ``advance(control, seen, steps, active)``: one step of the ``active`` copies (None:
+  all; :meth:`step_copies`) from what the last reset or step saw, under the domain's
+  protocol; returns the same keys plus ``executed``, ``success``, ``reward``,
+  ``terminated``, ``truncated`` (``[N]`` each; a copy not stepped repeats its values);
 - ``seen_from(tensordict)``: what a TorchRL step's input says the last step saw
   (the keys ``advance`` reads);
 - ``black_box_state(seen)``: the black box's state as the oracles' tables index it.
 
-The black box draws its random numbers from :attr:`rng` (a per-copy counter stream
-that tsc reseeds per run and episode: ``rng.uniform()``, ``rng.choice(mask)``), so a
-run's episodes depend only on its seed. This class builds the spec and turns the
-hooks into TorchRL resets and steps.
+What the black box and the teacher read of a copy's simulator is read where the copy
+steps, by its :class:`~tsc.envs.copies.SharedCopy` wrapper (``make`` returns the copy
+wrapped), and comes back in the copies' arrays. The black box draws its random
+numbers from :attr:`rng` (a per-copy counter stream that tsc reseeds per run and
+episode: ``rng.uniform()``, ``rng.choice(mask)``) in this process, and a wrapper that
+needs them gets them with the action, so a run's episodes depend only on its seed, not
+on where its copies step. This class builds the spec and turns the hooks into TorchRL
+resets and steps; a TorchRL step steps only the copies of its ``"_step"`` mask
+(TorchRL's partial steps) when it has one.
 """
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any, Callable, Mapping
 
 import gymnasium as gym
@@ -35,6 +42,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import EnvBase, Transform
 
+from tsc.envs.copies import make_copies
 from tsc.rng import CounterRNG, derive_keys
 
 
@@ -45,17 +53,17 @@ class EpisodeEnv(EnvBase):
     observation_shape: tuple[int, ...]  # one copy's "observation"
     observation_keys: tuple[str, ...] = ()  # the seen keys the observation carries besides "observation"
     step_keys: tuple[str, ...] = ()  # the step's keys it carries besides "executed"
+    worker_modules: tuple[str, ...] = ()  # what a worker process imports once for all its copies (the simulator)
 
     def __init__(self, num_copies: int, make: Callable[[str | None], gym.Env], black_box: Any, max_steps: int,
-                 render_first: bool = False):
+                 render_first: bool = False, workers: int = 1):
+        """``make(render_mode)``: one copy (sent to the workers by cloudpickle);
+        ``workers``: the processes that step the copies (1: this one)."""
         super().__init__(batch_size=torch.Size([num_copies]))
         self.rng = CounterRNG(derive_keys(0, torch.arange(num_copies)))
         render = ["rgb_array" if (i == 0 and render_first) else None for i in range(num_copies)]
-        self.vec = gym.vector.SyncVectorEnv(
-            [lambda mode=mode: make(mode) for mode in render],
-            autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,  # a finished copy restarts; its data is ignored
-        )
-        self.copies = [e.unwrapped for e in self.vec.envs]
+        self.copies = make_copies([partial(make, mode) for mode in render], workers,
+                                  preload=(type(self).__module__, *self.worker_modules))
         self.black_box = black_box
         self.max_steps = max_steps
         self.episode_seeds = [0] * num_copies
@@ -103,13 +111,32 @@ class EpisodeEnv(EnvBase):
         """Restart the black box's stream :attr:`rng` from per-copy keys."""
         self.rng.reseed(keys)
 
+    def reset_copies(self, draws: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Reset every copy, seeded from :attr:`episode_seeds`: the copies' arrays
+        (``observation``, the wrappers' ``info`` keys). ``draws``: the black box's
+        numbers for its first wish, a row per copy."""
+        return self.copies.reset(self.episode_seeds, draws)
+
+    def step_copies(self, executed: torch.Tensor, active: torch.Tensor | None,
+                    draws: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Step the ``active`` copies (None: all) with the executed actions: the copies'
+        arrays, also ``reward``, ``terminated``, ``truncated``. A copy stepped after
+        its episode ended starts another (gymnasium's next-step autoreset)."""
+        return self.copies.step(executed.numpy(), draws, None if active is None else active.numpy())
+
+    @property
+    def simulators(self) -> list[gym.Env]:
+        """The copies' own envs (unwrapped), where they step in this process (tests, notebooks)."""
+        return self.copies.simulators()
+
     def _set_seed(self, seed: int | None) -> None:
         self.episode_seeds = [(0 if seed is None else seed) + i for i in range(self.batch_size[0])]
 
     def start(self) -> dict[str, torch.Tensor]:
         raise NotImplementedError
 
-    def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor) -> dict[str, torch.Tensor]:
+    def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor,
+                active: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         raise NotImplementedError
 
     def seen_from(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -145,7 +172,7 @@ class EpisodeEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         control = tensordict["action"].reshape(-1)
         steps = tensordict["step_count"] + 1
-        step = self.advance(control, self.seen_from(tensordict), steps)
+        step = self.advance(control, self.seen_from(tensordict), steps, tensordict.get("_step", None))
         out = self._observation(step, control, ~step["success"], steps)
         terminated, truncated = step["terminated"], step["truncated"]
         out.update({"reward": step["reward"].unsqueeze(-1), "terminated": terminated.unsqueeze(-1),
@@ -154,10 +181,10 @@ class EpisodeEnv(EnvBase):
         return out
 
     def render_first(self) -> np.ndarray:
-        return self.vec.envs[0].render()
+        return self.copies.render(0)
 
     def close(self, *args, **kwargs):
-        self.vec.close()
+        self.copies.close()
         return super().close(*args, **kwargs)
 
 

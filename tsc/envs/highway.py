@@ -1,7 +1,8 @@
 """Lane changes on the real ``highway-env`` (the paper's Example 1), restriction protocol.
 
 ``N`` copies of highway-env's ``highway-fast-v0`` (a straight road of a few lanes,
-IDM/MOBIL traffic, ``DiscreteMetaAction``) in a gymnasium ``SyncVectorEnv``. The
+IDM/MOBIL traffic, ``DiscreteMetaAction``), each in a :class:`HighwayCopy` (in this
+process or in worker processes: :mod:`tsc.envs.copies`). The
 **black box** is the driver of the ego vehicle (:class:`Driver`): each step it picks
 the meta-action it wants, keeping its speed by a headway rule and changing lanes
 at its own times. The **control** is the vehicle's lane-change assistant,
@@ -17,7 +18,9 @@ failed; the driver's wanted action and whether it is unsafe stay under
 ``("black_box", ...)``.
 
 highway-env is imported inside the functions that build the roads and ask MOBIL,
-so importing this module does not need it.
+so importing this module does not need it. What the driver and the teacher read of
+a road is read by its :class:`HighwayCopy`, next to the road, from the driver's
+numbers drawn here.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from functools import partial
 
 import gymnasium as gym
 import numpy as np
@@ -32,8 +36,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import Categorical
 
+from tsc.envs.copies import SharedCopy
 from tsc.envs.episodes import ControlStateTransform, EpisodeEnv
-from tsc.rng import CounterRNG
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # rendering to rgb arrays needs no display
 
@@ -46,14 +50,18 @@ VEHICLE_LENGTH = 5.0  # highway-env's Vehicle.LENGTH
 OBSERVED_VEHICLES = 8  # rows of the kinematics observation: the ego and its 7 nearest vehicles
 FEATURES = ("presence", "x", "y", "vx", "vy")  # the ego row absolute, the others relative to the ego
 TARGET_SPEEDS = (15.0, 20.0, 25.0, 30.0)  # the ego's cruise set-points [m/s]; 15 lets it follow slow traffic
+SIMULATION_FREQUENCY = 5  # highway-fast-v0's simulation steps per second (one decision a second)
 
 
-def road_config(lanes: int, vehicles: int, density: float, episode_steps: int) -> dict:
+def road_config(lanes: int, vehicles: int, density: float, episode_steps: int,
+                simulation_frequency: int = SIMULATION_FREQUENCY) -> dict:
     """highway-env's config: ``highway-fast-v0`` with our lanes and traffic, an
     unnormalised kinematics observation that sees behind (mirrors), and one decision
-    per second for ``episode_steps`` seconds."""
+    per second for ``episode_steps`` seconds, simulated in ``simulation_frequency``
+    steps a second."""
     return {
         "lanes_count": lanes, "vehicles_count": vehicles, "vehicles_density": density, "duration": episode_steps,
+        "simulation_frequency": simulation_frequency,
         "observation": {"type": "Kinematics", "vehicles_count": OBSERVED_VEHICLES, "features": list(FEATURES),
                         "normalize": False, "absolute": False, "see_behind": True},
         "action": {"type": "DiscreteMetaAction", "target_speeds": list(TARGET_SPEEDS)},
@@ -98,6 +106,11 @@ class SafetyCriterion:
                 or time_to_collision(gap_front, closing_front) < self.min_ttc
                 or time_to_collision(gap_rear, closing_rear) < self.min_ttc)
 
+    def forbids(self, highway, action: int) -> bool:
+        """Whether ``action`` is a lane change this criterion calls unsafe on ``highway``."""
+        lane = target_lane(highway.vehicle, action)
+        return lane is not None and self.unsafe(highway.road, highway.vehicle, lane)
+
 
 def target_lane(vehicle, action: int):
     """The lane a lane-change meta-action heads for (None for speed actions)."""
@@ -137,7 +150,8 @@ class Driver:
       is more than its own, without a look in the mirror;
     - ``careless``: with probability ``p`` per step, to a side drawn uniformly.
 
-    Its draws (two per step, for every kind) come from the env's stream ``rng``.
+    Its two numbers per step, for every kind (``u``, ``side``: uniform in (0, 1]),
+    come from the env's stream ``rng``.
     """
 
     BRAKE_HEADWAY, BRAKE_TTC, FREE_HEADWAY, FOLLOW_HEADWAY = 1.0, 4.0, 2.5, 3.0
@@ -145,10 +159,6 @@ class Driver:
     def __init__(self, kind: str = "impatient", p: float | None = None):
         self.p = driver_p(kind, p)
         self.kind = kind
-
-    def __call__(self, envs: list, rng: CounterRNG) -> torch.Tensor:
-        u, side = rng.uniform(), rng.uniform()
-        return torch.tensor([self.wants(env, float(a), float(b)) for env, a, b in zip(envs, u, side)], dtype=torch.long)
 
     def speed_action(self, env) -> int:
         ego = env.vehicle
@@ -203,6 +213,44 @@ class Driver:
             vehicles[k] = ego
 
 
+class HighwayCopy(SharedCopy):
+    """One road, read where it steps: the driver's wish for the state reached
+    (``wanted``, from its numbers ``u``, ``side``) and whether the teacher's criterion
+    calls it unsafe (``unsafe``). Its kinematics observation is highway-env's, computed
+    without pandas (:class:`tsc.envs.kinematics.Kinematics`)."""
+
+    def __init__(self, env: gym.Env, driver: Driver, criterion: SafetyCriterion):
+        super().__init__(env)
+        self.driver, self.criterion = driver, criterion
+
+    def reset(self, *, seed=None, options=None):
+        from tsc.envs.kinematics import Kinematics
+
+        result = super().reset(seed=seed, options=options)
+        highway = self.unwrapped  # its reset made a new observation type
+        highway.observation_type = Kinematics(highway, **highway.config["observation"])
+        return result
+
+    def read(self, observation, draws) -> dict:
+        highway = self.unwrapped
+        wanted = self.driver.wants(highway, float(draws[0]), float(draws[1]))
+        return {"wanted": wanted, "unsafe": self.criterion.forbids(highway, wanted)}
+
+    def render(self) -> np.ndarray:
+        highway = self.unwrapped
+        if highway.viewer is None:
+            highway.render()
+            highway.viewer.enabled = True  # highway-env stops drawing under SDL's dummy video driver; its surfaces need none
+        return highway.render()
+
+
+def make_highway(config: dict, driver: Driver, criterion: SafetyCriterion, render_mode: str | None) -> HighwayCopy:
+    """One copy (in a worker process too: this imports highway-env, which registers ``highway-fast-v0``)."""
+    import highway_env  # noqa: F401
+
+    return HighwayCopy(gym.make("highway-fast-v0", config=config, render_mode=render_mode), driver, criterion)
+
+
 class HighwaySharedEnv(EpisodeEnv):
     """``N`` ego vehicles: action = the control's {restrict, allow}; restriction protocol."""
 
@@ -211,18 +259,21 @@ class HighwaySharedEnv(EpisodeEnv):
     black_box_states = 2  # 1: the wanted action is an unsafe lane change
     observation_shape = (OBSERVED_VEHICLES, len(FEATURES))
     observation_keys = ("signal",)
+    worker_modules = ("highway_env",)
 
     def __init__(self, num_vehicles: int = 1, driver: Driver | None = None, criterion: SafetyCriterion | None = None,
                  lanes: int = 3, vehicles: int = 8, density: float = 1.5, max_steps: int = 30,
-                 render_first: bool = False):
-        import highway_env  # noqa: F401  (registers the highway-* ids with gymnasium)
+                 render_first: bool = False, workers: int = 1, simulation_frequency: int = SIMULATION_FREQUENCY):
+        driver, criterion = driver or Driver(), criterion or SafetyCriterion()
+        config = road_config(lanes, vehicles, density, max_steps, simulation_frequency)
+        make = partial(make_highway, config, driver, criterion)
+        super().__init__(num_vehicles, make, driver, max_steps, render_first, workers)
+        self.driver, self.criterion = driver, criterion
 
-        config = road_config(lanes, vehicles, density, max_steps)
-        super().__init__(num_vehicles, lambda mode: gym.make("highway-fast-v0", config=config, render_mode=mode),
-                         driver or Driver(), max_steps, render_first)
-        self.highways = self.copies
-        self.driver = self.black_box
-        self.criterion = criterion or SafetyCriterion()
+    @property
+    def highways(self) -> list:
+        """The copies' highway-env envs, where they step in this process."""
+        return self.simulators
 
     def extra_specs(self) -> dict:
         return {"signal": Categorical(3, shape=self.batch_size, dtype=torch.long)}  # the turn signal: none, left, right
@@ -230,18 +281,18 @@ class HighwaySharedEnv(EpisodeEnv):
     def start(self) -> dict[str, torch.Tensor]:
         """Reset every copy: its observation and the driver's first wish. Clears the
         episode's lane-change counts."""
-        obs, _ = self.vec.reset(seed=self.episode_seeds)
         n = self.batch_size[0]
         self.running = torch.ones(n, dtype=torch.bool)  # the copy's episode has not ended
         self.lane_changes = torch.zeros(n, dtype=torch.long)
         self.restricted = torch.zeros(n, dtype=torch.long)
-        return self._seen(obs)
+        return self._seen(self.reset_copies(self._draws()))
 
-    def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor) -> dict[str, torch.Tensor]:
+    def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor,
+                active: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """One step of the restriction protocol: the driver's wanted action, but
         keep lane if it is a lane change the control restricts; success iff the
         control restricts exactly the unsafe ones. ``steps``: each copy's steps
-        after this one."""
+        after this one; ``active``: the copies to step (None: all)."""
         wanted, unsafe = seen["wanted"], seen["unsafe"]
         change = (wanted == LANE_LEFT) | (wanted == LANE_RIGHT)
         restricted = change & (control == RESTRICT)
@@ -249,40 +300,32 @@ class HighwaySharedEnv(EpisodeEnv):
         success = (control == ALLOW) == ~unsafe
         self.lane_changes += (change & ~restricted & self.running).long()
         self.restricted += (restricted & self.running).long()
-        obs, reward, terminated, truncated, _ = self.vec.step(executed.numpy())
-        terminated = torch.as_tensor(terminated)  # highway-fast ends an episode only on a crash
-        truncated = torch.as_tensor(truncated) | (steps >= self.max_steps)
+        out = self.step_copies(executed, active, self._draws())
+        terminated = torch.as_tensor(out["terminated"])  # highway-fast ends an episode only on a crash
+        truncated = torch.as_tensor(out["truncated"]) | (steps >= self.max_steps)
         self.running &= ~(terminated | truncated)
-        return {**self._seen(obs), "executed": executed, "success": success,
-                "reward": torch.as_tensor(reward, dtype=torch.float32), "terminated": terminated,
+        return {**self._seen(out), "executed": executed, "success": success,
+                "reward": torch.as_tensor(out["reward"], dtype=torch.float32), "terminated": terminated,
                 "truncated": truncated}
 
     def seen_from(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         return {"wanted": tensordict["black_box", "action"], "unsafe": tensordict["black_box", "state"].bool()}
 
-    def _seen(self, obs: np.ndarray) -> dict[str, torch.Tensor]:
-        wanted = self.driver(self.highways, self.rng)
-        unsafe = [self._unsafe(highway, int(a)) for highway, a in zip(self.highways, wanted)]
-        return {"observation": torch.as_tensor(obs, dtype=torch.float32), "wanted": wanted,
-                "signal": signal_of(wanted), "unsafe": torch.tensor(unsafe, dtype=torch.bool)}
+    def _draws(self) -> np.ndarray:
+        """The driver's numbers for its next wish, ``[N, 2]``: ``u``, ``side`` (:meth:`Driver.wants`)."""
+        u, side = self.rng.uniform(), self.rng.uniform()
+        return torch.stack([u, side], -1).numpy()
 
-    def _unsafe(self, highway, action: int) -> bool:
-        """Whether ``action`` is a lane change the criterion calls unsafe on ``highway``."""
-        lane = target_lane(highway.vehicle, action)
-        return lane is not None and self.criterion.unsafe(highway.road, highway.vehicle, lane)
+    def _seen(self, out: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        wanted = torch.as_tensor(out["wanted"], dtype=torch.long)
+        return {"observation": torch.as_tensor(out["observation"], dtype=torch.float32), "wanted": wanted,
+                "signal": signal_of(wanted), "unsafe": torch.as_tensor(out["unsafe"], dtype=torch.bool)}
 
     def black_box_state(self, seen: dict) -> torch.Tensor:
         return seen["unsafe"].long()
 
     def reset_extras(self, n: int) -> dict[str, torch.Tensor]:
         return {"executed_action": torch.full((n,), IDLE, dtype=torch.long)}
-
-    def render_first(self) -> np.ndarray:
-        highway = self.highways[0]
-        if highway.viewer is None:
-            highway.render()
-            highway.viewer.enabled = True  # highway-env stops drawing under SDL's dummy video driver; its surfaces need none
-        return highway.render()
 
 
 def signal_of(wanted: torch.Tensor) -> torch.Tensor:

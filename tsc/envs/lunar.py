@@ -1,7 +1,8 @@
 """Lunar Lander shared control under the restriction protocol.
 
-The real gymnasium ``LunarLander-v3`` (Box2D, discrete), ``N`` landers in a
-gymnasium ``SyncVectorEnv``. The **black box** is the operator choosing among noop /
+The real gymnasium ``LunarLander-v3`` (Box2D, discrete), ``N`` landers, each in a
+:class:`LanderCopy` (in this process or in worker processes: :mod:`tsc.envs.copies`).
+The **black box** is the operator choosing among noop /
 left / main / right (by default gymnasium's own heuristic lander controller); the
 **control** is the fuel system, {withhold, inject}. The lander executes the
 operator's action if the control injects, else noop. A step succeeds iff the
@@ -23,6 +24,7 @@ from gymnasium.envs.box2d.lunar_lander import LunarLander, heuristic
 from tensordict import TensorDictBase
 from torchrl.data import Categorical
 
+from tsc.envs.copies import SharedCopy
 from tsc.envs.episodes import ControlStateTransform, EpisodeEnv
 from tsc.rng import CounterRNG
 
@@ -78,7 +80,8 @@ class Operator:
     """The black box: gymnasium's heuristic pilot, optionally ``laggy`` (repeats its
     last action with probability ``p``, default 0.8) or ``noisy`` (a uniformly random
     action with probability ``p``, default 0.15). Its draws (two per step) come from
-    the env's stream ``rng``."""
+    the env's stream ``rng``; the pilot's actions, from each lander's
+    :class:`LanderCopy`."""
 
     def __init__(self, kind: str = "heuristic", p: float | None = None, num_landers: int = 1):
         self.p = operator_p(kind, p)
@@ -88,8 +91,9 @@ class Operator:
     def reset(self) -> None:
         self.last = torch.zeros_like(self.last)
 
-    def __call__(self, envs: list, obs: np.ndarray, rng: CounterRNG) -> torch.Tensor:
-        wanted = torch.tensor([heuristic(env, o) for env, o in zip(envs, obs)], dtype=torch.long)
+    def __call__(self, pilot: torch.Tensor, rng: CounterRNG) -> torch.Tensor:
+        """The operator's actions, given the heuristic pilot's (``[N]``)."""
+        wanted = pilot
         u, pick = rng.uniform(), rng.choice(torch.ones(len(wanted), 4, dtype=torch.bool))
         if self.kind == "laggy":
             wanted = torch.where(u < self.p, self.last, wanted)
@@ -97,6 +101,20 @@ class Operator:
             wanted = torch.where(u < self.p, pick, wanted)
         self.last = wanted
         return wanted
+
+
+class LanderCopy(SharedCopy):
+    """One lander, read where it flies: the heuristic pilot's action for the state
+    reached (``pilot``) and whether the lander rests (``resting``: asleep, as gymnasium
+    ends an episode that landed)."""
+
+    def read(self, observation, draws) -> dict:
+        lander = self.unwrapped
+        return {"pilot": heuristic(lander, observation), "resting": not lander.lander.awake}
+
+
+def make_lander(render_mode: str | None) -> LanderCopy:
+    return LanderCopy(gym.make("LunarLander-v3", render_mode=render_mode))
 
 
 class LunarSharedEnv(EpisodeEnv):
@@ -109,42 +127,48 @@ class LunarSharedEnv(EpisodeEnv):
     step_keys = ("landed",)
 
     def __init__(self, num_landers: int = 1, operator: Operator | None = None, max_steps: int = 200,
-                 render_first: bool = False):
-        super().__init__(num_landers, lambda mode: gym.make("LunarLander-v3", render_mode=mode),
-                         operator or Operator(num_landers=num_landers), max_steps, render_first)
-        self.landers = self.copies
+                 render_first: bool = False, workers: int = 1):
+        super().__init__(num_landers, make_lander, operator or Operator(num_landers=num_landers), max_steps,
+                         render_first, workers)
         self.operator = self.black_box
+
+    @property
+    def landers(self) -> list:
+        """The copies' gymnasium landers, where they fly in this process."""
+        return self.simulators
 
     def extra_specs(self) -> dict:
         return {"landed": Categorical(2, shape=self.batch_size, dtype=torch.bool)}
 
     def start(self) -> dict[str, torch.Tensor]:
         """Reset every lander: its observation and the operator's first action."""
-        obs, _ = self.vec.reset(seed=self.episode_seeds)
+        out = self.reset_copies()
         self.operator.reset()
-        return self._seen(obs)
+        return self._seen(out)
 
-    def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor) -> dict[str, torch.Tensor]:
+    def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor,
+                active: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """One step of the restriction protocol: the operator's wanted action if
         the control injects, else noop; success iff the control injects exactly
-        when the operator fires. ``steps``: each lander's steps after this one."""
+        when the operator fires. ``steps``: each lander's steps after this one;
+        ``active``: the landers to step (None: all)."""
         wanted = seen["wanted"]
         executed = torch.where(control == INJECT, wanted, torch.full_like(wanted, NOOP))
         success = (control == INJECT) == (wanted != NOOP)
-        obs, reward, terminated, truncated, _ = self.vec.step(executed.numpy())
-        terminated = torch.as_tensor(terminated)
+        out = self.step_copies(executed, active)
+        terminated = torch.as_tensor(out["terminated"])
         # gymnasium ends an episode at rest (+100, landed) or on a crash / flying off (-100)
-        landed = terminated & torch.tensor([not lander.lander.awake for lander in self.landers])
-        return {**self._seen(obs), "executed": executed, "success": success,
-                "reward": torch.as_tensor(reward, dtype=torch.float32), "terminated": terminated,
-                "truncated": torch.as_tensor(truncated) | (steps >= self.max_steps), "landed": landed}
+        landed = terminated & torch.as_tensor(out["resting"])
+        return {**self._seen(out), "executed": executed, "success": success,
+                "reward": torch.as_tensor(out["reward"], dtype=torch.float32), "terminated": terminated,
+                "truncated": torch.as_tensor(out["truncated"]) | (steps >= self.max_steps), "landed": landed}
 
     def seen_from(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         return {"wanted": tensordict["black_box", "action"]}
 
-    def _seen(self, obs: np.ndarray) -> dict[str, torch.Tensor]:
-        return {"observation": torch.as_tensor(obs, dtype=torch.float32),
-                "wanted": self.operator(self.landers, obs, self.rng)}
+    def _seen(self, out: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        return {"observation": torch.as_tensor(out["observation"], dtype=torch.float32),
+                "wanted": self.operator(torch.as_tensor(out["pilot"], dtype=torch.long), self.rng)}
 
     def black_box_state(self, seen: dict) -> torch.Tensor:
         return (seen["wanted"] != NOOP).long()

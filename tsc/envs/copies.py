@@ -1,0 +1,255 @@
+"""The copies of a gymnasium domain's env, stepped in this process or in worker processes.
+
+Each copy is a gymnasium env in a :class:`SharedCopy` wrapper, which reads, next to
+the simulator, what the black box and the teacher read of it (the driver's wish, the
+safety verdict) and returns it as the step's ``info``. :class:`Copies` steps the
+copies in this process; :class:`CopyWorkers` splits them over worker processes, each
+stepping its share with a :class:`Copies` of its own. Both step only the copies they
+are asked to (a copy whose episode has ended need not go on) and return numpy arrays
+over all the copies, the same in either.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import signal
+import traceback
+from typing import Any, Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector.utils import CloudpickleWrapper
+
+
+class SharedCopy(gym.Wrapper):
+    """One copy. ``reset(seed=s, options={"draws": d})`` and ``step((action, d))``
+    return as ``info`` exactly what :meth:`read` reads of the simulator (nothing, by
+    default). ``d``: the black box's random numbers for the state reached (a row of
+    floats, or None), drawn in the main process so that a copy's numbers do not
+    depend on where it steps."""
+
+    def read(self, observation: np.ndarray, draws: np.ndarray | None) -> dict[str, Any]:
+        return {}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        observation, _ = self.env.reset(seed=seed)
+        return observation, self.read(observation, (options or {}).get("draws"))
+
+    def step(self, action):
+        action, draws = action
+        observation, reward, terminated, truncated, _ = self.env.step(action)
+        return observation, reward, terminated, truncated, self.read(observation, draws)
+
+
+def _row(values: np.ndarray | None, i: int):
+    return None if values is None else values[i]
+
+
+class Copies:
+    """The copies, stepped one after the other in this process. A copy not stepped
+    keeps the values of its last step; a copy stepped after its episode ended starts
+    another, as gymnasium's ``SyncVectorEnv`` does with ``AutoresetMode.NEXT_STEP``:
+    that step resets it (unseeded) and returns reward 0, neither terminated nor
+    truncated."""
+
+    def __init__(self, makers: Sequence[Callable[[], gym.Env]]):
+        self.envs = []
+        for make in makers:
+            env = make()
+            self.envs.append(env if isinstance(env, SharedCopy) else SharedCopy(env))
+        self.rows: list[dict[str, Any]] = []
+        self.ended = np.zeros(len(self.envs), dtype=bool)
+
+    def reset(self, seeds: Sequence[int], draws: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Reset every copy: ``observation``, ``reward``, ``terminated``, ``truncated`` and
+        ``info``'s keys, ``[N, ...]`` each (as every step returns them)."""
+        self.rows = []
+        self.ended[:] = False
+        for i, (env, seed) in enumerate(zip(self.envs, seeds)):
+            observation, info = env.reset(seed=int(seed), options={"draws": _row(draws, i)})
+            self.rows.append({"observation": observation, "reward": 0.0, "terminated": False, "truncated": False,
+                              **info})
+        return self._stacked()
+
+    def step(self, actions: np.ndarray, draws: np.ndarray | None = None,
+             active: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Step the ``active`` copies (None: all)."""
+        for i in range(len(self.envs)) if active is None else np.flatnonzero(active):
+            if self.ended[i]:
+                observation, info = self.envs[i].reset(options={"draws": _row(draws, i)})
+                reward, terminated, truncated = 0.0, False, False
+            else:
+                observation, reward, terminated, truncated, info = self.envs[i].step((actions[i], _row(draws, i)))
+            self.ended[i] = terminated or truncated
+            self.rows[i] = {"observation": observation, "reward": float(reward), "terminated": bool(terminated),
+                            "truncated": bool(truncated), **info}
+        return self._stacked()
+
+    def _stacked(self) -> dict[str, np.ndarray]:
+        return {key: np.stack([row[key] for row in self.rows]) for key in self.rows[0]}
+
+    def render(self, i: int):
+        return self.envs[i].render()
+
+    def simulators(self) -> list[gym.Env]:
+        """The copies' own envs (unwrapped), for tests and notebooks."""
+        return [env.unwrapped for env in self.envs]
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+class CopyWorkerError(RuntimeError):
+    """A worker process stepping copies failed (its traceback in the message) or died."""
+
+
+def _work(pipe, makers: CloudpickleWrapper) -> None:
+    """A worker: build its copies, then answer the main process's calls until it says
+    ``close`` or goes away."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle: it closes the workers
+    copies = None
+    try:
+        copies = Copies(makers.fn)
+        pipe.send((True, None))  # built
+        while True:
+            command, args = pipe.recv()
+            if command == "close":
+                break
+            pipe.send((True, getattr(copies, command)(*args)))
+    except EOFError:  # the main process has gone: nothing to answer
+        pass
+    except BaseException:
+        pipe.send((False, traceback.format_exc()))
+    finally:
+        if copies is not None:
+            copies.close()
+        pipe.close()
+
+
+def _context(preload: Sequence[str]):
+    """``forkserver`` where the system has it, else ``spawn``: a fork of this process
+    would copy torch's thread pools. The server imports, once, a main script and
+    ``preload`` (the copies' modules), so a worker starts as a fork of it instead of
+    importing them again; preloading counts only before the server's first start."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(["__main__", *preload])
+    return context
+
+
+class CopyWorkers:
+    """The copies split over ``workers`` processes in contiguous shares, each stepped
+    there by a :class:`Copies`; the same calls and results as one :class:`Copies`.
+
+    A worker's exception is raised here as :class:`CopyWorkerError` with its
+    traceback, after every worker is closed. :meth:`close` ends them (so do garbage
+    collection and the end of this process: they are daemons), and a worker whose main
+    process died ends by itself."""
+
+    def __init__(self, makers: Sequence[Callable[[], gym.Env]], workers: int, preload: Sequence[str] = ()):
+        self.pipes, self.processes = [], []
+        context = _context(preload)
+        shares = [share for share in np.array_split(np.arange(len(makers)), workers) if len(share)]
+        self.shares = [(int(share[0]), int(share[-1]) + 1) for share in shares]
+        self.last: list[dict[str, np.ndarray] | None] = [None] * len(self.shares)
+        try:
+            for k, (start, stop) in enumerate(self.shares):
+                pipe, child = context.Pipe()
+                process = context.Process(target=_work, args=(child, CloudpickleWrapper(list(makers[start:stop]))),
+                                          name=f"tsc-copies-{k}", daemon=True)
+                process.start()
+                child.close()
+                self.pipes.append(pipe)
+                self.processes.append(process)
+            self._answers("starting", range(len(self.shares)))
+        except BaseException:
+            self.close()
+            raise
+
+    def __len__(self) -> int:
+        return self.shares[-1][1]
+
+    def _answers(self, doing: str, asked) -> list:
+        """The answers of the workers ``asked``, in order; any failure closes them all and raises."""
+        answers, failures = [], []
+        for k in asked:
+            start, stop = self.shares[k]
+            try:
+                ok, value = self.pipes[k].recv()
+            except (EOFError, OSError):
+                self.processes[k].join(timeout=1)
+                ok, value = False, f"it exited (exit code {self.processes[k].exitcode})"
+            answers.append(value)
+            if not ok:
+                failures.append(f"copy worker {k} (copies {start}..{stop - 1}) failed {doing}: {value}")
+        if failures:
+            self.close()
+            raise CopyWorkerError("\n".join(failures))
+        return answers
+
+    def _call(self, command: str, args: list[tuple], asked) -> list:
+        asked = list(asked)
+        for k in asked:
+            try:
+                self.pipes[k].send((command, args[k]))
+            except (BrokenPipeError, OSError):
+                pass  # _answers reports how it ended
+        return self._answers(f"in {command}", asked)
+
+    def _split(self, *values: np.ndarray | None) -> list[tuple]:
+        return [tuple(None if v is None else v[start:stop] for v in values) for start, stop in self.shares]
+
+    def _joined(self) -> dict[str, np.ndarray]:
+        return {key: np.concatenate([part[key] for part in self.last]) for key in self.last[0]}
+
+    def reset(self, seeds: Sequence[int], draws: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        self.last = self._call("reset", self._split(np.asarray(seeds), draws), range(len(self.shares)))
+        return self._joined()
+
+    def step(self, actions: np.ndarray, draws: np.ndarray | None = None,
+             active: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Only the workers holding an ``active`` copy step; the others' copies keep their values."""
+        active = np.ones(len(self), dtype=bool) if active is None else np.asarray(active)
+        asked = [k for k, (start, stop) in enumerate(self.shares) if active[start:stop].any()]
+        args = self._split(actions, draws, active)
+        for k, answer in zip(asked, self._call("step", args, asked)):
+            self.last[k] = answer
+        return self._joined()
+
+    def render(self, i: int):
+        k = next(k for k, (start, stop) in enumerate(self.shares) if start <= i < stop)
+        return self._call("render", {k: (i - self.shares[k][0],)}, [k])[0]  # args by worker
+
+    def simulators(self) -> list[gym.Env]:
+        raise RuntimeError("the copies step in worker processes (env_workers > 1): their simulators are not here")
+
+    def close(self) -> None:
+        """End the workers (at once if one does not stop)."""
+        for pipe in self.pipes:
+            try:
+                pipe.send(("close", ()))
+            except (BrokenPipeError, OSError):
+                pass
+        for process in self.processes:
+            process.join(timeout=5)
+            if process.is_alive():
+                process.terminate()
+                process.join()
+        for pipe in self.pipes:
+            pipe.close()
+        self.pipes, self.processes = [], []
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # at interpreter exit: multiprocessing ends its daemons itself
+            pass
+
+
+def make_copies(makers: Sequence[Callable[[], gym.Env]], workers: int = 1, preload: Sequence[str] = ()):
+    """The copies in this process (``workers`` 1) or split over ``workers`` processes."""
+    if workers <= 1:
+        return Copies(makers)
+    return CopyWorkers(makers, workers, preload)
