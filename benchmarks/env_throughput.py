@@ -1,0 +1,122 @@
+"""Decisions per second of the gymnasium domains' copies, in one process and split over
+worker processes (``env_workers``), side by side in one run, with the ratio.
+
+A decision is one copy's step of the restriction protocol: the black box's wish (and,
+on highway, the teacher's verdict on it), the control's choice (here: allow every wish)
+and the simulator's step; every copy steps every step (a finished episode starts
+another). Start-up (building the copies; the first parallel env also starts the
+forkserver, which imports tsc and the simulator once) is timed apart. The two are
+measured in turns, ``--repeats`` times, and the medians printed, with the machine's
+load average and a control: a pure-Python loop split over as many processes, against
+one process (what the cores free of other work can give).
+
+    python benchmarks/env_throughput.py                    # highway (if installed) and Lunar, 10 copies, 2 workers
+    python benchmarks/env_throughput.py --copies 5 --workers 2 --domains highway
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import statistics
+import time
+
+import torch
+
+
+def domains(names: list[str]) -> dict:
+    from tsc.envs.lunar import INJECT, LunarSharedEnv
+
+    out = {}
+    if "highway" in names and importlib.util.find_spec("highway_env") is not None:
+        from tsc.envs.highway import ALLOW, HighwaySharedEnv
+
+        out["highway"] = (lambda n, w: HighwaySharedEnv(n, max_steps=30, workers=w), ALLOW, 30)
+    if "lunar" in names:
+        out["lunar"] = (lambda n, w: LunarSharedEnv(n, max_steps=200, workers=w), INJECT, 200)
+    return out
+
+
+def busy(n: int) -> int:
+    total = 0
+    for i in range(n):
+        total += i * i
+    return total
+
+
+def control(workers: int, n: int = 3_000_000) -> float:
+    """How much faster ``workers`` processes run ``workers`` busy loops than one process does."""
+    import multiprocessing
+
+    with multiprocessing.get_context("forkserver").Pool(workers) as pool:
+        pool.map(busy, [1] * workers)  # started
+        start = time.perf_counter()
+        pool.map(busy, [n] * workers)
+        split = time.perf_counter() - start
+    start = time.perf_counter()
+    busy(n * workers)
+    return (time.perf_counter() - start) / split
+
+
+def cpu_seconds(env) -> float:
+    """CPU time so far of this process and of the env's worker processes (Linux's /proc)."""
+    total = time.process_time()
+    for process in getattr(env.copies, "processes", []):
+        with open(f"/proc/{process.pid}/stat") as stat:
+            fields = stat.read().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+    return total
+
+
+def measure(make, allow: int, copies: int, workers: int, steps: int) -> tuple[float, float, float]:
+    """(decisions per second, CPU milliseconds per decision, seconds to build the copies)."""
+    start = time.perf_counter()
+    env = make(copies, workers)
+    built = time.perf_counter() - start
+    try:
+        env.set_episode_seeds(list(range(copies)))
+        seen = env.start()
+        control = torch.full((copies,), allow, dtype=torch.long)
+        taken = torch.zeros(copies, dtype=torch.long)
+        start, cpu = time.perf_counter(), cpu_seconds(env)
+        for _ in range(steps):
+            taken += 1
+            seen = env.advance(control, seen, taken)
+        decisions = copies * steps
+        return decisions / (time.perf_counter() - start), 1e3 * (cpu_seconds(env) - cpu) / decisions, built
+    finally:
+        env.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--copies", type=int, default=10)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--domains", nargs="+", default=["highway", "lunar"])
+    parser.add_argument("--steps", type=int, default=None, help="steps per measure (default: one episode's)")
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    print(f"{args.copies} copies, median of {args.repeats}; decisions/s, CPU ms per decision (all processes), "
+          f"start-up; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print(f"{'domain':8} {'1 process':>27} {f'{args.workers} workers':>27} {'ratio':>6}")
+    first = None
+    for name, (make, allow, episode) in domains(args.domains).items():
+        steps = args.steps or episode
+        runs = {1: [], args.workers: []}
+        for _ in range(args.repeats):
+            for workers, measured in runs.items():
+                measured.append(measure(make, allow, args.copies, workers, steps))
+        first = first or runs[args.workers][0][2]
+        (alone, cpu_alone, built_alone), (split, cpu_split, built_split) = (
+            [statistics.median(column) for column in zip(*measured)] for measured in runs.values())
+        print(f"{name:8} {alone:8,.0f} {cpu_alone:7.2f} ms {built_alone:5.1f} s "
+              f"{split:8,.0f} {cpu_split:7.2f} ms {built_split:5.1f} s {split / alone:5.2f}x", flush=True)
+    print(f"the first parallel start-up (the forkserver's imports) {first:.1f} s; "
+          f"load average at the end {os.getloadavg()[0]:.1f}")
+    print(f"control: a Python loop in {args.workers} processes runs {control(args.workers):.2f}x as fast as in one")
+
+
+if __name__ == "__main__":
+    main()
