@@ -34,7 +34,7 @@ from tsc.domains import domain_for
 from tsc.engines import LOOPS
 from tsc.files import write_gif, write_json_atomic
 from tsc.learners import config_of, learner_for
-from tsc.stats import seed_mean, seed_std
+from tsc.stats import seed_mean, seed_std, seed_summary
 
 log = logging.getLogger("tsc")
 
@@ -279,6 +279,8 @@ def summarise(results, cfg: TrainConfig) -> dict[str, Any]:
     fail = [r.test_failure_pct for r in results]
     queries = [r.test_queries_per_execution for r in results]
     train_q = [r.train_queries_per_epoch for r in results]
+    # oracle use per 200 steps (the paper's measure for Table II): what the trade-off figure's axes read
+    train_per_200 = [200.0 * sum(r.train_queries_per_epoch) / max(sum(r.train_steps_per_epoch), 1.0) for r in results]
     return {
         "test/failure_pct": seed_mean(fail),
         "test/failure_pct_std": seed_std(fail),
@@ -289,6 +291,8 @@ def summarise(results, cfg: TrainConfig) -> dict[str, Any]:
         "train/queries_per_epoch": _mean_lists(train_q) if train_q and train_q[0] else [],
         "train/queries_per_epoch_per_seed": train_q,
         "train/queries_total": sum(map(sum, train_q)) / len(train_q),
+        **seed_summary("train/queries_per_200_steps", train_per_200),
+        **seed_summary("test/queries_per_200_steps", [r.test_queries_per_200_steps for r in results]),
         "train/failure_pct_per_epoch": _mean_lists([r.train_failure_pct_per_epoch for r in results])
         if results[0].train_failure_pct_per_epoch else [],
         **({"train/trust_per_epoch_per_seed": [r.train_trust_per_epoch for r in results],
@@ -318,6 +322,8 @@ def describe(cfg: TrainConfig, scenario_name: str) -> dict[str, Any]:
         "at_test": h.at_test,
         "beta": h.beta,
         "budget": h.budget,
+        # only when set: a person's earlier runs (answers.jsonl records this) stay the same runs
+        **({"query_cost": h.query_cost} if h.query_cost else {}),
         "error_rate": cfg.oracle.error_rate,
         "seed": cfg.seed,
         "num_seeds": cfg.num_seeds,

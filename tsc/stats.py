@@ -20,6 +20,12 @@ def seed_std(values: list[float]) -> float:
     return math.sqrt(sum((v - mean) ** 2 for v in values) / (len(values) - 1))
 
 
+def seed_summary(key: str, values: list[float]) -> dict[str, float | list[float]]:
+    """A metric with a value per seed as ``metrics.json`` keeps it: ``key`` (the
+    mean), ``<key>_std`` and ``<key>_per_seed``."""
+    return {key: seed_mean(values), f"{key}_std": seed_std(values), f"{key}_per_seed": values}
+
+
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     """The Wilson score interval of a proportion (95 % by default)."""
     if n == 0:

@@ -21,7 +21,7 @@ import torch
 from tsc.domains import Domain
 from tsc.rng import derive_keys, stream_id
 from tsc.scenarios import ScenarioError
-from tsc.stats import seed_std
+from tsc.stats import seed_std, seed_summary
 from tsc.trainer import Trainer
 
 
@@ -124,7 +124,7 @@ class EpisodeSteps:
 
 class EpisodeDomain(Domain):
     """A gymnasium domain: its scenario's counts checked, its trainer built, the
-    test's return and oracle use per seed (mean, sample std, the seeds' values), the
+    test's return per seed (mean, sample std, the seeds' values), the
     test episodes' outcomes summed over seeds, the first run's GIF."""
 
     trainer: type  # an EpisodeTrainer
@@ -152,9 +152,6 @@ class EpisodeDomain(Domain):
         """The metrics with a value per seed."""
         return {
             "test/total_reward": [r.test_total_reward for r in results],
-            "test/queries_per_200_steps": [r.test_queries_per_200_steps for r in results],
-            "train/queries_per_200_steps": [200.0 * sum(r.train_queries_per_epoch) / max(sum(r.train_steps_per_epoch), 1.0)
-                                            for r in results],
         }
 
     def metrics(self, results: list, scenario) -> dict[str, Any]:
@@ -162,7 +159,7 @@ class EpisodeDomain(Domain):
         out: dict[str, Any] = {"test/outcomes": {k: sum(c[k] for c in counts) for k in counts[0]},
                                "test/queries_per_execution_std": seed_std([r.test_queries_per_execution for r in results])}
         for key, values in self.per_seed(results, scenario).items():
-            out.update({key: sum(values) / len(values), f"{key}_std": seed_std(values), f"{key}_per_seed": values})
+            out.update(seed_summary(key, values))
         return out
 
     def gifs(self, trainer, scenario, first: bool) -> dict[str, list]:
