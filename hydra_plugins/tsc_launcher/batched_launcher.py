@@ -13,7 +13,10 @@ that fails (bad config) or a batch that fails (a lost cluster job) fails alone.
 
 ``hydra/sweeper=tsc_batched`` is Hydra's basic sweeper without its pre-pass that
 composes every job once more before launching: this launcher composes and checks
-each job itself.
+each job itself. Its ``grids`` add sweeps together instead of crossing them: each
+named grid (a mapping like ``params``) is crossed with ``params`` and the command
+line, and the sweep runs the jobs of every grid (``+experiment=tradeoff``: each
+gate with its own knob's values).
 """
 
 
@@ -27,6 +30,7 @@ from typing import Any, Dict, Optional, Sequence
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper, BasicSweeperConf
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.utils import JobReturn, configure_log, filter_overrides, run_job, setup_globals
 from hydra.plugins.launcher import Launcher
 from hydra.types import HydraContext, TaskFunction
@@ -61,13 +65,42 @@ class BatchedLauncherConf:
 
 
 class BatchedSweeper(BasicSweeper):
+    def __init__(self, max_batch_size: Optional[int], params: Optional[Dict[str, str]] = None,
+                 grids: Optional[Dict[str, Dict[str, str]]] = None) -> None:
+        super().__init__(max_batch_size, params)
+        self.grids = grids or {}
+        self.arguments: list[str] = []
+
     def validate_batch_is_legal(self, batch: Sequence[Sequence[str]]) -> None:
         """Skipped: the batched launcher composes and checks every job (a bad job fails alone)."""
+
+    def sweep(self, arguments: list[str]) -> Any:
+        self.arguments = list(arguments)  # the command line's, which win over a grid's
+        return super().sweep(arguments)
+
+    def split_arguments(self, overrides: list, max_batch_size: Optional[int]) -> list[list[list[str]]]:
+        """Without grids, Hydra's cartesian product; with grids, the jobs of every grid,
+        each crossed with ``params`` and the command line (a key set in several places:
+        the command line's value, then the grid's, then ``params``'), each job once."""
+        if not self.grids:
+            return BasicSweeper.split_arguments(overrides, max_batch_size)
+        parser = OverridesParser.create(config_loader=self.hydra_context.config_loader)
+        params, command_line = parser.parse_overrides(self._parse_config()), parser.parse_overrides(self.arguments)
+        jobs, seen = [], set()
+        for grid in self.grids.values():
+            mine = parser.parse_overrides([f"{key}={value}" for key, value in grid.items()])
+            for job in BasicSweeper.split_arguments([*params, *mine, *command_line], None)[0]:
+                if tuple(sorted(job)) not in seen:
+                    seen.add(tuple(sorted(job)))
+                    jobs.append(job)
+        return [jobs] if max_batch_size is None else list(self.split_overrides_to_chunks(jobs, max_batch_size))
 
 
 @dataclass
 class BatchedSweeperConf(BasicSweeperConf):
     _target_: str = "hydra_plugins.tsc_launcher.batched_launcher.BatchedSweeper"
+    # named sweeps whose jobs are added together, each crossed with params and the command line
+    grids: Dict[str, Any] = field(default_factory=dict)
 
 
 ConfigStore.instance().store(group="hydra/launcher", name="tsc_batched", node=BatchedLauncherConf, provider="tsc")
