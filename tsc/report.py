@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Collection
 from importlib import resources
@@ -52,9 +53,30 @@ def column_of(heuristic: str, at_test: bool) -> str:
     return f"{name} Train+Test" if at_test else f"{name} Train"
 
 
-def _ordered(columns, report: Report) -> list[str]:
+# The knob a gate is swept by (+experiment=tradeoff): its field of tsc.config.HeuristicConfig
+KNOBS = {"entropy": "beta", "util": "beta", "rl": "query_cost"}
+KNOB_LABELS = {"beta": "β", "query_cost": "query cost", "budget": "budget"}
+
+
+def knob_of(config: dict) -> tuple[str, float]:
+    """The knob a job's gate was set by: its query budget if it had one, else the
+    gate's threshold (entropy, util) or query cost (rl); ``("", nan)`` for the
+    baselines (No Oracle, Random, Always Train, Always Train+Test)."""
+    if config.get("budget", -1) >= 0:
+        return "budget", config["budget"]
+    knob = KNOBS.get(config["heuristic"])
+    return (knob, config.get(knob, 0.0)) if knob else ("", math.nan)
+
+
+def _ordered(columns, report: Report, jobs: pd.DataFrame) -> list[str]:
+    """The domain's columns, then ours, then any others; a swept job's column
+    ("Util Train (β 0.9)") after its gate's, in order of its knob's value."""
     first = list(report.columns) + [c for c in COLUMNS if c not in report.columns]
-    return [c for c in first if c in columns] + [c for c in columns if c not in first]
+    rank = {c: i for i, c in enumerate(first)}
+    swept = {r.column: (rank.get(r.gate, len(first)), r.gate, r.knob, r.value)
+             for r in jobs.itertuples() if r.column != r.gate}
+    others = sorted((c for c in columns if c not in rank), key=lambda c: swept.get(c, (len(first), c, "", 0.0)))
+    return [c for c in first if c in columns] + others
 
 
 # What the tables read of a job's metrics.json
@@ -75,7 +97,7 @@ def read_job(path: Path) -> dict:
     if missing:
         raise ReportError(f"lacks {', '.join(map(repr, missing))} (not a finished tsc job)")
     for key in NUMBERS:
-        if isinstance(m[key], bool) or not isinstance(m[key], (int, float)):
+        if not _is_number(m[key]):
             raise ReportError(f"'{key}' is {m[key]!r:.40}, not a number")
     for key in LISTS:
         if not isinstance(m[key], list):
@@ -86,7 +108,14 @@ def read_job(path: Path) -> dict:
     missing = [k for k in CONFIG_KEYS if k not in c]
     if missing:
         raise ReportError(f"'config' lacks {', '.join(map(repr, missing))}")
+    for key in ("beta", "budget", "query_cost"):  # the knobs (older runs lack some)
+        if key in c and not _is_number(c[key]):
+            raise ReportError(f"'config.{key}' is {c[key]!r:.40}, not a number")
     return m
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def collect(folder: Path, skip_bad: bool = False) -> pd.DataFrame:
@@ -101,9 +130,10 @@ def collect(folder: Path, skip_bad: bool = False) -> pd.DataFrame:
             continue
         c = m["config"]
         kind = c.get("kind") or ("lunar" if c["scenario"] == "lunar" else "automata")  # older runs lack it
+        knob, value = knob_of(c)
         rows.append({
             "job": str(path.parent.relative_to(folder)), "kind": kind, "scenario": c["scenario"], "oracle": c["oracle"],
-            "column": column_of(c["heuristic"], c["at_test"]), "heuristic": c["heuristic"],
+            "column": column_of(c["heuristic"], c["at_test"]), "heuristic": c["heuristic"], "knob": knob, "value": value,
             "at_test": c["at_test"], "schedule": json.dumps(c["schedule"], sort_keys=True),
             "num_seeds": c["num_seeds"], "failure": m["test/failure_pct"], "failure_std": m["test/failure_pct_std"],
             "failure_per_seed": m["test/failure_pct_per_seed"], "queries": m["test/queries_per_execution"],
@@ -119,6 +149,10 @@ def collect(folder: Path, skip_bad: bool = False) -> pd.DataFrame:
     if not rows:
         raise ReportError(f"no runs under {folder}: no complete metrics.json found (did the sweep finish?)")
     df = pd.DataFrame(rows)
+    df["gate"] = df["column"]
+    # a swept knob puts several jobs in one column: each is named by its knob's value
+    swept = df.duplicated(["scenario", "oracle", "column"], keep=False) & (df.knob != "")
+    df.loc[swept, "column"] = [f"{r.gate} ({KNOB_LABELS[r.knob]} {r.value:g})" for r in df[swept].itertuples()]
     for scenario, group in df.groupby("scenario"):
         if group["schedule"].nunique() > 1:
             raise ReportError(
@@ -131,10 +165,15 @@ def fmt(mean: float, std: float) -> str:
     return f"{mean:.2f} ± {std:.2f}"
 
 
-def stuck(per_seed: list[float]) -> str:
-    """The seeds stuck (failure above 50 %): k/n, the fraction and its 95 % Wilson interval."""
+def stuck_seeds(per_seed: list[float]) -> tuple[int, int, float, float]:
+    """The seeds stuck (failure above 50 %) of n, and the 95 % Wilson interval of their fraction."""
     k, n = sum(f > STUCK_PCT for f in per_seed), len(per_seed)
-    lo, hi = wilson(k, n)
+    return (k, n, *wilson(k, n))
+
+
+def stuck(per_seed: list[float]) -> str:
+    """The seeds stuck: k/n, the fraction and its 95 % Wilson interval."""
+    k, n, lo, hi = stuck_seeds(per_seed)
     return f"{k}/{n} ({100 * k / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}])"
 
 
@@ -150,7 +189,7 @@ def cells_table(df: pd.DataFrame, report: Report, cell) -> pd.DataFrame:
         order += [f"{scenario}/{o}" for o in ("teacher", "expert") if f"{scenario}/{o}" in rows]
         order += [r for r in rows if r not in order]
     out = pd.DataFrame.from_dict(table, orient="index").reindex(order)
-    return out[_ordered(out.columns, report)]
+    return out[_ordered(out.columns, report, df)]
 
 
 def failure_cells(df: pd.DataFrame, report: Report) -> pd.DataFrame:
@@ -170,7 +209,7 @@ def metrics_table(df: pd.DataFrame, report: Report) -> pd.DataFrame:
         rows[row.label] = {r.column: fmt(r.metrics[row.key], r.metrics.get(f"{row.key}_std", 0.0))
                            for r in df.itertuples() if row.key in r.metrics}
     out = pd.DataFrame.from_dict(rows, orient="index")
-    return out[_ordered(out.columns, report)]
+    return out[_ordered(out.columns, report, df)]
 
 
 def _inside(value: float, per_seed: list[float] | None) -> str:
@@ -239,7 +278,8 @@ def _pyplot():
 def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", epochs: int = 15) -> bool:
     """Queries per training epoch, one panel per heuristic, one line per seed."""
     plt = _pyplot()
-    sub = df[(df.scenario == scenario) & df.heuristic.isin(["entropy", "util", "rl"])]
+    # the paper's jobs: a gate's knob swept (+experiment=tradeoff) puts several in a column, each its own
+    sub = df[(df.scenario == scenario) & df.heuristic.isin(["entropy", "util", "rl"]) & (df.column == df.gate)]
     if sub.empty:
         return False
     # training is the same with or without test-time queries: one job per heuristic and oracle
@@ -303,7 +343,7 @@ def metrics_figure(df: pd.DataFrame, report: Report, path: Path) -> bool:
     paper's values as marks where it has them."""
     plt = _pyplot()
     jobs = df.set_index("column")
-    columns = _ordered(list(jobs.index), report)
+    columns = _ordered(list(jobs.index), report, df)
     rows = [row for row in report.rows if row.plot]
     published = paper_results()[report.paper] if report.paper else None
     fig, axes = plt.subplots(1, len(rows), figsize=(5 * len(rows), 3.8), squeeze=False)
@@ -331,6 +371,93 @@ def metrics_figure(df: pd.DataFrame, report: Report, path: Path) -> bool:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return True
+
+
+def tradeoff_table(df: pd.DataFrame, specs: dict[str, Report]) -> pd.DataFrame:
+    """The trade-off figure's data: one row per job of each scenario and oracle whose
+    sweep varied a gate's knob (``+experiment=tradeoff``), with its gate, knob and
+    value, its seeds, oracle queries per 200 steps in training and at test (mean and
+    sample std over seeds), the failure its domain plots (mean and sample std) and,
+    for the domain's stuck scenarios, the seeds stuck and the 95 % Wilson interval
+    of their fraction (in %). Empty when no knob took several values."""
+    varied = df[df.knob != ""].groupby(["scenario", "oracle", "gate", "knob"]).value.nunique()
+    pairs = {key[:2] for key, n in varied.items() if n > 1}
+    rows = []
+    for r in df[[pair in pairs for pair in zip(df.scenario, df.oracle)]].itertuples():
+        spec, m = specs[r.kind], r.metrics
+        row = {"job": r.job, "scenario": r.scenario, "oracle": r.oracle, "gate": r.gate, "knob": r.knob,
+               "value": r.value, "at_test": r.at_test, "seeds": len(r.failure_per_seed)}
+        for phase in ("train", "test"):
+            key = f"{phase}/queries_per_200_steps"
+            row.update({f"{phase}_queries": m.get(key), f"{phase}_queries_std": m.get(f"{key}_std")})
+        key = spec.failure.key
+        row.update(failure=key, failure_mean=m.get(key), failure_std=m.get(f"{key}_std"))
+        row.update(stuck=math.nan, stuck_pct=math.nan, stuck_low=math.nan, stuck_high=math.nan)
+        if r.scenario in spec.stuck:
+            k, n, lo, hi = stuck_seeds(r.failure_per_seed)
+            row.update(stuck=k, stuck_pct=100 * k / n, stuck_low=100 * lo, stuck_high=100 * hi)
+        rows.append(row)
+    points = pd.DataFrame(rows)
+    if points.empty:
+        return points
+    read = ["train_queries", "train_queries_std", "test_queries", "test_queries_std", "failure_mean", "failure_std"]
+    points[read] = points[read].apply(pd.to_numeric, errors="coerce")  # a key older runs lack: NaN
+    return points.sort_values(["scenario", "oracle", "gate", "knob", "train_queries"], ignore_index=True)
+
+
+GATE_COLORS = {"Entropy": "tab:blue", "Util": "tab:orange", "RL": "tab:green", "Always": "tab:red"}
+BASELINE_MARKERS = {"No Oracle": "X", "Random": "^", "Always Train": "s", "Always Train+Test": "D"}
+
+
+def _tradeoff_points(ax, jobs: pd.DataFrame, phase: str, stuck: bool, **style) -> None:
+    """Jobs at their queries per 200 steps in ``phase``, mean ± sample std over seeds,
+    against their failure (mean ± std) or, ``stuck``, their seeds stuck (Wilson interval)."""
+    y = jobs.stuck_pct if stuck else jobs.failure_mean
+    yerr = [y - jobs.stuck_low, jobs.stuck_high - y] if stuck else jobs.failure_std
+    ax.errorbar(jobs[f"{phase}_queries"], y, xerr=jobs[f"{phase}_queries_std"], yerr=yerr, capsize=2, **style)
+
+
+def tradeoff_figure(points: pd.DataFrame, labels: dict[str, str], path: Path) -> None:
+    """Failure against oracle queries per 200 steps, a row of panels per scenario and
+    oracle: training queries (every job) and test queries (the jobs that query at
+    test, and the baselines). A curve per gate and knob (dashed: Train+Test), its
+    points in order of queries and labelled by the knob's value; the baselines as
+    black markers; mean ± sample std over seeds, or for a stuck scenario the seeds
+    stuck with their 95 % Wilson interval. ``labels``: each failure key's axis label."""
+    plt = _pyplot()
+    from matplotlib.lines import Line2D
+
+    pairs = list(dict.fromkeys(zip(points.scenario, points.oracle)))
+    fig, axes = plt.subplots(len(pairs), 2, figsize=(12, 4.4 * len(pairs) + 0.8), squeeze=False)
+    legend = {}
+    for panels, (scenario, oracle) in zip(axes, pairs):
+        jobs = points[(points.scenario == scenario) & (points.oracle == oracle)]
+        stuck = bool(jobs.stuck_pct.notna().all())
+        for ax, phase in zip(panels, ("train", "test")):
+            shown = jobs if phase == "train" else jobs[jobs.at_test | (jobs.knob == "")]
+            for (gate, knob), curve in shown[shown.knob != ""].groupby(["gate", "knob"], sort=False):
+                curve = curve.sort_values(f"{phase}_queries")
+                style = dict(marker="o", ls="--" if gate.endswith("+Test") else "-", color=GATE_COLORS.get(gate.split()[0]))
+                _tradeoff_points(ax, curve, phase, stuck, **style, ms=4, lw=1.2)
+                for r in curve.itertuples():
+                    ax.annotate(f"{r.value:g}", (getattr(r, f"{phase}_queries"), r.stuck_pct if stuck else r.failure_mean),
+                                textcoords="offset points", xytext=(3, 4), fontsize=6, color=style["color"])
+                legend.setdefault(f"{gate} ({KNOB_LABELS[knob]})", Line2D([], [], **style))
+            for gate, baseline in shown[shown.knob == ""].groupby("gate", sort=False):
+                style = dict(marker=BASELINE_MARKERS.get(gate, "P"), ls="", color="black")
+                _tradeoff_points(ax, baseline, phase, stuck, **style, ms=7)
+                legend.setdefault(gate, Line2D([], [], **style))
+            ax.set_xscale("symlog", linthresh=1.0)  # from none to every step
+            ax.set_xlim(-0.3, 400)
+            ax.set_xlabel(f"oracle queries per 200 {'training' if phase == 'train' else 'test'} steps")
+            ax.set_ylabel("seeds stuck (%), 95 % Wilson interval" if stuck else labels[jobs.failure.iloc[0]])
+            ax.set_title(f"{scenario}/{oracle}: " + ("training" if phase == "train" else "test (gates that query at test)"))
+            ax.grid(alpha=0.3)
+    fig.legend(legend.values(), legend.keys(), loc="lower center", ncol=4, fontsize=8)
+    fig.suptitle("What every query buys: mean ± sample std over seeds; each point labelled by its knob's value")
+    fig.tight_layout(rect=(0, 0.8 / fig.get_figheight() + 0.02, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def write_table(table: pd.DataFrame, stem: Path) -> list[Path]:
@@ -375,6 +502,11 @@ def report(folder: Path, out: Path | None = None, skip_bad: bool = False, truste
     for name, draw in (("figure3.png", figure3), ("trust.png", trust_figure)):
         if draw(df, out / name):
             written.append(out / name)
+    points = tradeoff_table(df, specs)
+    if not points.empty:
+        points.to_csv(out / "tradeoff.csv", index=False)
+        tradeoff_figure(points, {spec.failure.key: spec.failure.label for spec in specs.values()}, out / "tradeoff.png")
+        written += [out / "tradeoff.csv", out / "tradeoff.png"]
     (out / "ours_vs_paper.md").write_text(versus_paper(tables))
     written.append(out / "ours_vs_paper.md")
     per_seed = df[["job", "failure", "failure_std", "failure_per_seed", "queries", "reward", "reward_per_seed"]]

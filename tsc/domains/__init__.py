@@ -46,7 +46,9 @@ class Report:
     oracle, a column per heuristic: failure % and the stuck seeds, like Table I) or
     ``metrics`` (a table per scenario and oracle, a row per metric, like Table II); ``name``: the
     files' stem; ``paper``: the paper's table to compare with. Columns are named by
-    what ran (``tsc.report.column_of``: "No Oracle", "Util Train+Test", ...)."""
+    what ran (``tsc.report.column_of``: "No Oracle", "Util Train+Test", ...). The
+    trade-off figure plots ``failure`` against queries, or for the ``stuck``
+    scenarios the fraction of seeds stuck."""
 
     name: str
     layout: str = "metrics"
@@ -55,6 +57,8 @@ class Report:
     order: tuple[str, ...] = ()  # scenarios first, in this order (cells)
     columns: tuple[str, ...] = ()  # columns first, in this order
     paper: str | None = None
+    failure: ReportRow = ReportRow("Test failure (%)", "test/failure_pct")
+    stuck: tuple[str, ...] = ()  # scenarios whose seeds are bimodal (learn or sink): judged by the fraction stuck
 
 
 class Domain:

@@ -93,7 +93,7 @@ class AutomataDomain(Domain):
     kind = "automata"
     schema = AutomataScenarioConfig
     report = Report(name="table1", layout="cells", title="Table I",
-                    order=("cases", "strategy", "combination_lock"), paper="table1")
+                    order=("cases", "strategy", "combination_lock"), paper="table1", stuck=("combination_lock",))
 
     def parse(self, raw: dict[str, Any], name: str, where: str) -> SharedAutomata:
         return parse_scenario(raw, name=name, where=where)

@@ -132,7 +132,7 @@ class HighwayDomain(EpisodeDomain):
         ReportRow("Oracle use (len=200)", "train/queries_per_200_steps"),
         ReportRow("Return", "test/total_reward"),
         ReportRow("Oracle use at test (len=200)", "test/queries_per_200_steps", plot=False),
-    ))
+    ), failure=ReportRow("Crashes per 100 test episodes", "test/crashes_per_100_episodes"))
 
     counts = ("episode_steps", "test_episodes", "lanes", "vehicles")
 
