@@ -27,22 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # this checkout's tsc (and its native module), not another one installed
 
 from tsc import native, oracles  # noqa: E402
-from tsc.scenarios import Automaton, SharedAutomata  # noqa: E402
-
-
-def random_scenario(n: int, seed: int, actions=("a", "b", "c")) -> SharedAutomata:
-    gen = torch.Generator().manual_seed(seed)
-
-    def automaton(prefix: str) -> Automaton:
-        states = tuple(f"{prefix}{i}" for i in range(n))
-        enabled = torch.rand(n, len(actions), generator=gen) < 0.6
-        enabled[torch.arange(n), torch.randint(len(actions), (n,), generator=gen)] = True
-        targets = torch.randint(n, (n, len(actions)), generator=gen).tolist()
-        moves = {s: {a: states[t] for a, t, ok in zip(actions, targets[i], enabled[i].tolist()) if ok}
-                 for i, s in enumerate(states)}
-        return Automaton(states, states[0], moves)
-
-    return SharedAutomata("random", tuple(actions), automaton("g"), automaton("e"))
+from tsc.scenarios import SharedAutomata, random_automata  # noqa: E402
 
 
 def timed(scenario: SharedAutomata, use_native: bool) -> tuple[float, float, torch.Tensor]:
@@ -68,7 +53,7 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     if not native.available():
         raise SystemExit(f"the native module of {ROOT} is not built: python setup.py build_ext --inplace")
-    scenario = random_scenario(args.states, args.seed)
+    scenario = random_automata(args.states, args.states, seed=args.seed)
     n = args.states
     print(f"value iteration over {n} x {n} = {n * n:,} joint states, 3 actions, gamma 0.9, tol 1e-10, "
           f"{torch.get_num_threads()} threads, torch CPU capability {torch.backends.cpu.get_cpu_capability()}")

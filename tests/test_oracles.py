@@ -95,20 +95,9 @@ def test_adversary_hand_checked():
 
 def random_scenario(n_control, n_black_box, seed=0, actions=("a", "b", "c")):
     """Random shared automata: each state enables a random non-empty set of actions, each to a random state."""
-    from tsc.scenarios import Automaton, SharedAutomata
+    from tsc.scenarios import random_automata
 
-    gen = torch.Generator().manual_seed(seed)
-
-    def automaton(n, prefix):
-        states = tuple(f"{prefix}{i}" for i in range(n))
-        enabled = torch.rand(n, len(actions), generator=gen) < 0.6
-        enabled[torch.arange(n), torch.randint(len(actions), (n,), generator=gen)] = True
-        targets = torch.randint(n, (n, len(actions)), generator=gen).tolist()
-        moves = {s: {a: states[t] for a, t, ok in zip(actions, targets[i], enabled[i].tolist()) if ok}
-                 for i, s in enumerate(states)}
-        return Automaton(states, states[0], moves)
-
-    return SharedAutomata("random", tuple(actions), automaton(n_control, "g"), automaton(n_black_box, "e"))
+    return random_automata(n_control, n_black_box, seed=seed, actions=actions)
 
 
 def teacher_values_loop(scenario, gamma=0.9, tol=1e-10):

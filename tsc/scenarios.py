@@ -127,6 +127,25 @@ class SharedAutomata:
         return self.black_box.table(self.actions)
 
 
+def random_automata(n_control: int, n_black_box: int, seed: int = 0, actions: tuple[str, ...] = ("a", "b", "c"),
+                    enabled: float = 0.6) -> SharedAutomata:
+    """Random shared automata (for tests and benchmarks of large scenarios): each state
+    enables each action with probability ``enabled`` (at least one), each to a
+    uniformly drawn state; the control's states ``g0 ..``, the black box's ``e0 ..``."""
+    gen = torch.Generator().manual_seed(seed)
+
+    def automaton(n: int, prefix: str) -> Automaton:
+        states = tuple(f"{prefix}{i}" for i in range(n))
+        on = torch.rand(n, len(actions), generator=gen) < enabled
+        on[torch.arange(n), torch.randint(len(actions), (n,), generator=gen)] = True
+        targets = torch.randint(n, (n, len(actions)), generator=gen).tolist()
+        moves = {s: {a: states[t] for a, t, ok in zip(actions, targets[i], on[i].tolist()) if ok}
+                 for i, s in enumerate(states)}
+        return Automaton(states, states[0], moves)
+
+    return SharedAutomata("random", tuple(actions), automaton(n_control, "g"), automaton(n_black_box, "e"))
+
+
 def _enabled_lists(table: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Per state, its enabled actions first (in alphabet order) and how many there are."""
     enabled = table >= 0
