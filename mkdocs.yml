@@ -72,6 +72,7 @@ nav:
       - Results in detail: results/README.md
       - Several oracles, results: results/oracles/README.md
       - Lane changes, results: results/highway/README.md
+      - Lane changes, learned: results/highway_learned/README.md
       - What every query buys: results/tradeoff/README.md
   - Reproducibility: reproducibility.md
   - Safety: safety.md
