@@ -29,7 +29,7 @@ native loops of :mod:`tsc.engines.fused` run), all computing the same numbers.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -58,7 +58,7 @@ class IostiConfig:
     loss_input: str = "probs"
     engine: str = "fused"
     failure_sign: bool = True  # the input entry is -1 after a failed step (Iosti et al.); false: always +1
-    # an action's weight in the loss as the right answer, by name (e.g. {restrict: 10}); {}: all 1 (the paper's)
+    # an action's weight in the loss as the right answer, by name (e.g. {restrict: 10}); null: all 1 (the paper's)
     action_weights: Any = None
 
 

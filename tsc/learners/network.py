@@ -21,7 +21,7 @@ gradient's global norm clipped to ``clip_norm``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -38,7 +38,7 @@ class NetworkConfig:
     """What every network learner takes: the optimiser (``sgd`` or ``adam``) and
     its learning rate, the gradient-norm clip, whether the input's sign
     tells a failure (``failure_sign``), and each action's weight in the loss as the
-    right answer (``action_weights``, by name; {}: all 1)."""
+    right answer (``action_weights``, by name; None: all 1)."""
 
     name: str = ""
     lr: float = 0.01
