@@ -62,6 +62,21 @@ def test_fused_loop_equals_autograd(scenario, learner):
     _assert_same(reference, _numbers(trainer))
 
 
+def test_weighted_util_in_the_fused_loop_equals_autograd(scenario):
+    """heuristic.weighted: util weighs a wrong answer by the learner's action_weights;
+    the native gate decides as the Python one does, with and without the weights."""
+    runs = [RunSpec(seed=s, heuristic="util", beta=b, weighted=w) for s, b, w in
+            ((1, 0.3, True), (1, 0.3, False), (2, 0.6, True), (3, 0.99, True))]
+    for learner in ({"action_weights": {scenario.actions[0]: 5.0}}, {}):
+        reference = _numbers(_automata(scenario, "autograd", runs=runs, **learner))
+        trainer = _automata(scenario, "fused", runs=runs, **learner)
+        assert engines.choose(trainer) is engines.FUSED_AGREEMENT
+        _assert_same(reference, _numbers(trainer))
+        if learner and scenario.name == "combination_lock":
+            weighted, unweighted = reference[0][0], reference[0][1]
+            assert weighted[3] != unweighted[3], "weighing the costly miss should change the training queries"
+
+
 def test_native_learner_in_the_general_loop_equals_autograd(scenario):
     reference = _numbers(_automata(scenario, "autograd", lookahead=1))
     general = _automata(scenario, "fused", lookahead=1, loop="general")
@@ -95,6 +110,7 @@ def test_lunar_fused_step_loop_equals_autograd():
     runs = [RunSpec(seed=k, heuristic=h, at_test=k % 2 == 0, beta=0.9, budget=5 if h == "util" else -1,
                     error_rate=0.2 if k == 2 else 0.0)
             for k, h in enumerate(["none", "random", "always", "always", "entropy", "util", "rl"])]
+    runs.append(RunSpec(seed=7, heuristic="util", beta=0.9, weighted=True))
     scenario = LunarScenario(episode_steps=30, test_episodes=2)
 
     def trainer(engine):

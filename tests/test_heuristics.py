@@ -50,6 +50,37 @@ def test_util_rule_hand_worked():
     assert td["gate", "wants"].tolist() == [False, True, True]  # keep iff p > beta
 
 
+def test_weighted_util_asks_at_the_doubt_a_costly_miss_is_worth():
+    """heuristic.weighted: ask when sum over b != a of p(b) * w(b) >= 1 - beta. With
+    restrict (action 0) weighing 10, an "allow" at p = 0.98 is a 0.2 expected cost:
+    the weighted gate asks at beta 0.9 where plain util (0.98 > 0.9) does not."""
+    probs = [[0.02, 0.98], [0.005, 0.995], [0.98, 0.02], [0.3, 0.7]]
+    td = _td(probs, probs, [[True, True]] * 4, [1, 1, 0, 1])
+    beta = torch.full((4,), 0.9)
+    UtilityGate(beta, torch.ones(4, dtype=torch.bool), torch.tensor([10.0, 1.0]))(td)
+    # 10 * 0.02 = 0.2 >= 0.1; 10 * 0.005 = 0.05 < 0.1; 1 * 0.02 < 0.1; 10 * 0.3 >= 0.1
+    assert td["gate", "wants"].tolist() == [True, False, False, True]
+    UtilityGate(beta)(td)
+    assert td["gate", "wants"].tolist() == [False, False, False, True]
+    mixed = UtilityGate(beta, torch.tensor([True, False, True, False]), torch.tensor([10.0, 1.0]))
+    assert mixed(td)["gate", "wants"].tolist() == [True, False, False, True]
+
+
+def test_weighted_util_with_equal_weights_is_util():
+    g = torch.Generator().manual_seed(0)
+    p = torch.rand(200, 3, generator=g) + 0.05
+    p = p / p.sum(-1, keepdim=True)
+    action = torch.multinomial(p, 1, generator=g).squeeze(-1)
+    td = _td(p.tolist(), p.tolist(), [[True] * 3] * 200, action.tolist())
+    beta = torch.full((200,), 0.5)
+    plain = UtilityGate(beta)(td)["gate", "wants"].clone()
+    weighted = UtilityGate(beta, torch.ones(200, dtype=torch.bool), torch.ones(3))(td)["gate", "wants"]
+    doubt = 1 - p.gather(-1, action[:, None]).squeeze(-1)
+    away = (doubt - 0.5).abs() > 1e-4  # away from the threshold, where the two sums may round apart
+    assert plain.any() and (~plain).any()
+    assert torch.equal(plain[away], weighted[away])
+
+
 def test_at_test_and_budget():
     td = _td([[0.5, 0.5, 0.0]] * 4, [[0.4, 0.4, 0.2]] * 4, [[True, True, False]] * 4, [0] * 4)
     gate = QueryGate({"always": AlwaysQuery()}, kind=torch.tensor([2, 2, 2, 2]),

@@ -80,7 +80,10 @@ class HeuristicConfig(RLGateConfig):
     """When to query. ``beta``: the threshold of entropy (IG > beta) or util
     (keep the learned action iff its probability > beta); ``at_test``: query during
     test too; ``budget``: max queries per execution (-1: unlimited); ``query_cost``:
-    subtracted from the RL gate's reward for each query. The RL gate's fields
+    subtracted from the RL gate's reward for each query; ``weighted`` (util): ask when
+    the expected cost of the learned action being wrong, the other actions'
+    probabilities times their ``learner.action_weights``, is at least 1 - beta (with
+    every weight 1 that is util's own rule). The RL gate's fields
     (epsilon, alpha, gamma, rewards, variant) come from :class:`RLGateConfig`."""
 
     name: str = "none"
@@ -88,6 +91,7 @@ class HeuristicConfig(RLGateConfig):
     beta: float = 0.0
     budget: int = -1
     query_cost: float = 0.0
+    weighted: bool = False
 
     def rl_config(self) -> RLGateConfig:
         """The RL gate's part of this config."""

@@ -27,7 +27,7 @@ CHOOSERS = ("trust", "uniform")
 STREAMS = ("learner", "env", "oracle", "random", "rl", "panel")
 
 # -- limits (compiled into the native engine) ---------------------------------
-NATIVE_ABI = 5  # the native module's interface version
+NATIVE_ABI = 6  # the native module's interface version
 MAX_MEMBERS = 4  # oracles in a panel
 MAX_HORIZON = 32  # steps a followed answer is judged over
 MAX_ACTIONS = 16  # the control's actions the native loops handle
@@ -96,6 +96,7 @@ class RunSpec:
     query_cost: float = 0.0
     error_rate: float = 0.0
     epsilon: float = 0.05
+    weighted: bool = False  # util: weigh a wrong answer by the learner's action_weights
     panel: PanelSpec | None = None  # a panel of oracles, or one whose trust is learned
 
     def __post_init__(self):
@@ -119,6 +120,7 @@ class RunTable:
     epsilon: torch.Tensor
     learns: torch.Tensor  # the run's learner is trained (not the Random baseline)
     uniform: torch.Tensor  # the run acts uniformly at random (the Random baseline)
+    weighted: torch.Tensor  # util weighs a wrong answer by the learner's action_weights
 
     @classmethod
     def of(cls, runs: list[RunSpec]) -> "RunTable":
@@ -131,7 +133,8 @@ class RunTable:
                    budget=torch.tensor([r.budget for r in runs]), query_cost=floats("query_cost"),
                    error_rate=floats("error_rate"), epsilon=floats("epsilon"),
                    learns=torch.tensor([r.heuristic != "random" for r in runs]),
-                   uniform=torch.tensor([r.heuristic == "random" for r in runs]))
+                   uniform=torch.tensor([r.heuristic == "random" for r in runs]),
+                   weighted=torch.tensor([r.weighted for r in runs]))
 
     def per_copy(self, name: str, copies: int) -> torch.Tensor:
         """A setting repeated for each of the ``copies`` copies of every run."""

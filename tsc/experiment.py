@@ -123,6 +123,8 @@ def validate(cfg: TrainConfig) -> None:
     _check(0.0 <= h.beta <= 1.0, f"heuristic.beta={h.beta} is outside [0, 1]")
     _check(h.budget >= -1, f"heuristic.budget={h.budget} must be >= 0 (or -1 for unlimited)")
     _check(h.query_cost >= 0, f"heuristic.query_cost={h.query_cost} must be >= 0")
+    _check(not h.weighted or h.name == "util",
+           f"heuristic.weighted=true weighs util's decision; heuristic={h.name} has no use for it (drop it, or use heuristic=util)")
     _check(0.0 <= h.epsilon <= 1.0, f"heuristic.epsilon={h.epsilon} is outside [0, 1]")
     _check(0.0 < h.alpha <= 1.0, f"heuristic.alpha={h.alpha} must be in (0, 1]")
     _check(0.0 <= h.gamma < 1.0, f"heuristic.gamma={h.gamma} must be in [0, 1)")
@@ -267,7 +269,7 @@ def run_specs(cfg: TrainConfig) -> list[RunSpec]:
     return [
         RunSpec(seed=cfg.seed + k, oracle=cfg.oracle.name, heuristic=h.name, beta=h.beta, at_test=h.at_test,
                 budget=h.budget, query_cost=h.query_cost, error_rate=cfg.oracle.error_rate, epsilon=h.epsilon,
-                panel=panel)
+                weighted=h.weighted, panel=panel)
         for k in range(cfg.num_seeds)
     ]
 
@@ -326,6 +328,7 @@ def describe(cfg: TrainConfig, scenario_name: str) -> dict[str, Any]:
         "budget": h.budget,
         # only when set: a person's earlier runs (answers.jsonl records this) stay the same runs
         **({"query_cost": h.query_cost} if h.query_cost else {}),
+        **({"weighted": True} if h.weighted else {}),
         "error_rate": cfg.oracle.error_rate,
         "seed": cfg.seed,
         "num_seeds": cfg.num_seeds,

@@ -148,13 +148,37 @@ class EntropyGate(ThresholdGate):
 
 
 class UtilityGate(ThresholdGate):
-    """``util``: keep the learned action iff its probability > beta, else query."""
+    """``util``: keep the learned action iff its probability > beta, else query.
+
+    A run flagged ``weighted`` (``heuristic.weighted``) asks instead when the expected
+    cost of the learned action being wrong, ``Σ_{b≠a} p(b)·w(b)`` with ``w`` the
+    learner's ``action_weights`` (``[A]``; None: all 1), is at least ``1 - beta``: an
+    action whose miss costs 10 times as much makes the control ask at a tenth of the
+    doubt. The sum runs over the actions in order, as the native loop's does.
+    """
 
     in_keys = [("learner", "probs"), ("learner", "action")]
     out_keys = [("gate", "wants"), ("gate", "confidence")]
 
+    def __init__(self, beta: torch.Tensor, weighted: torch.Tensor | None = None, action_weights: torch.Tensor | None = None):
+        self.weighted = torch.zeros(len(beta), dtype=torch.bool) if weighted is None else weighted.bool()
+        self.action_weights = action_weights
+        super().__init__(beta)
+
+    def begin(self, copies: int, testing: bool) -> None:
+        super().begin(copies, testing)
+        self.weighted_copy = self.weighted.repeat_interleave(copies)
+
     def forward(self, td: TensorDictBase) -> TensorDictBase:
-        confidence = td["learner", "probs"].gather(-1, td["learner", "action"].unsqueeze(-1)).squeeze(-1)
+        probs, learned = td["learner", "probs"], td["learner", "action"]
+        confidence = probs.gather(-1, learned.unsqueeze(-1)).squeeze(-1)
+        wants = confidence <= self.beta_copy
+        if bool(self.weighted_copy.any()):
+            risk = torch.zeros_like(confidence)
+            for a in range(probs.shape[-1]):
+                cost = probs[..., a] if self.action_weights is None else probs[..., a] * self.action_weights[a]
+                risk = risk + torch.where(learned == a, torch.zeros_like(cost), cost)
+            wants = torch.where(self.weighted_copy, risk >= 1.0 - self.beta_copy, wants)
         td.set(("gate", "confidence"), confidence)
-        td.set(("gate", "wants"), confidence <= self.beta_copy)
+        td.set(("gate", "wants"), wants)
         return td

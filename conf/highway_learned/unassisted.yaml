@@ -4,3 +4,5 @@
 defaults:
   - override /oracle: expert
   - override /heuristic: always_test
+schedule:
+  epochs: 1   # its training is never used (the expert answers every test step): one epoch, to save the time

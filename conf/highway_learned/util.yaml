@@ -4,4 +4,4 @@ defaults:
   - override /oracle: teacher
   - override /heuristic: util
 heuristic:
-  beta: 0.85   # asks when the learned action's probability is at most 0.85: about a quarter of the training steps here
+  beta: 0.9   # asks when the learned action's probability is at most 0.9: about a quarter of the training steps here

@@ -457,7 +457,7 @@ struct Runs {
   const uint8_t* oracle;  // [tables, SC, SE, A]: each oracle's answer sets
   // per run
   const int64_t *seed, *heuristic, *oracle_table, *budget, *num_states, *offset;
-  const uint8_t *at_test, *learns, *uniform;
+  const uint8_t *at_test, *learns, *uniform, *weighted;  // weighted: util weighs a wrong answer by its action's weight
   const float *beta, *error_rate, *epsilon, *query_cost;
   // parameters, [R, ...]
   float *w_in, *w_h, *b, *w_out, *b_out;
@@ -610,7 +610,14 @@ Decision decide(const Runs& m, const Layout& L, int64_t r, Copy& k, int64_t cont
       break;
     }
     case UTIL:  // UtilityGate
-      wants = probs[d.learned] <= m.beta[r];
+      if (m.weighted[r]) {  // the expected cost of the learned action being wrong, in the Python order
+        float risk = 0.0f;
+        for (int a = 0; a < A; ++a)
+          risk += a == d.learned ? 0.0f : probs[a] * (cfg.weighted ? cfg.action_weight[a] : 1.0f);
+        wants = risk >= 1.0f - m.beta[r];
+      } else {
+        wants = probs[d.learned] <= m.beta[r];
+      }
       break;
     case RL_GATE: {  // RLGate: greedy (ties keep the learned action), ε-greedy in training
       const float* q = m.q + r * 2 * m.SC;
@@ -816,6 +823,7 @@ Runs runs_of(const Args& a) {
   m.at_test = a.ptr<uint8_t>("at_test");
   m.learns = a.ptr<uint8_t>("learns");
   m.uniform = a.ptr<uint8_t>("uniform");
+  m.weighted = a.ptr<uint8_t>("weighted");
   m.beta = a.ptr<float>("beta");
   m.error_rate = a.ptr<float>("error_rate");
   m.epsilon = a.ptr<float>("epsilon");

@@ -67,6 +67,7 @@ class _FusedRuns:
             "num_states": learner.run_states.long(), "offset": learner.run_offset.long(),
             "at_test": table.at_test.to(torch.uint8),
             "learns": table.learns.to(torch.uint8), "uniform": table.uniform.to(torch.uint8),
+            "weighted": table.weighted.to(torch.uint8),
             "beta": table.beta, "error_rate": table.error_rate, "epsilon": table.epsilon,
             "query_cost": table.query_cost,
             **_panels(trainer),

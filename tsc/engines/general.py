@@ -60,7 +60,7 @@ class GeneralLoop:
         if name == "entropy":
             return EntropyGate(t.table.beta)
         if name == "util":
-            return UtilityGate(t.table.beta)
+            return UtilityGate(t.table.beta, t.table.weighted, getattr(t.learner, "action_weights", None))
         if t.dqn_gate is not None:  # the trainer's: its network is part of what the batch learns
             return t.dqn_gate
         return RLGate(t.num_states, len(t.runs), t.rl_config, query_cost=t.table.query_cost, rng=CounterRNG(t.seeds),
