@@ -195,5 +195,11 @@ def test_report_errors(tmp_path):
         (job / "metrics.json").write_text(json.dumps(metrics))
     with pytest.raises(ReportError, match="different schedules"):
         report(tmp_path)
+    for job, heuristic in (("job0", "always"), ("job1", "none")):  # asked at every test step: its training is unused
+        metrics = json.loads((tmp_path / job / "metrics.json").read_text())
+        metrics["config"].update(heuristic=heuristic, at_test=job == "job0")
+        (tmp_path / job / "metrics.json").write_text(json.dumps(metrics))
+    report(tmp_path)
+    assert "Always Train+Test" in (tmp_path / "table1.md").read_text()
     proc = subprocess.run([sys.executable, "-m", "tsc.report", str(tmp_path / "nowhere")], capture_output=True, text=True)
     assert proc.returncode == 2 and "is not a folder" in proc.stderr

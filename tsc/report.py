@@ -45,11 +45,12 @@ def paper_results() -> dict:
     return json.loads(resources.files("tsc").joinpath("data/paper_results.json").read_text())
 
 
-def column_of(heuristic: str, at_test: bool) -> str:
-    """A job's column, named by what it ran: queries in training only or also in test."""
+def column_of(heuristic: str, at_test: bool, weighted: bool = False) -> str:
+    """A job's column, named by what it ran: queries in training only or also in test
+    (``weighted``: util weighing its doubt by the action weights, ``Util-weighted``)."""
     if heuristic in ("none", "random"):
         return {"none": "No Oracle", "random": "Random"}[heuristic]
-    name = {"rl": "RL"}.get(heuristic, heuristic.capitalize())
+    name = {"rl": "RL"}.get(heuristic, heuristic.capitalize()) + ("-weighted" if weighted else "")
     return f"{name} Train+Test" if at_test else f"{name} Train"
 
 
@@ -133,7 +134,7 @@ def collect(folder: Path, skip_bad: bool = False) -> pd.DataFrame:
         knob, value = knob_of(c)
         rows.append({
             "job": str(path.parent.relative_to(folder)), "kind": kind, "scenario": c["scenario"], "oracle": c["oracle"],
-            "column": column_of(c["heuristic"], c["at_test"]), "heuristic": c["heuristic"], "knob": knob, "value": value,
+            "column": column_of(c["heuristic"], c["at_test"], bool(c.get("weighted", False))), "heuristic": c["heuristic"], "knob": knob, "value": value,
             "at_test": c["at_test"], "schedule": json.dumps(c["schedule"], sort_keys=True),
             "num_seeds": c["num_seeds"], "failure": m["test/failure_pct"], "failure_std": m["test/failure_pct_std"],
             "failure_per_seed": m["test/failure_pct_per_seed"], "queries": m["test/queries_per_execution"],
@@ -153,7 +154,11 @@ def collect(folder: Path, skip_bad: bool = False) -> pd.DataFrame:
     # a swept knob puts several jobs in one column: each is named by its knob's value
     swept = df.duplicated(["scenario", "oracle", "column"], keep=False) & (df.knob != "")
     df.loc[swept, "column"] = [f"{r.gate} ({KNOB_LABELS[r.knob]} {r.value:g})" for r in df[swept].itertuples()]
-    for scenario, group in df.groupby("scenario"):
+    # a job that asks at every test step (always, at_test, no budget) tests the oracle, not
+    # what it learned: its schedule may differ (+experiment=highway_learned trains it one epoch)
+    unlimited = pd.Series([m["config"].get("budget", -1) < 0 for m in df.metrics], index=df.index)
+    oracle_only = (df.heuristic == "always") & df.at_test.astype(bool) & unlimited
+    for scenario, group in df[~oracle_only].groupby("scenario"):
         if group["schedule"].nunique() > 1:
             raise ReportError(
                 f"runs of '{scenario}' under {folder} used different schedules ({group['schedule'].nunique()} kinds); "
@@ -405,7 +410,8 @@ def tradeoff_table(df: pd.DataFrame, specs: dict[str, Report]) -> pd.DataFrame:
     return points.sort_values(["scenario", "oracle", "gate", "knob", "train_queries"], ignore_index=True)
 
 
-GATE_COLORS = {"Entropy": "tab:blue", "Util": "tab:orange", "RL": "tab:green", "Always": "tab:red"}
+GATE_COLORS = {"Entropy": "tab:blue", "Util": "tab:orange", "Util-weighted": "tab:purple", "RL": "tab:green",
+               "Always": "tab:red"}
 BASELINE_MARKERS = {"No Oracle": "X", "Random": "^", "Always Train": "s", "Always Train+Test": "D"}
 
 

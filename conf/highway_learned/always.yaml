@@ -3,3 +3,5 @@
 defaults:
   - override /oracle: teacher
   - override /heuristic: always
+schedule:
+  epochs: 60   # 1,800 training decisions per seed

@@ -3,3 +3,5 @@
 defaults:
   - override /oracle: teacher
   - override /heuristic: always_test
+schedule:
+  epochs: 1   # its training is never used (the teacher answers every test step): one epoch, to save the time

@@ -1,7 +1,13 @@
 # @package _global_
-# The teacher with heuristic=util (a column of +experiment=highway_learned).
+# The teacher with heuristic=util (a column of +experiment=highway_learned), weighing a
+# wrong answer by learner.action_weights: it asks before an "allow" once a restriction
+# has (1 - beta) / 10 of the doubt, and at most 8 times in an episode of 30 decisions.
 defaults:
   - override /oracle: teacher
   - override /heuristic: util
+schedule:
+  epochs: 60   # 1,800 training decisions per seed
 heuristic:
-  beta: 0.9   # asks when the learned action's probability is at most 0.9: about a quarter of the training steps here
+  weighted: true
+  beta: 0.8
+  budget: 8
