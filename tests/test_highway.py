@@ -229,7 +229,7 @@ def test_preset_composes():
 
 def test_highway_learned_preset_composes_its_columns():
     """+experiment=highway_learned: each column's oracle, gate and schedule (the two
-    that ask at every test step train one epoch), the weighted loss, the cheaper roads."""
+    that ask at every test step train one epoch), the weighted loss, highway-fast's physics."""
     expected = {"none": ("teacher", "none", False, 60), "always": ("teacher", "always", False, 60),
                 "always_test": ("teacher", "always", True, 1), "util": ("teacher", "util", False, 60),
                 "rl": ("teacher", "rl", False, 60), "unassisted": ("expert", "always", True, 1)}
@@ -240,7 +240,7 @@ def test_highway_learned_preset_composes_its_columns():
             cfg = compose(config_name="config", overrides=[f"+highway_learned={column}", "+experiment=highway_learned"])
             assert (cfg.oracle.name, cfg.heuristic.name, cfg.heuristic.at_test, cfg.schedule.epochs) == \
                 (oracle, heuristic, at_test, epochs), column
-            assert cfg.scenario.kind == "highway" and cfg.scenario.simulation_frequency == 3
+            assert cfg.scenario.kind == "highway" and cfg.scenario.simulation_frequency == 5
             assert dict(cfg.learner.action_weights) == {"restrict": 10} and cfg.num_seeds * cfg.scenario.test_episodes >= 150
         util = compose(config_name="config", overrides=["+highway_learned=util", "+experiment=highway_learned"])
     assert util.heuristic.weighted and util.heuristic.budget == 8  # it weighs its doubt and caps its queries

@@ -203,3 +203,23 @@ def test_report_errors(tmp_path):
     assert "Always Train+Test" in (tmp_path / "table1.md").read_text()
     proc = subprocess.run([sys.executable, "-m", "tsc.report", str(tmp_path / "nowhere")], capture_output=True, text=True)
     assert proc.returncode == 2 and "is not a folder" in proc.stderr
+
+
+def test_batches_are_balanced_by_work():
+    """The batched launcher splits groups while a split shortens the busiest worker's
+    share: 4 long jobs and 2 short ones (+experiment=highway_learned's shape) on 2
+    workers end with each worker holding half the work."""
+    from hydra_plugins.tsc_launcher.batched_launcher import _makespan, _split
+
+    def work(group):
+        return sum(w for _, w in group)
+
+    long, short = [(i, 10) for i in range(4)], [(4, 3), (5, 3)]
+    batches = _split([long, short], 2, work)
+    assert sorted(sum(batches, [])) == long + short and _makespan(batches, 2, work) == 23
+    assert [work(b) for b in batches] == sorted((work(b) for b in batches), reverse=True)  # largest first
+    assert _split([[(0, 5), (1, 5)]], 2, work) == [[(0, 5)], [(1, 5)]]  # a batch per worker
+    assert _split([[(0, 5), (1, 5)]], 1, work) == [[(0, 5), (1, 5)]]  # one worker: one batch
+    assert _split([[(0, 9)], [(1, 1)]], 2, work) == [[(0, 9)], [(1, 1)]]  # a single job is never split
+    table1 = [[(i, 1) for i in range(48)]]  # one group of equal jobs: two halves, no more
+    assert [len(b) for b in _split(table1, 2, work)] == [24, 24]

@@ -364,6 +364,18 @@ def scenario_of(cfg: TrainConfig):
     return domain_for(raw.get("kind")).parse(raw, name=name, where=where)
 
 
+def work_of(cfg: TrainConfig) -> int:
+    """A job's training and test steps, all seeds together: what the batched launcher
+    balances its batches by. An episodic domain's (``episode_steps``, ``test_episodes``)
+    epoch is one episode; an automaton's is the schedule's executions."""
+    raw, s = raw_scenario(cfg), cfg.schedule
+    if "episode_steps" in raw and "test_episodes" in raw:
+        steps = int(raw["episode_steps"]) * (s.epochs + int(raw["test_episodes"]))
+    else:
+        steps = s.epochs * sum(s.lengths()) + s.test_executions * s.test_steps
+    return cfg.num_seeds * steps
+
+
 def batch_key(cfg: TrainConfig) -> str:
     """Configs with the same key can train side by side in one batch: everything but
     the per-run settings (seeds, oracle, error rate, heuristic and its thresholds)

@@ -19,7 +19,6 @@ progress: true
 checkpoint: false
 scenario:
   test_episodes: 30
-  simulation_frequency: 3   # 3 physics steps a decision, not 5: 1.6x cheaper (docs/highway.md, "Faster roads")
 # schedule.epochs is each column's (conf/highway_learned/): 60 for the learned controls, 1 for
 # the two that ask at every test step (their training is never used)
 learner:

@@ -122,15 +122,44 @@ def _run_group(cfgs: list, progress: Any) -> Any:
         return err
 
 
-def _split(groups: list[list], workers: int) -> list[list]:
-    """Split the largest groups (by jobs) until there is a batch for every worker:
-    fewer, larger batches amortise the per-step cost; one per worker keeps all busy."""
-    groups = sorted(groups, key=len, reverse=True)
-    while len(groups) < workers and len(groups[0]) > 1:
-        largest = groups.pop(0)
-        half = (len(largest) + 1) // 2
-        groups = sorted(groups + [largest[:half], largest[half:]], key=len, reverse=True)
-    return groups
+def _halves(group: list, work) -> list[list]:
+    """A group's jobs in two halves of about equal work, each in the group's order."""
+    halves = ([], [])
+    for job in sorted(group, key=lambda j: work([j]), reverse=True):  # the heavier job to the lighter half
+        min(halves, key=lambda h: work(h) if h else 0).append(job)
+    return [sorted(h, key=group.index) for h in halves]
+
+
+def _makespan(groups: list[list], workers: int, work) -> float:
+    """The busiest worker's work when the batches start largest first on ``workers``."""
+    loads = [0.0] * workers
+    for g in sorted(groups, key=work, reverse=True):
+        loads[loads.index(min(loads))] += work(g)
+    return max(loads)
+
+
+def _split(groups: list[list], workers: int, work=len) -> list[list]:
+    """Split groups (``work``: of a group) into halves of about equal work while there
+    are fewer batches than workers, or while a split shortens the busiest worker's
+    share: fewer, larger batches amortise the per-step cost; balanced ones keep every
+    worker busy to the end. Largest first, the order the pool starts them in."""
+    groups = sorted(groups, key=work, reverse=True)
+    while True:
+        splittable = [i for i, g in enumerate(groups) if len(g) > 1]
+        if not splittable:
+            return groups
+        if len(groups) < workers:
+            i = splittable[0]
+            groups = sorted(groups[:i] + groups[i + 1:] + _halves(groups[i], work), key=work, reverse=True)
+            continue
+        now = _makespan(groups, workers, work)
+        for i in splittable:
+            candidate = groups[:i] + groups[i + 1:] + _halves(groups[i], work)
+            if _makespan(candidate, workers, work) < now:
+                groups = sorted(candidate, key=work, reverse=True)
+                break
+        else:
+            return groups
 
 
 class _LocalPool:
@@ -204,13 +233,13 @@ class BatchedLauncher(Launcher):
         return _SubmititPool(self.executor, self.submitit)
 
     def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:
-        from tsc.experiment import batch_key, claim_folder, finish, say, scenario_of, to_config, validate
+        from tsc.experiment import batch_key, claim_folder, finish, say, scenario_of, to_config, validate, work_of
 
         setup_globals()
         configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
         Path(str(self.config.hydra.sweep.dir)).mkdir(parents=True, exist_ok=True)
         workers = self.n_jobs if self.n_jobs > 0 else (os.cpu_count() or 1)
-        log.info(f"Launching {len(job_overrides)} jobs as batches ({workers} batches at most, {self.executor})")
+        log.info(f"Launching {len(job_overrides)} jobs as batches (on {workers} workers, {self.executor})")
         pool = self._pool(min(workers, len(job_overrides)))
 
         sweep_configs, outcomes, groups = [], {}, defaultdict(list)
@@ -237,7 +266,7 @@ class BatchedLauncher(Launcher):
                 continue
             groups[batch_key(cfg)].append((i, cfg))
 
-        group_list = _split(list(groups.values()), workers) if groups else []
+        group_list = _split(list(groups.values()), workers, lambda g: sum(work_of(cfg) for _, cfg in g)) if groups else []
         results = pool.run([[cfg for _, cfg in group] for group in group_list]) if group_list else []
         for group, result in zip(group_list, results):
             for k, (i, cfg) in enumerate(group):
