@@ -8,7 +8,10 @@ another). Start-up (building the copies; the first parallel env also starts the
 forkserver, which imports tsc and the simulator once) is timed apart. The two are
 measured in turns, ``--repeats`` times, and the medians printed, with the machine's
 load average and a control: a pure-Python loop split over as many processes, against
-one process (what the cores free of other work can give).
+one process (what the cores free of other work can give). Last, the schedule the
+learned lane-change control needs (``+experiment=highway_learned``): its decisions,
+training and test, at most (an episode ends at a crash), and the wall time they take
+at the measured rate in one process and on ``--workers`` cores.
 
     python benchmarks/env_throughput.py                    # highway (if installed) and Lunar, 10 copies, 2 workers
     python benchmarks/env_throughput.py --copies 5 --workers 2 --domains highway
@@ -89,6 +92,23 @@ def measure(make, allow: int, copies: int, workers: int, steps: int) -> tuple[fl
         env.close()
 
 
+def preset_decisions(preset: str = "highway_learned") -> dict[str, int]:
+    """Each column's decisions, all seeds, training and test (at most), of a preset
+    whose columns are the ``+<preset>`` config group (composed as the sweep does)."""
+    from hydra import compose, initialize_config_dir
+
+    from tsc.config import config_dir
+    from tsc.configstore import register_configs
+    from tsc.experiment import to_config, work_of
+
+    register_configs()
+    with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
+        sweep = compose(config_name="config", overrides=[f"+experiment={preset}"], return_hydra_config=True)
+        columns = str(sweep.hydra.sweeper.params[f"+{preset}"]).split(",")
+        return {c: work_of(to_config(compose(config_name="config", overrides=[f"+{preset}={c}", f"+experiment={preset}"])))
+                for c in columns}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--copies", type=int, default=10)
@@ -101,7 +121,7 @@ def main() -> None:
     print(f"{args.copies} copies, median of {args.repeats}; decisions/s, CPU ms per decision (all processes), "
           f"start-up; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"{'domain':8} {'1 process':>27} {f'{args.workers} workers':>27} {'ratio':>6}")
-    first = None
+    first, rates = None, {}
     for name, (make, allow, episode) in domains(args.domains).items():
         steps = args.steps or episode
         runs = {1: [], args.workers: []}
@@ -111,11 +131,20 @@ def main() -> None:
         first = first or runs[args.workers][0][2]
         (alone, cpu_alone, built_alone), (split, cpu_split, built_split) = (
             [statistics.median(column) for column in zip(*measured)] for measured in runs.values())
+        rates[name] = alone
         print(f"{name:8} {alone:8,.0f} {cpu_alone:7.2f} ms {built_alone:5.1f} s "
               f"{split:8,.0f} {cpu_split:7.2f} ms {built_split:5.1f} s {split / alone:5.2f}x", flush=True)
     print(f"the first parallel start-up (the forkserver's imports) {first:.1f} s; "
           f"load average at the end {os.getloadavg()[0]:.1f}")
     print(f"control: a Python loop in {args.workers} processes runs {control(args.workers):.2f}x as fast as in one")
+    if "highway" in rates:
+        columns = preset_decisions()
+        total = sum(columns.values())
+        alone = rates["highway"]
+        print(f"the schedule the learned control needs (+experiment=highway_learned): {total:,} decisions at most "
+              f"({', '.join(f'{c} {n:,}' for c, n in columns.items())}): {total / alone / 60:.1f} min at "
+              f"{alone:,.0f} decisions/s in one process, {total / alone / 60 / args.workers:.1f} min on "
+              f"{args.workers} free cores (a batch per core)")
 
 
 if __name__ == "__main__":

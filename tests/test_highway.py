@@ -243,4 +243,4 @@ def test_highway_learned_preset_composes_its_columns():
             assert cfg.scenario.kind == "highway" and cfg.scenario.simulation_frequency == 5
             assert dict(cfg.learner.action_weights) == {"restrict": 10} and cfg.num_seeds * cfg.scenario.test_episodes >= 150
         util = compose(config_name="config", overrides=["+highway_learned=util", "+experiment=highway_learned"])
-    assert util.heuristic.weighted and util.heuristic.budget == 8  # it weighs its doubt and caps its queries
+    assert util.heuristic.weighted and util.heuristic.beta == 0.7  # it weighs its doubt by the action weights

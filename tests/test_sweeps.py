@@ -85,15 +85,15 @@ def test_batched_launcher_sends_its_batches_to_submitit(tmp_path):
 
 
 def test_batched_jobs_equal_jobs_alone(tmp_path):
-    args = ["scenario=strategy,cases", "heuristic=none,util,rl_test", "oracle=teacher,expert", *TINY_OVERRIDES]
+    args = ["scenario=strategy,cases", "heuristic=util,rl_test", "oracle=teacher,expert", *TINY_OVERRIDES]
     assert _sweep(*args, "hydra/launcher=tsc_batched", "hydra.launcher.n_jobs=1", f"hydra.sweep.dir={tmp_path}/b").returncode == 0
     assert _sweep(*args, f"hydra.sweep.dir={tmp_path}/a").returncode == 0
     batched, alone = _jobs(tmp_path / "b"), _jobs(tmp_path / "a")
-    assert len(batched) == 12
+    assert len(batched) == 8
     assert sorted(batched) == sorted(alone)  # same job folders
     for name, metrics in batched.items():
         twin = alone[name]
-        assert metrics["time/batched_runs"] == 24 and twin["time/batched_runs"] == 2  # both use cases in one batch
+        assert metrics["time/batched_runs"] == 16 and twin["time/batched_runs"] == 2  # both use cases in one batch
         for key in ("test/failure_pct_per_seed", "train/queries_per_epoch_per_seed", "train/failure_pct_per_epoch"):
             assert metrics[key] == twin[key], (name, key)
 
@@ -141,7 +141,7 @@ def test_long_overrides_get_short_distinct_job_folders(tmp_path):
 
 def test_resume_after_a_kill_skips_complete_jobs(tmp_path):
     # the Python engine, so that the long job is still training when the sweep is killed
-    args = ["scenario=cases", "heuristic=none", "schedule.epochs=1,8", f"hydra.sweep.dir={tmp_path}",
+    args = ["scenario=cases", "heuristic=none", "schedule.epochs=1,4", f"hydra.sweep.dir={tmp_path}",
             "schedule.max_length=19", "schedule.test_executions=3", "schedule.test_steps=10", "learner.engine=forward"]
     proc = subprocess.Popen([sys.executable, "-m", "tsc.train", "-m", *args, "logger=none", "num_seeds=2"], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

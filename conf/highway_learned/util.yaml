@@ -1,7 +1,7 @@
 # @package _global_
 # The teacher with heuristic=util (a column of +experiment=highway_learned), weighing a
 # wrong answer by learner.action_weights: it asks before an "allow" once a restriction
-# has (1 - beta) / 10 of the doubt, and at most 8 times in an episode of 30 decisions.
+# has (1 - beta) / 10 of the doubt (here 3 %).
 defaults:
   - override /oracle: teacher
   - override /heuristic: util
@@ -9,5 +9,4 @@ schedule:
   epochs: 60   # 1,800 training decisions per seed
 heuristic:
   weighted: true
-  beta: 0.8
-  budget: 8
+  beta: 0.7
