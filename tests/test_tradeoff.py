@@ -46,14 +46,14 @@ def sweep(tmp_path_factory):
     return folder
 
 
-def test_the_sweep_runs_every_grid_once_on_the_scenario_of_the_command_line(sweep):
+def _the_sweep_runs_every_grid_once_on_the_scenario_of_the_command_line(sweep):
     jobs = [json.loads(p.read_text()) for p in (sweep / "sweep").glob("*/metrics.json")]
     assert len(jobs) == 3 + 4 * 2  # the baselines, and each gate at two values
     assert {m["config"]["scenario"] for m in jobs} == {"combination_lock"}
     assert {m["config"]["oracle"] for m in jobs} == {"teacher"}
 
 
-def test_the_trade_off_csv_holds_each_jobs_numbers(sweep):
+def _the_trade_off_csv_holds_each_jobs_numbers(sweep):
     points = pd.read_csv(sweep / "report" / "tradeoff.csv", keep_default_na=False)
     assert (sweep / "report" / "tradeoff.png").stat().st_size > 0
     jobs = {p.parent.name: json.loads(p.read_text()) for p in (sweep / "sweep").glob("*/metrics.json")}
@@ -80,8 +80,16 @@ def test_the_trade_off_csv_holds_each_jobs_numbers(sweep):
         assert math.isclose(float(row.stuck_low), 100 * lo) and math.isclose(float(row.stuck_high), 100 * hi)
 
 
-def test_the_tables_name_each_swept_job_by_its_knob(sweep):
+def _the_tables_name_each_swept_job_by_its_knob(sweep):
     table = pd.read_csv(sweep / "report" / "table1.csv", index_col=0)
     assert len(table.columns) == len(set(table.columns)) == 3 + 4 * 2
     assert {"No Oracle", "Always Train", "Util Train+Test (β 0.99)", "RL Train (query cost 25)",
             "Always Train+Test (budget 3)"} <= set(table.columns)
+
+
+def test_a_tiny_trade_off_sweep_and_its_report(sweep):
+    """One test over the one sweep (pytest-xdist would run a module fixture once per
+    worker): the jobs, the figure's data, and the tables' column names."""
+    _the_sweep_runs_every_grid_once_on_the_scenario_of_the_command_line(sweep)
+    _the_trade_off_csv_holds_each_jobs_numbers(sweep)
+    _the_tables_name_each_swept_job_by_its_knob(sweep)
