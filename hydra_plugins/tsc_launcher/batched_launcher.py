@@ -266,7 +266,8 @@ class BatchedLauncher(Launcher):
                 continue
             groups[batch_key(cfg)].append((i, cfg))
 
-        group_list = _split(list(groups.values()), workers, lambda g: sum(work_of(cfg) for _, cfg in g)) if groups else []
+        steps = {i: work_of(cfg) for group in groups.values() for i, cfg in group}  # once per job: _split sums them often
+        group_list = _split(list(groups.values()), workers, lambda g: sum(steps[i] for i, _ in g)) if groups else []
         results = pool.run([[cfg for _, cfg in group] for group in group_list]) if group_list else []
         for group, result in zip(group_list, results):
             for k, (i, cfg) in enumerate(group):
