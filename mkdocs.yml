@@ -67,6 +67,8 @@ nav:
       - Adding a scenario: scenarios.md
       - Adding a domain: domains.md
       - Adding a learner: learners.md
+      - Adding a gate: gates.md
+      - Adding an oracle: adding_oracles.md
   - Results:
       - The paper's targets and ours: paper.md
       - Results in detail: results/README.md
@@ -88,9 +90,12 @@ nav:
       - tsc.learners.network: api/learners_network.md
       - tsc.domains: api/domains.md
       - tsc.scenarios: api/scenarios.md
+      - tsc.plugins: api/plugins.md
+      - tsc.runs: api/runs.md
+      - tsc.gates: api/gates.md
+      - tsc.gates.rl: api/rl_gate.md
       - tsc.oracles: api/oracles.md
-      - tsc.heuristics: api/heuristics.md
-      - tsc.rl_gate: api/rl_gate.md
+      - tsc.oracles.panel: api/panel.md
       - tsc.envs.automata: api/envs_automata.md
       - tsc.envs.lunar: api/envs_lunar.md
       - tsc.envs.episodes: api/envs_episodes.md

@@ -7,10 +7,13 @@
   sdists carry them inside the package as ``tsc/conf`` (``tsc.config.config_dir()``
   finds either).
 - The limits the native module shares with Python are defined once, in
-  ``tsc/core.py``: they are read from it here and compiled in as macros.
+  ``tsc/core.py``: they are read from it here and compiled in as macros, with a hash
+  of ``fused.cpp`` (so that a test tells a module built from another source). Which
+  gates, oracles and streams the module implements it declares itself.
 """
 
 import ast
+import hashlib
 import sys
 from pathlib import Path
 
@@ -21,8 +24,8 @@ flags = [] if sys.platform == "win32" else ["-O3", "-std=c++17", "-ffp-contract=
 
 
 def native_constants() -> list[tuple[str, str]]:
-    """``tsc/core.py``'s limits and the heuristics' and streams' indices, as
-    ``TSC_<NAME>`` macros for ``fused.cpp`` (read, not imported: the build has no torch)."""
+    """``tsc/core.py``'s limits as ``TSC_<NAME>`` macros for ``fused.cpp`` (read, not
+    imported: the build has no torch), and ``TSC_SOURCE_HASH`` (``tsc.native.source_hash``)."""
     values = {}
     for node in ast.parse(Path("tsc/core.py").read_text()).body:
         if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
@@ -30,10 +33,9 @@ def native_constants() -> list[tuple[str, str]]:
                 values[node.targets[0].id] = ast.literal_eval(node.value)
             except ValueError:
                 pass
-    macros = {"ABI_VERSION": values["NATIVE_ABI"], "NUM_STREAMS": len(values["STREAMS"]),
+    macros = {"ABI_VERSION": values["NATIVE_ABI"],
               **{k: values[k] for k in ("MAX_MEMBERS", "MAX_HORIZON", "MAX_ACTIONS", "MAX_HIDDEN")},
-              **{f"HEURISTIC_{n.upper()}": i for i, n in enumerate(values["HEURISTICS"])},
-              **{f"STREAM_{n.upper()}": i for i, n in enumerate(values["STREAMS"])}}
+              "SOURCE_HASH": '"' + hashlib.sha256(Path("tsc/csrc/fused.cpp").read_bytes()).hexdigest()[:16] + '"'}
     return [(f"TSC_{k}", str(v)) for k, v in macros.items()]
 
 

@@ -12,17 +12,32 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import torch
+import yaml
 
 from tsc.domains.lunar import LunarScenario, LunarTrainer
 from tsc.config import Schedule
-from tsc.core import RunSpec
+from tsc.gates import gate_for
+from tsc.runs import RunSpec
 
-COLUMNS = [("none", False), ("random", False), ("always", False), ("always", True), ("entropy", False),
-           ("util", False), ("rl", False)]
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+# Table II's columns (conf/experiment/table2.yaml), each with its YAML's defaults
+COLUMNS = ["none", "random", "always", "always_test", "entropy", "util", "rl"]
+
+
+def column_runs(landers: int) -> list[RunSpec]:
+    """``landers`` runs, one Table II column after another."""
+    runs = []
+    for k in range(landers):
+        option = yaml.safe_load((CONF / "heuristic" / f"{COLUMNS[k % len(COLUMNS)]}.yaml").read_text())
+        option.pop("defaults")
+        runs.append(RunSpec(k, gate_for(option["name"]).schema(**option)))
+    return runs
 
 
 def raw_gym(landers: int, steps: int) -> float:
@@ -38,7 +53,7 @@ def raw_gym(landers: int, steps: int) -> float:
 
 
 def pipeline(landers: int, epochs: int) -> tuple[float, float]:
-    runs = [RunSpec(seed=k, heuristic=COLUMNS[k % 7][0], at_test=COLUMNS[k % 7][1], beta=0.9) for k in range(landers)]
+    runs = column_runs(landers)
     trainer = LunarTrainer(LunarScenario(), runs, Schedule(epochs=epochs))
     start = time.perf_counter()
     results = trainer.train()

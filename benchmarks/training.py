@@ -21,8 +21,6 @@ import subprocess
 import sys
 import time
 
-HEURISTICS = ["none", "random", "always", "entropy", "util", "rl"]
-
 
 def child(runs: int, epochs: int, engine: str, threads: int) -> None:
     from pathlib import Path
@@ -34,13 +32,15 @@ def child(runs: int, epochs: int, engine: str, threads: int) -> None:
     from tsc.learners.iosti import IostiConfig as LearnerConfig
     from tsc.scenarios import parse_scenario
     from tsc.config import Schedule
-    from tsc.core import RunSpec
+    from tsc.gates import builtin_gates
+    from tsc.runs import RunSpec
 
     torch.set_num_threads(threads)
     raw = yaml.safe_load((Path(__file__).resolve().parents[1] / "conf/scenario/strategy.yaml").read_text())
     raw.pop("defaults", None)
     scenario = parse_scenario(raw, "strategy")
-    specs = [RunSpec(seed=k, heuristic=HEURISTICS[k % 6], beta=0.5) for k in range(runs)]
+    gates = [g.name for g in builtin_gates() if g.native]  # every gate the native loop runs, in turn
+    specs = [RunSpec(k, gates[k % len(gates)]) for k in range(runs)]
     schedule = Schedule(epochs=epochs)
     trainer = AutomataTrainer(scenario, specs, schedule, LearnerConfig(engine=engine))
     start = time.perf_counter()

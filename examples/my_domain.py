@@ -24,7 +24,7 @@ import torch
 from tsc.domains import Report, ReportRow
 from tsc.domains.episodes import EpisodeDomain, EpisodeTrainer
 from tsc.envs.episodes import ControlStateTransform, EpisodeEnv
-from tsc.oracles import restriction_answer_tables
+from tsc.oracles.tables import restriction_answer_tables
 
 RESTRICT, ALLOW = 0, 1
 LEFT, NO_PUSH, RIGHT = 0, 1, 2  # MountainCar-v0's actions

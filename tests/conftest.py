@@ -25,3 +25,40 @@ def scenario(request):
 
 TINY = dict(epochs=2, max_length=3, repeats=1, test_executions=3, test_steps=10)
 TINY_OVERRIDES = [f"schedule.{k}={v}" for k, v in TINY.items()]
+
+
+def run(seed: int, heuristic: str = "none", oracle: str = "teacher", **fields):
+    """A run of ``heuristic`` and ``oracle``, with those of ``fields`` their schemas have
+    (a batch of every gate can then share one set of settings)."""
+    import dataclasses
+
+    from tsc.gates import gate_for
+    from tsc.oracles import oracle_for
+    from tsc.runs import RunSpec
+
+    known = {f.name for p in (gate_for(heuristic), oracle_for(oracle)) for f in dataclasses.fields(p.schema)}
+    return RunSpec(seed, heuristic, oracle, **{k: v for k, v in fields.items() if k in known})
+
+
+def every_gate(seed: int = 0, native: bool = False, **fields) -> list:
+    """A run of every built-in gate (``native``: only those the native engine is
+    expected to implement), seeds from ``seed``, each with those of ``fields`` its
+    schema has; then the expert, an erring teacher and a budget among them."""
+    from tsc.gates import builtin_gates
+
+    gates = [g.name for g in builtin_gates() if g.native or not native]
+    runs = [run(seed + k, name, **fields) for k, name in enumerate(gates)]
+    n = seed + len(runs)
+    return runs + [run(n, gates[-1], "expert", at_test=True, **fields), run(n + 1, gates[-1], error_rate=0.3, **fields),
+                   run(n + 2, gates[-2], budget=2, at_test=True, **fields)]
+
+
+def gate_config(heuristic: str, **fields):
+    """``heuristic``'s config with those of ``fields`` its schema has."""
+    return run(0, heuristic, **fields).gate
+
+
+def builtin_gate_names() -> list[str]:
+    from tsc.gates import BUILTIN
+
+    return list(BUILTIN)

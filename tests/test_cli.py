@@ -43,3 +43,26 @@ def test_unknown_scenario_fails_clearly(tmp_path):
     proc = _train("scenario=lunr", f"hydra.run.dir={tmp_path}/run", cwd=ROOT)
     assert proc.returncode != 0
     assert "Could not find 'scenario/lunr'" in proc.stderr and "Available options" in proc.stderr
+
+
+def test_a_gate_outside_tsc_margin_and_the_lazy_oracle_run_from_the_command_line(tmp_path):
+    """``heuristic=tests.toy_gate`` (a module no tsc file names), ``heuristic=margin``
+    and ``oracle=lazy`` run as a sweep on the basic launcher: each job its folder, its
+    field recorded, and a batch the native module does not claim said in one line."""
+    proc = _train("-m", "scenario=cases", "heuristic=tests.toy_gate,margin", "oracle=teacher,lazy",
+                  "hydra/launcher=basic", f"hydra.sweep.dir={tmp_path}/sweep", cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    jobs = {(m["config"]["heuristic"], m["config"]["oracle"]): m
+            for m in (json.loads(p.read_text()) for p in (tmp_path / "sweep").glob("*/metrics.json"))}
+    assert set(jobs) == {(g, o) for g in ("tests.toy_gate", "margin") for o in ("teacher", "lazy")}
+    assert jobs["tests.toy_gate", "teacher"]["config"]["p"] == 1.0 and jobs["margin", "lazy"]["config"]["p_silent"] == 0.5
+    log = proc.stdout + proc.stderr
+    assert "cannot run heuristic=tests.toy_gate (not in the native module)" in log
+    assert "cannot run oracle=lazy (not in the native module)" in log or "native module is not built" in log
+
+
+def test_a_gate_field_out_of_its_range_is_one_line(tmp_path):
+    proc = _train("scenario=cases", "heuristic=tests.toy_gate", "heuristic.p=2", f"hydra.run.dir={tmp_path}/run",
+                  cwd=ROOT)
+    assert proc.returncode == 2
+    assert "heuristic.p=2.0 is outside [0, 1]" in proc.stdout + proc.stderr

@@ -21,15 +21,18 @@ def _compose(overrides, config_dir=CONF):
         return compose(config_name="config", overrides=overrides)
 
 
-@pytest.mark.parametrize("group,options", [
-    ("scenario", ["cases", "strategy", "combination_lock"]),
-    ("oracle", ["teacher", "expert"]),
-    ("heuristic", ["none", "random", "always", "always_test", "entropy", "util", "rl", "rl_test"]),
-])
-def test_every_config_in_every_group_composes(group, options):
+@pytest.mark.parametrize("group", ["scenario", "oracle", "heuristic", "learner"])
+def test_every_config_in_every_group_composes_and_validates(group):
+    from tsc.experiment import to_config, validate
+
+    options = sorted(p.stem for p in (ROOT / "conf" / group).glob("*.yaml"))
+    assert options
     for option in options:
-        cfg = _compose([f"{group}={option}"])
+        if option in ("highway",) and importlib.util.find_spec("highway_env") is None:
+            continue
+        cfg = _compose([f"{group}={option}", "heuristic.budget=3"])  # (a person is asked at most 3 times)
         assert cfg[group] is not None
+        validate(to_config(cfg))
 
 
 def test_unknown_option_fails_at_composition():
@@ -54,16 +57,20 @@ def test_table1_preset_queries_at_test_in_its_entropy_and_util_columns():
 
 def test_wrong_type_and_unknown_field_fail_at_composition():
     with pytest.raises(ConfigCompositionException, match="heuristic.beta=abc"):
-        _compose(["heuristic.beta=abc"])
+        _compose(["heuristic=util", "heuristic.beta=abc"])
     with pytest.raises(ConfigCompositionException, match="betta"):
-        _compose(["heuristic.betta=0.3"])
+        _compose(["heuristic=util", "heuristic.betta=0.3"])
+    with pytest.raises(ConfigCompositionException, match="Could not override 'heuristic.beta'"):
+        _compose(["heuristic.beta=0.3"])  # a field of another gate: heuristic=always has no beta
 
 
 @pytest.mark.parametrize("override,message", [
-    ("heuristic.beta=1.5", r"heuristic.beta=1.5 is outside \[0, 1\]"),
-    ("heuristic.budget=-3", "heuristic.budget=-3"),
+    ("heuristic=util heuristic.beta=1.5", r"heuristic.beta=1.5 is outside \[0, 1\]"),
+    ("heuristic.budget=-3", r"heuristic.budget=-3 is outside \[-1, inf\)"),
     ("oracle.error_rate=2", r"oracle.error_rate=2.0 is outside \[0, 1\]"),
-    ("heuristic.name=psychic", "heuristic.name='psychic' is unknown"),
+    ("heuristic=margin heuristic.delta=-0.1", r"heuristic.delta=-0.1 is outside \[0, 1\]"),
+    ("oracle=lazy oracle.p_silent=1.5", r"oracle.p_silent=1.5 is outside \[0, 1\]"),
+    ("heuristic.name=psychic", "unknown heuristic 'psychic'"),
     ("learner.grad_mode=bptt", "learner.grad_mode=.bptt. is unknown; choose one of"),
     ("rollouts=some", "rollouts='some' is unknown"),
     ("schedule.max_length=0", "schedule.max_length=0 must be >= 1"),
@@ -75,7 +82,7 @@ def test_wrong_type_and_unknown_field_fail_at_composition():
                  marks=pytest.mark.skipif(importlib.util.find_spec("wandb") is not None, reason="wandb is installed")),
 ])
 def test_out_of_range_values_fail_before_work(tmp_path, override, message):
-    cfg = _compose(TINY_OVERRIDES + [override])
+    cfg = _compose(TINY_OVERRIDES + override.split())
     with pytest.raises(ConfigError, match=message):
         run_experiment(cfg, tmp_path)
     assert not (tmp_path / "metrics.json").exists()

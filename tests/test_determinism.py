@@ -1,17 +1,12 @@
 import torch
 
-from tests.conftest import load_scenario
+from tests.conftest import every_gate, load_scenario, run
 from tsc.domains.automata import AutomataTrainer
 from tsc.config import Schedule
-from tsc.core import RunSpec
+from tsc.runs import RunSpec
 
 SCHEDULE = Schedule(epochs=2, max_length=5, repeats=2, test_executions=6, test_steps=30)
-MIXED = [
-    RunSpec(seed=4, heuristic="none"), RunSpec(seed=5, heuristic="random"),
-    RunSpec(seed=6, heuristic="always", oracle="expert", at_test=True), RunSpec(seed=7, heuristic="entropy", beta=0.25),
-    RunSpec(seed=8, heuristic="util", beta=0.95, budget=2), RunSpec(seed=9, heuristic="rl", at_test=True, query_cost=1.0),
-    RunSpec(seed=10, heuristic="always", error_rate=0.3),
-]
+MIXED = every_gate(seed=4, query_cost=1.0)
 
 
 def _numbers(scenario, runs):
@@ -49,8 +44,7 @@ def test_runs_of_different_scenarios_in_one_batch_equal_runs_alone():
     """The disjoint union of the three use cases: each run computes what it does alone."""
     names = ("cases", "strategy", "combination_lock")
     scenarios = {n: load_scenario(n) for n in names}
-    runs = [RunSpec(seed=3, heuristic="util", beta=0.95), RunSpec(seed=4, heuristic="rl", at_test=True),
-            RunSpec(seed=5, heuristic="entropy", beta=0.25, oracle="expert"), RunSpec(seed=6, heuristic="always")]
+    runs = every_gate(seed=3)
     per_run = [scenarios[names[i % 3]] for i in range(len(runs))]
     trainer = AutomataTrainer(per_run, runs, SCHEDULE)
     trainer.train()

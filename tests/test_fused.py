@@ -7,26 +7,20 @@ import logging
 import pytest
 import torch
 
-from tests.conftest import load_scenario
+from tests.conftest import every_gate, load_scenario, run
 from tsc import engines, native
-from tsc.config import RLGateConfig
 from tsc.domains.automata import AutomataTrainer
 from tsc.domains.lunar import LunarScenario, LunarTrainer
 from tsc.envs.automata import SharedAutomataEnv
 from tsc.learners.iosti import ForwardAccumulationLearner, IostiConfig as LearnerConfig
 from tsc.config import Schedule
-from tsc.core import RunSpec
+from tsc.runs import RunSpec
 
 pytestmark = pytest.mark.skipif(native.module is None, reason="the native module is not built")
 
 SCHEDULE = Schedule(epochs=2, max_length=5, repeats=2, test_executions=6, test_steps=30)
-EVERY_HEURISTIC = [
-    RunSpec(seed=4, heuristic="none"), RunSpec(seed=5, heuristic="random"),
-    RunSpec(seed=6, heuristic="always", oracle="expert", at_test=True),  # the expert: case 3 on Cases
-    RunSpec(seed=7, heuristic="entropy", beta=0.25), RunSpec(seed=8, heuristic="util", beta=0.95, budget=2),
-    RunSpec(seed=9, heuristic="rl", at_test=True, query_cost=1.0), RunSpec(seed=10, heuristic="always", error_rate=0.3),
-    RunSpec(seed=11, heuristic="entropy", beta=0.1, oracle="expert", at_test=True, budget=3),
-]
+# every gate the native engine implements; the expert among them: case 3 on Cases
+EVERY_HEURISTIC = every_gate(seed=4, native=True, query_cost=1.0)
 PARAM_TOLERANCE = 1e-5
 
 
@@ -35,7 +29,7 @@ def _numbers(trainer):
     results = trainer.test()
     numbers = [(r.test_failure_pct, r.test_queries_per_execution, r.train_failure_pct_per_epoch,
                 r.train_queries_per_epoch, r.test_total_reward, r.test_outcomes) for r in results]
-    return numbers, trainer.learner.params, trainer.q_table
+    return numbers, trainer.learner.params, trainer.gate_state.get("rl", {}).get("q_table")
 
 
 def _assert_same(reference, ours):
@@ -46,8 +40,8 @@ def _assert_same(reference, ours):
     assert (qa is None and qb is None) or torch.equal(qa, qb)
 
 
-def _automata(scenario, engine, runs=EVERY_HEURISTIC, schedule=SCHEDULE, rl=None, loop="auto", **learner):
-    return AutomataTrainer(scenario, runs, schedule, LearnerConfig(engine=engine, **learner), rl=rl, loop=loop)
+def _automata(scenario, engine, runs=EVERY_HEURISTIC, schedule=SCHEDULE, loop="auto", **learner):
+    return AutomataTrainer(scenario, runs, schedule, LearnerConfig(engine=engine, **learner), loop=loop)
 
 
 @pytest.mark.parametrize("learner", [
@@ -107,10 +101,8 @@ def test_fused_runs_are_the_same_alone_in_a_batch_and_on_two_threads():
 
 
 def test_lunar_fused_step_loop_equals_autograd():
-    runs = [RunSpec(seed=k, heuristic=h, at_test=k % 2 == 0, beta=0.9, budget=5 if h == "util" else -1,
-                    error_rate=0.2 if k == 2 else 0.0)
-            for k, h in enumerate(["none", "random", "always", "always", "entropy", "util", "rl"])]
-    runs.append(RunSpec(seed=7, heuristic="util", beta=0.9, weighted=True))
+    runs = every_gate(native=True, beta=0.9)
+    runs.append(run(len(runs), "util", beta=0.9, weighted=True))
     scenario = LunarScenario(episode_steps=30, test_episodes=2)
 
     def trainer(engine):
@@ -141,16 +133,15 @@ def test_case_3_trains_on_the_recorded_action(scenario):
 
 def test_dqn_gate_runs_on_the_general_loop_with_a_line_saying_so(caplog):
     s = load_scenario("strategy")
-    runs = [RunSpec(seed=1, heuristic="rl", at_test=True), RunSpec(seed=2, heuristic="util", beta=0.9)]
+    runs = [RunSpec(seed=1, heuristic="rl", at_test=True, variant="dqn"), RunSpec(seed=2, heuristic="util", beta=0.9)]
     schedule = Schedule(epochs=1, max_length=6, repeats=1, test_executions=2, test_steps=10)
-    rl = RLGateConfig(variant="dqn")
     engines._said.clear()
     with caplog.at_level(logging.INFO, logger="tsc"):
         torch.manual_seed(0)
-        ours = _numbers(_automata(s, "fused", runs=runs, schedule=schedule, rl=rl))
+        ours = _numbers(_automata(s, "fused", runs=runs, schedule=schedule))
     assert sum("cannot run heuristic.variant=dqn" in r.message for r in caplog.records) == 1
     torch.manual_seed(0)
-    reference = _numbers(_automata(s, "autograd", runs=runs, schedule=schedule, rl=rl))
+    reference = _numbers(_automata(s, "autograd", runs=runs, schedule=schedule))
     assert ours[0] == reference[0]
 
 
@@ -212,17 +203,15 @@ def test_native_streams_are_the_python_streams():
 
 
 def test_the_native_module_is_built_with_the_python_constants():
-    """tsc/core.py owns every limit and index the native code also knows; the
-    module exports what it was built with, and tsc.native refuses a module whose
-    values differ (a constant changed on one side only)."""
+    """tsc/core.py owns every limit the native code also knows; the module exports
+    what it was built with, and tsc.native refuses a module whose values differ (a
+    constant changed on one side only)."""
     assert native.module.constants() == native.expected_constants()
 
 
-def test_a_constant_changed_on_the_python_side_refuses_the_built_module(monkeypatch):
+def test_a_limit_changed_on_the_python_side_refuses_the_built_module(monkeypatch):
     from tsc import core
 
     monkeypatch.setattr(core, "MAX_MEMBERS", core.MAX_MEMBERS + 1)
     module, missing = native._load()
-    assert module is None and "built from another version of tsc" in missing
-    monkeypatch.setattr(core, "HEURISTICS", core.HEURISTICS[::-1])
-    assert native._load()[0] is None
+    assert module is None and "other limits" in missing

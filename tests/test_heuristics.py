@@ -7,13 +7,17 @@ from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss
 
 from tests.conftest import load_scenario
-from tsc.heuristics import AlwaysQuery, EntropyGate, QueryGate, UtilityGate
-from tsc.config import RLGateConfig
-from tsc.rl_gate import RLGate
+from tsc.gates import QueryGate, builtin_gates
+from tsc.gates.always import AlwaysQuery
+from tsc.gates.entropy import EntropyQuery
+from tsc.gates.margin import MarginQuery
+from tsc.gates.q_learning import RLGate, Rewards
+from tsc.gates.rl import RLConfig
+from tsc.gates.util import UtilQuery
 from tsc.rng import CounterRNG
 from tsc.domains.automata import AutomataTrainer
 from tsc.config import Schedule
-from tsc.core import RunSpec
+from tsc.runs import RunSpec
 
 
 def _td(probs, output, mask, action):
@@ -27,7 +31,7 @@ def test_entropy_rule_hand_worked():
     td = _td([[0.5, 0.5, 0.0], [0.99, 0.01, 0.0], [0.5, 0.5, 0.0]],
              [[0.4, 0.4, 0.2], [0.9, 0.0091, 0.0909], [0.05, 0.05, 0.9]],
              [[True, True, False]] * 3, [0, 0, 0])
-    EntropyGate(torch.tensor([0.25]))(td)
+    EntropyQuery(torch.tensor([0.25]))(td)
     # IG = H(s) - sum over unexecutable answers of p(s,o) * log2 |en_C(s)|
     h1 = 1.0
     h2 = -(0.99 * torch.log2(torch.tensor(0.99)) + 0.01 * torch.log2(torch.tensor(0.01)))
@@ -38,14 +42,14 @@ def test_entropy_rule_hand_worked():
 
 def test_entropy_never_queries_with_one_enabled_action():
     td = _td([[1.0, 0.0, 0.0]], [[0.3, 0.3, 0.4]], [[True, False, False]], [0])
-    EntropyGate(torch.tensor([0.0]))(td)
+    EntropyQuery(torch.tensor([0.0]))(td)
     assert td["gate", "info_gain"].item() == 0.0 and not td["gate", "wants"].item()
 
 
 def test_util_rule_hand_worked():
     td = _td([[0.96, 0.04, 0.0], [0.96, 0.04, 0.0], [0.95, 0.05, 0.0]], [[0.9, 0.05, 0.05]] * 3,
              [[True, True, False]] * 3, [0, 1, 0])
-    UtilityGate(torch.tensor([0.95]))(td)
+    UtilQuery(torch.tensor([0.95]))(td)
     assert torch.allclose(td["gate", "confidence"], torch.tensor([0.96, 0.04, 0.95]))
     assert td["gate", "wants"].tolist() == [False, True, True]  # keep iff p > beta
 
@@ -57,12 +61,12 @@ def test_weighted_util_asks_at_the_doubt_a_costly_miss_is_worth():
     probs = [[0.02, 0.98], [0.005, 0.995], [0.98, 0.02], [0.3, 0.7]]
     td = _td(probs, probs, [[True, True]] * 4, [1, 1, 0, 1])
     beta = torch.full((4,), 0.9)
-    UtilityGate(beta, torch.ones(4, dtype=torch.bool), torch.tensor([10.0, 1.0]))(td)
+    UtilQuery(beta, torch.ones(4, dtype=torch.bool), torch.tensor([10.0, 1.0]))(td)
     # 10 * 0.02 = 0.2 >= 0.1; 10 * 0.005 = 0.05 < 0.1; 1 * 0.02 < 0.1; 10 * 0.3 >= 0.1
     assert td["gate", "wants"].tolist() == [True, False, False, True]
-    UtilityGate(beta)(td)
+    UtilQuery(beta)(td)
     assert td["gate", "wants"].tolist() == [False, False, False, True]
-    mixed = UtilityGate(beta, torch.tensor([True, False, True, False]), torch.tensor([10.0, 1.0]))
+    mixed = UtilQuery(beta, torch.tensor([True, False, True, False]), torch.tensor([10.0, 1.0]))
     assert mixed(td)["gate", "wants"].tolist() == [True, False, False, True]
 
 
@@ -73,8 +77,8 @@ def test_weighted_util_with_equal_weights_is_util():
     action = torch.multinomial(p, 1, generator=g).squeeze(-1)
     td = _td(p.tolist(), p.tolist(), [[True] * 3] * 200, action.tolist())
     beta = torch.full((200,), 0.5)
-    plain = UtilityGate(beta)(td)["gate", "wants"].clone()
-    weighted = UtilityGate(beta, torch.ones(200, dtype=torch.bool), torch.ones(3))(td)["gate", "wants"]
+    plain = UtilQuery(beta)(td)["gate", "wants"].clone()
+    weighted = UtilQuery(beta, torch.ones(200, dtype=torch.bool), torch.ones(3))(td)["gate", "wants"]
     doubt = 1 - p.gather(-1, action[:, None]).squeeze(-1)
     away = (doubt - 0.5).abs() > 1e-4  # away from the threshold, where the two sums may round apart
     assert plain.any() and (~plain).any()
@@ -83,7 +87,7 @@ def test_weighted_util_with_equal_weights_is_util():
 
 def test_at_test_and_budget():
     td = _td([[0.5, 0.5, 0.0]] * 4, [[0.4, 0.4, 0.2]] * 4, [[True, True, False]] * 4, [0] * 4)
-    gate = QueryGate({"always": AlwaysQuery()}, kind=torch.tensor([2, 2, 2, 2]),
+    gate = QueryGate({"always": AlwaysQuery()}, kind=torch.tensor([0, 0, 0, 0]),
                      at_test=torch.tensor([False, True, True, False]), budget=torch.tensor([-1, -1, 2, 0]))
     gate.begin(1, testing=True)
     assert gate(td.clone())["gate", "query"].tolist() == [False, True, True, False]
@@ -95,8 +99,8 @@ def test_at_test_and_budget():
 
 
 def test_rl_update_is_tabular_q_learning_and_one_dqn_loss_step():
-    cfg = RLGateConfig()
-    gate = RLGate(num_states=3, runs=1, cfg=cfg, query_cost=torch.zeros(1), rng=CounterRNG(torch.tensor([1])))
+    gate = RLGate(num_states=3, runs=1, rewards=Rewards.of([RLConfig()]), rng=CounterRNG(torch.tensor([1])),
+                  epsilon=torch.tensor([0.05]))
     q0 = torch.tensor([[1.0, 2.0, -1.0], [0.5, 3.0, 4.0]])  # weight[action, state]
     gate.q_net.weight.data.copy_(q0)
     gate.begin(1, testing=False)
@@ -127,7 +131,7 @@ def test_rl_update_is_tabular_q_learning_and_one_dqn_loss_step():
 
 
 def test_rl_reward_streak_and_query_cost():
-    gate = RLGate(2, 1, RLGateConfig(), query_cost=torch.tensor([1.0]), rng=CounterRNG(torch.tensor([0])))
+    gate = RLGate(2, 1, Rewards.of([RLConfig(query_cost=1.0)]), CounterRNG(torch.tensor([0])), torch.tensor([0.05]))
     gate.begin(1, testing=False)
     fails = [False] * 6 + [True, False]
     rewards = [float(gate.reward(torch.tensor([f]), torch.tensor([q]))) for f, q in zip(fails, [False] * 7 + [True])]
@@ -139,17 +143,29 @@ def test_rl_test_is_greedy_and_frozen():
     trainer = AutomataTrainer(s, [RunSpec(seed=3, heuristic="rl", at_test=True)], Schedule(epochs=1, max_length=4,
                               repeats=1, test_executions=4, test_steps=15), loop="general")
     trainer.train()
-    q = trainer.q_table.clone()
+    table = trainer.gate_state["rl"]["q_table"]
+    q = table.clone()
     assert q.abs().sum() > 0  # training updated the Q-table
     trainer.test()
-    assert torch.equal(q, trainer.q_table)
-    assert trainer.loop().gate.heuristics["rl"].q_net.weight.data_ptr() == trainer.q_table.data_ptr()  # one table
+    assert torch.equal(q, table)
+    assert trainer.loop().gate.module("rl").q_net.weight.data_ptr() == table.data_ptr()  # one table
 
 
-@pytest.mark.parametrize("heuristic", ["entropy", "util", "rl"])
+def test_margin_rule_hand_worked():
+    """Ask iff the two likeliest enabled actions' probabilities differ by less than delta."""
+    td = _td([[0.5, 0.4, 0.1], [0.9, 0.1, 0.0], [0.45, 0.45, 0.1], [1.0, 0.0, 0.0]], [[0.4, 0.4, 0.2]] * 4,
+             [[True, True, True]] * 3 + [[True, False, False]], [0, 0, 1, 0])
+    MarginQuery(torch.full((4,), 0.2))(td)
+    assert torch.allclose(td["gate", "margin"], torch.tensor([0.1, 0.8, 0.0, 1.0]))
+    assert td["gate", "wants"].tolist() == [True, False, True, False]  # one enabled action: never
+
+
+@pytest.mark.parametrize("heuristic", [g.name for g in builtin_gates() if g.adaptive])
 def test_heuristics_write_their_reasons(heuristic):
+    """Every gate whose queries depend on the learner writes what it decided on
+    (its module's out_keys beyond its wish), at every step."""
     s = load_scenario("combination_lock")
-    trainer = AutomataTrainer(s, [RunSpec(seed=0, heuristic=heuristic, beta=0.5)], Schedule(epochs=1, max_length=2,
+    trainer = AutomataTrainer(s, [RunSpec(0, heuristic)], Schedule(epochs=1, max_length=2,
                               repeats=1, test_executions=2, test_steps=5), loop="general")
     seen = []
     env = trainer.make_env(1)
@@ -158,19 +174,17 @@ def test_heuristics_write_their_reasons(heuristic):
     trainer.learner.begin(1)
     loop.gate.begin(1, testing=False)
     loop.execute(env, 3, train=True, on_step=seen.append)
-    reason = {"entropy": "info_gain", "util": "confidence", "rl": "q_values"}[heuristic]
-    assert all(("gate", reason) in td.keys(True) and ("gate", "query") in td.keys(True) for td in seen)
+    reasons = [k for k in loop.gate.module(heuristic).out_keys if k != ("gate", "wants")]
+    assert reasons and all(all(k in td.keys(True) for k in (*reasons, ("gate", "query"))) for td in seen)
 
 
 def test_dqn_variant_learns_and_writes_q_values():
-    from tsc.config import RLGateConfig
-    from tsc.rl_gate import DQNGate
+    from tsc.gates.q_learning import DQNGate
 
     s = load_scenario("strategy")
-    trainer = AutomataTrainer(s, [RunSpec(seed=1, heuristic="rl", at_test=True), RunSpec(seed=2, heuristic="rl")],
-                              Schedule(epochs=1, max_length=8, repeats=2, test_executions=2, test_steps=10),
-                              rl=RLGateConfig(variant="dqn"))
-    gate = trainer.dqn_gate
+    trainer = AutomataTrainer(s, [RunSpec(1, "rl", at_test=True, variant="dqn"), RunSpec(2, "rl", variant="dqn")],
+                              Schedule(epochs=1, max_length=8, repeats=2, test_executions=2, test_steps=10))
+    gate = trainer.gate_state["rl"]["dqn"]
     assert isinstance(gate, DQNGate)
     before = gate.q_net.w2.detach().clone()
     trainer.train()

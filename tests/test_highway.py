@@ -22,10 +22,11 @@ from tsc.envs.highway import (  # noqa: E402
 )
 from tsc.experiment import run_experiment  # noqa: E402
 from tsc.learners.iosti import IostiConfig as LearnerConfig  # noqa: E402
-from tsc.oracles import ORACLES  # noqa: E402
+from tsc.core import TABLES  # noqa: E402
 from tsc.scenarios import ScenarioError  # noqa: E402
 from tsc.config import Schedule  # noqa: E402
-from tsc.core import RunSpec  # noqa: E402
+from tsc.runs import RunSpec  # noqa: E402
+from tests.conftest import every_gate, run  # noqa: E402
 
 register_configs()
 
@@ -96,7 +97,7 @@ def test_teacher_restricts_a_change_into_a_vehicle_beside_and_the_expert_allows_
     env.start()
     highway = _alone_on_the_road(env)
     change = _free_side(highway.vehicle)
-    teacher, expert, adversary = (restriction_oracle_tables(GapTransform().num_states)[ORACLES.index(o)]
+    teacher, expert, adversary = (restriction_oracle_tables(GapTransform().num_states)[TABLES.index(o)]
                                   for o in ("teacher", "expert", "adversary"))
     assert not env.criterion.forbids(highway, change)  # an empty target lane: both allow
     assert teacher[3, 0].tolist() == [False, True] and expert[3, 0].tolist() == [False, True]
@@ -176,7 +177,7 @@ def _numbers(trainer):
 
 def test_a_run_in_a_batch_equals_the_run_alone_and_the_same_seed_the_same_numbers():
     scenario = HighwayScenario(episode_steps=8, test_episodes=2, driver="careless", driver_p=0.5)
-    runs = [RunSpec(seed=s, heuristic=h, beta=0.9) for s, h in ((0, "util"), (1, "none"), (0, "always"))]
+    runs = [run(s, h, beta=0.9) for s, h in ((0, "util"), (1, "none"), (0, "always"))]
     batch = _numbers(HighwayTrainer(scenario, runs, Schedule(epochs=2)))
     assert len({r[5]["steps"] for r in batch}) > 1, "the test episodes should end at different steps"
     assert batch == _numbers(HighwayTrainer(scenario, runs, Schedule(epochs=2)))
@@ -184,9 +185,7 @@ def test_a_run_in_a_batch_equals_the_run_alone_and_the_same_seed_the_same_number
 
 
 def test_fused_step_loop_equals_autograd():
-    runs = [RunSpec(seed=k, heuristic=h, at_test=k % 2 == 0, beta=0.9, oracle=o)
-            for k, (h, o) in enumerate([("none", "teacher"), ("always", "teacher"), ("always", "expert"),
-                                        ("util", "teacher"), ("rl", "teacher")])]
+    runs = every_gate(native=True, beta=0.9)
     scenario = HighwayScenario(episode_steps=6, test_episodes=2, driver="careless", driver_p=0.5)
 
     def trainer(engine):

@@ -11,8 +11,11 @@ import pytest
 import torch
 
 from tests.conftest import ROOT, TINY, TINY_OVERRIDES
-from tsc.config import HeuristicConfig, Schedule, TrainConfig
-from tsc.core import ConfigError, RunSpec
+from tsc.config import Schedule, TrainConfig
+from tsc.gates import builtin_gates, gate_for
+from tsc.core import ConfigError
+from tsc.runs import RunSpec
+from tests.conftest import gate_config
 from tsc.domains.lunar import LunarScenario, LunarTrainer
 from tsc.evaluate import evaluate
 from tsc.experiment import run_experiment
@@ -32,7 +35,7 @@ def _scenario(name: str) -> dict:
 
 
 def _cfg(scenario, learner, heuristic="util", **kwargs):
-    h = HeuristicConfig(name=heuristic, beta={"util": 0.9, "entropy": 0.25}.get(heuristic, 0.0), **kwargs)
+    h = gate_config(heuristic, beta={"util": 0.9, "entropy": 0.25}.get(heuristic, 0.0), **kwargs)
     schedule = Schedule(**TINY) if scenario.get("kind", "automata") == "automata" else Schedule(epochs=3)
     return TrainConfig(scenario=scenario, learner=learner, heuristic=h, schedule=schedule, num_seeds=2, progress=False,
                        logger="none")
@@ -83,11 +86,11 @@ def test_mlp_on_highway_reads_the_features_with_the_signal_and_trains(tmp_path):
     assert len(metrics["test/crashes_per_100_episodes_per_seed"]) == 2
 
 
-@pytest.mark.parametrize("heuristic", ["none", "random", "always", "entropy", "util", "rl"])
+@pytest.mark.parametrize("heuristic", [g.name for g in builtin_gates()])
 def test_every_gate_works_with_an_observation_learner(tmp_path, heuristic):
     metrics = run_experiment(_cfg(_scenario("cases"), GRUConfig(hidden_size=8), heuristic), tmp_path)
     assert len(metrics["test/failure_pct_per_seed"]) == 2 and metrics["config"]["learner"] == "gru"
-    if heuristic == "always":
+    if gate_for(heuristic).asks_always:
         assert metrics["train/queries_total"] > 0
 
 
@@ -199,3 +202,51 @@ def test_the_report_imports_no_domain_a_stored_config_names(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and "--domain evilmod" in done.stderr and "Traceback" not in done.stderr
     assert not (tmp_path / "ran").exists() and sorted(p.name for p in (tmp_path / "sweep").iterdir()) == ["0"]
+
+
+@pytest.mark.parametrize("learner,overrides", [
+    ("iosti", ["learner.hidden_size=100000"]),
+    ("mlp", ["learner.hidden_sizes=[1000000,1000000]"]),
+    ("gru", ["learner.hidden_size=2000000"]),
+])
+def test_an_oversize_learner_is_refused_before_anything_is_allocated(tmp_path, learner, overrides):
+    """The memory estimate counts the learner's own parameters (a network's on the meta
+    device), so an absurd size is one line, not an allocation of terabytes."""
+    from hydra import compose, initialize_config_dir
+
+    from tests.conftest import ROOT
+    from tsc.configstore import register_configs
+    from tsc.experiment import memory_estimate, to_config
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[f"learner={learner}", *overrides, "num_seeds=1"])
+    need, _ = memory_estimate(to_config(cfg))
+    assert need > 100 * 2**30  # hundreds of GiB, counted, not allocated
+    with pytest.raises(ConfigError, match="this job needs about .* GiB"):
+        run_experiment(cfg, tmp_path)
+    assert not (tmp_path / "metrics.json").exists()
+
+
+def test_a_learner_larger_than_the_native_code_holds_runs_in_torch_with_one_line(caplog):
+    """hidden_size 65 (the native code holds 64): the Iosti learner falls back to the
+    forward engine with one line and computes the same numbers, never the native
+    module's own error."""
+    import logging
+
+    from tsc.domains.automata import AutomataTrainer
+    from tsc.learners import iosti
+    from tsc.learners.iosti import ForwardAccumulationLearner, IostiConfig
+    from tests.conftest import load_scenario
+
+    iosti._said.clear()
+    runs = [RunSpec(0, "util", beta=0.9)]
+    schedule = Schedule(epochs=1, max_length=3, repeats=1, test_executions=2, test_steps=5)
+    with caplog.at_level(logging.WARNING, logger="tsc"):
+        big = AutomataTrainer(load_scenario("cases"), runs, schedule, IostiConfig(hidden_size=65))
+    assert isinstance(big.learner, ForwardAccumulationLearner)
+    assert sum("holds at most 64 hidden units" in r.message for r in caplog.records) == 1
+    big.train()
+    reference = AutomataTrainer(load_scenario("cases"), runs, schedule, IostiConfig(hidden_size=65, engine="forward"))
+    reference.train()
+    assert [r.test_failure_pct for r in big.test()] == [r.test_failure_pct for r in reference.test()]

@@ -12,10 +12,12 @@ from tsc.envs.lunar import (
     DEFAULT_EDGES, DIMENSIONS, INJECT, WITHHOLD, DiscretizeTransform, LunarSharedEnv, Operator, observation_bounds,
     uniform_edges,
 )
-from tsc.oracles import ORACLES
+from tsc.core import TABLES
+from tsc.gates import builtin_gates, gate_for
 from tsc.domains.lunar import LunarScenario, LunarTrainer, restriction_oracle_tables
 from tsc.config import Schedule
-from tsc.core import RunSpec
+from tsc.runs import RunSpec
+from tests.conftest import run
 from tsc.rng import CounterRNG, derive_keys
 
 
@@ -90,28 +92,29 @@ def test_operators():
 
 def test_teacher_equals_expert_inject_iff_fires():
     tables = restriction_oracle_tables(7)
-    teacher, expert = tables[ORACLES.index("teacher")], tables[ORACLES.index("expert")]
+    teacher, expert = tables[TABLES.index("teacher")], tables[TABLES.index("expert")]
     assert torch.equal(teacher, expert) and teacher[3].tolist() == [[True, False], [False, True]]
 
 
-@pytest.mark.parametrize("heuristic", ["none", "random", "always", "entropy", "util", "rl"])
+@pytest.mark.parametrize("heuristic", [g.name for g in builtin_gates()])
 def test_smoke_run_per_heuristic(heuristic):
-    runs = [RunSpec(seed=1, heuristic=heuristic, beta=0.9, at_test=True)]
+    runs = [run(1, heuristic, beta=0.9, at_test=True)]
+    gate = gate_for(heuristic)
     trainer = LunarTrainer(LunarScenario(episode_steps=25, test_episodes=2), runs, Schedule(epochs=2))
     trainer.train()
     (result,) = trainer.test()
     assert len(result.train_queries_per_epoch) == 2
     assert sum(result.test_outcomes.values()) == 2
-    if heuristic == "always":
+    if gate.asks_always:
         assert result.test_failure_pct == 0.0 and result.test_queries_per_200_steps == 200.0
-    if heuristic in ("none", "random"):
+    if gate.baseline:  # No Oracle and Random never ask
         assert result.train_queries_per_epoch == [0.0, 0.0]
 
 
 def test_lunar_run_in_a_batch_equals_run_alone():
     """Episodes end at different steps; a run's draws must not depend on its neighbours'."""
     scenario = LunarScenario(episode_steps=200, test_episodes=2)  # long enough for episodes of different lengths
-    runs = [RunSpec(seed=s, heuristic=h, beta=0.9) for s, h in ((0, "util"), (1, "none"), (0, "rl"), (2, "random"))]
+    runs = [run(s, h, beta=0.9) for s, h in ((0, "util"), (1, "none"), (0, "rl"), (2, "random"))]
 
     def numbers(batch):
         trainer = LunarTrainer(scenario, batch, Schedule(epochs=2))

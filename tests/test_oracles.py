@@ -7,7 +7,7 @@ from tests.conftest import load_scenario
 from tsc import native as tsc_native
 from tsc.envs import SharedAutomataEnv
 from tsc.envs.oracle import OracleTransform
-from tsc.oracles import expert_answers, teacher_answers
+from tsc.oracles.tables import expert_answers, teacher_answers
 
 
 def answers(name, table, control, black_box):
@@ -70,7 +70,7 @@ def test_error_rate_answers_outside_the_set():
 
 
 def test_adversary_answers_the_executable_action_of_lowest_teacher_value(scenario):
-    from tsc.oracles import adversary_answers, teacher_values
+    from tsc.oracles.tables import adversary_answers, teacher_values
 
     q = teacher_values(scenario)
     a = adversary_answers(scenario)
@@ -82,7 +82,7 @@ def test_adversary_answers_the_executable_action_of_lowest_teacher_value(scenari
 
 
 def test_adversary_hand_checked():
-    from tsc.oracles import adversary_answers
+    from tsc.oracles.tables import adversary_answers
 
     lock = load_scenario("combination_lock")
     assert answers("combination_lock", adversary_answers(lock), "g0", "s0") == {"b"}  # into the sink
@@ -134,7 +134,7 @@ def _same(q, reference):
 
 
 def test_teacher_values_are_the_loops_on_the_use_cases(scenario):
-    from tsc.oracles import teacher_values
+    from tsc.oracles.tables import teacher_values
 
     for gamma in (0.9, 0.5):
         _same(teacher_values(scenario, gamma), teacher_values_loop(scenario, gamma))
@@ -143,7 +143,7 @@ def test_teacher_values_are_the_loops_on_the_use_cases(scenario):
 @pytest.mark.parametrize("sizes, seed, actions", [((7, 5), 0, "abc"), ((30, 40), 1, "abc"), ((25, 9), 2, "ab"),
                                                   ((12, 20), 3, "abcde"), ((1, 1), 4, "a")])
 def test_teacher_values_are_the_loops_on_random_automata(sizes, seed, actions):
-    from tsc.oracles import teacher_values
+    from tsc.oracles.tables import teacher_values
 
     s = random_scenario(*sizes, seed=seed, actions=tuple(actions))
     _same(teacher_values(s), teacher_values_loop(s))
@@ -177,7 +177,7 @@ native_only = pytest.mark.skipif(tsc_native.module is None, reason="the native m
 
 def _both_paths(s, gamma=0.9):
     """The value tables of the torch path and of the native sweeps, and their action values."""
-    from tsc.oracles import _JointMDP, _native_iteration, _Progress, _torch_iteration
+    from tsc.oracles.tables import _JointMDP, _native_iteration, _Progress, _torch_iteration
 
     mdp = _JointMDP(s, gamma)
     torch_values = _torch_iteration(mdp, 1e-10, _Progress(mdp, 1e-10))
@@ -186,7 +186,7 @@ def _both_paths(s, gamma=0.9):
 
 
 def _native_is_torch(s, gamma=0.9):
-    from tsc.oracles import _best, _worst
+    from tsc.oracles.tables import _best, _worst
 
     torch_values, native_values, torch_q, native_q = _both_paths(s, gamma)
     assert native_values.dtype == torch.float64 and native_values.shape == torch_values.shape
@@ -233,7 +233,7 @@ def test_without_the_native_module_teacher_values_use_torch(monkeypatch):
 
 def _sweeps_against_backups(mdp, value, count, threads=1):
     """``count`` native sweeps (none stopping) against ``count`` of :meth:`_JointMDP.backup`."""
-    from tsc.oracles import _NativeSweeps
+    from tsc.oracles.tables import _NativeSweeps
 
     native = value.clone()
     done, change = _NativeSweeps(mdp)(native, float("-inf"), count, threads=threads)
@@ -252,7 +252,7 @@ def _sweeps_against_backups(mdp, value, count, threads=1):
 def test_native_sweeps_keep_torchs_infinities_and_nans():
     """Tables the value iteration of a use case never holds: -inf (a control state with
     no action), NaN; the sweeps are still torch's, entry by entry."""
-    from tsc.oracles import _JointMDP
+    from tsc.oracles.tables import _JointMDP
 
     s = random_scenario(40, 30, seed=7, actions=tuple("abcd"))
     mdp = _JointMDP(s, 0.9)
@@ -273,7 +273,7 @@ def test_native_sweeps_keep_torchs_infinities_and_nans():
 
 @native_only
 def test_native_sweeps_do_not_depend_on_threads():
-    from tsc.oracles import _JointMDP
+    from tsc.oracles.tables import _JointMDP
 
     s = random_scenario(1100, 1000, seed=8)  # over 2^20 entries: 4 threads get rows
     mdp = _JointMDP(s, 0.9)
@@ -285,7 +285,7 @@ def test_native_sweeps_do_not_depend_on_threads():
 @native_only
 def test_native_sweeps_stop_when_asked():
     """In calls of a time budget (the progress lines): the same table as in one call."""
-    from tsc.oracles import _JointMDP, _NativeSweeps
+    from tsc.oracles.tables import _JointMDP, _NativeSweeps
 
     mdp = _JointMDP(random_scenario(30, 40, seed=1), 0.9)
     sweeps = _NativeSweeps(mdp)

@@ -1,5 +1,5 @@
-"""Panels of oracles, drifting oracles and trust learned online (tsc/panel.py and
-its native twin in tsc/csrc/fused.cpp)."""
+"""Panels of oracles, drifting oracles and trust learned online (tsc/oracles/panel.py
+and its native twin in tsc/csrc/fused.cpp)."""
 
 import pytest
 import torch
@@ -9,25 +9,22 @@ from tests.conftest import load_scenario
 from tsc import native
 from tsc.domains.automata import AutomataTrainer
 from tsc.learners.iosti import IostiConfig as LearnerConfig
-from tsc.core import MAX_MEMBERS, ORACLES, PanelSpec
-from tsc.oracles import answer_tables
-from tsc.core import trust_means
-from tsc.panel import PanelOracle
+from tsc.core import MAX_MEMBERS, TABLES, stream, trust_means
+from tsc.oracles.panel import PanelOracle, PanelSpec
+from tsc.oracles.tables import answer_tables
 from tsc.stats import wilson
 from tsc.config import Schedule
-from tsc.core import RunSpec, stream
+from tsc.runs import RunSpec
 
 SCHEDULE = Schedule(epochs=3, max_length=6, repeats=2, test_executions=5, test_steps=20)
 PANEL_RUNS = [
-    RunSpec(seed=1, heuristic="always", at_test=True, oracle="panel", panel=PanelSpec(("teacher", "expert"))),
-    RunSpec(seed=2, heuristic="util", beta=0.9, oracle="panel",
-            panel=PanelSpec(("teacher", "adversary"), chooser="uniform", horizon=3)),
-    RunSpec(seed=3, heuristic="always", at_test=True, oracle="adversary", panel=PanelSpec(("adversary",), decline=True)),
-    RunSpec(seed=4, heuristic="rl", at_test=True, oracle="drifting",
-            panel=PanelSpec(("drifting",), drift=("teacher", "adversary", 20), memory=0.9)),
-    RunSpec(seed=5, heuristic="entropy", beta=0.2, oracle="expert"),  # a single oracle beside panels
-    RunSpec(seed=6, heuristic="always", oracle="panel", error_rate=0.2,
-            panel=PanelSpec(("teacher", "drifting", "expert"), drift=("expert", "adversary", 5), explore=0.5)),
+    RunSpec(1, "always", "panel", at_test=True, members=["teacher", "expert"]),
+    RunSpec(2, "util", "panel", beta=0.9, members=["teacher", "adversary"], chooser="uniform", horizon=3),
+    RunSpec(3, "always", "adversary", at_test=True, decline=True),
+    RunSpec(4, "rl", "drifting", at_test=True, first="teacher", then="adversary", after=20, memory=0.9),
+    RunSpec(5, "entropy", "expert", beta=0.2),  # a single oracle beside panels
+    RunSpec(6, "always", "panel", error_rate=0.2, members=["teacher", "drifting", "expert"], first="expert",
+            then="adversary", after=5, explore=0.5),
 ]
 
 
@@ -108,7 +105,7 @@ def test_the_uniform_chooser_asks_members_alike_and_trust_picks_the_trusted_at_t
                                         ("combination_lock", ("g0", "s0"))])
 def test_a_drifting_member_turns_after_its_queries_and_a_distrusted_one_is_declined(name, state):
     s, tables, panel = _panel(PanelSpec(("drifting",), drift=("teacher", "adversary", 3), decline=True), name=name)
-    teacher, adversary = (tables[ORACLES.index(k)] for k in ("teacher", "adversary"))
+    teacher, adversary = (tables[TABLES.index(k)] for k in ("teacher", "adversary"))
     c, e = s.control.states.index(state[0]), s.black_box.states.index(state[1])
     assert not (teacher[c, e] & adversary[c, e]).any()  # a state where they disagree
     answers = [int(panel(_td(s, *state))["oracle", "action"]) for _ in range(6)]
@@ -129,8 +126,8 @@ def test_a_noisy_member_errs_at_its_rate(scenario):
                      "black_box": {"state": torch.zeros(n, dtype=torch.long)},
                      "oracle": {"action": torch.zeros(n, dtype=torch.long)}}, [n])
     answer = module(td)["oracle", "action"]
-    right = tables[ORACLES.index("teacher"), 0, 0][answer]
-    if (~tables[ORACLES.index("teacher"), 0, 0]).any():  # an error needs a wrong action to name
+    right = tables[TABLES.index("teacher"), 0, 0][answer]
+    if (~tables[TABLES.index("teacher"), 0, 0]).any():  # an error needs a wrong action to name
         lo, hi = wilson(int((~right).sum()), n)
         assert lo < 0.25 < hi
 
@@ -143,11 +140,38 @@ def test_bad_panel_configs_are_refused(tmp_path):
     from tsc.experiment import ConfigError, run_experiment
 
     register_configs()
-    for override, message in (("oracle.members=[teacher,psychic]", "'psychic' is not an oracle a panel can ask"),
-                              ("oracle.horizon=0", r"oracle.horizon=0 must be in \[1, 32\]"),
+    for override, message in (("oracle.members=[teacher,psychic]", "'psychic' is not one of"),
+                              ("oracle.horizon=0", r"oracle.horizon=0 is outside \[1, 32\]"),
                               ("oracle.chooser=vote", "oracle.chooser='vote'"),
                               ("oracle.members=[teacher,expert,adversary,drifting,teacher]", "1 to 4 members")):
         with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
             cfg = compose(config_name="config", overrides=["oracle=panel", override, *TINY_OVERRIDES])
         with pytest.raises(ConfigError, match=message):
             run_experiment(cfg, tmp_path)
+
+
+@pytest.mark.parametrize("engine", ["autograd", "fused"])
+def test_a_drifting_panel_learns_the_same_alone_and_beside_longer_episodes(engine):
+    """Lunar Lander episodes end at different steps, and a batch steps on while any copy
+    runs: a copy whose episode ended must count no query and no trust, or a drifting
+    oracle's switch would depend on what else shares its batch."""
+    from tsc.domains.lunar import LunarScenario, LunarTrainer
+
+    if engine == "fused" and native.module is None:
+        pytest.skip("the native module is not built")
+    scenario = LunarScenario(episode_steps=200, test_episodes=1)
+    drifting = RunSpec(3, "always", "panel", members=["teacher", "drifting"], after=40, memory=0.9)
+    beside = [RunSpec(1, "none"), RunSpec(2, "util", beta=0.9)]
+
+    def learned(runs):
+        trainer = LunarTrainer(scenario, runs, Schedule(epochs=3), LearnerConfig(engine=engine))
+        trainer.train()
+        result = trainer.test()[runs.index(drifting)]
+        steps = [trainer.train_results[k].train_steps_per_epoch for k in range(len(runs))]
+        return (result.train_queries_per_epoch, result.train_trust_per_epoch, result.test_failure_pct,
+                trainer.asked[runs.index(drifting)].tolist()), steps
+
+    alone, steps_alone = learned([drifting])
+    together, steps = learned([drifting, *beside])
+    assert any(s[0] != steps[0][0] for s in steps[1:]), "the episodes should end at different steps"
+    assert together == alone

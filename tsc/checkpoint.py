@@ -7,8 +7,10 @@ flown with (``tsc.play``) or handed to a person.
 - ``format`` ("tsc-checkpoint") and ``version`` (this module's :data:`VERSION`);
 - ``config``: the run's composed config; ``overrides`` and ``config_dirs``: how Hydra
   composed it (``None`` for a run made without Hydra); ``scenario_name``;
-- ``learner``: every seed's parameters (its own input rows), ``q_table``: the RL
-  gate's Q-table over the run's control states, ``dqn``: the DQN gate's Q-network.
+- ``learner``: every seed's parameters (its own input rows); ``gates``: what each
+  gate learned, by gate (the RL gate's ``q_table`` over the run's control states, or
+  its DQN's Q-network ``dqn``). Version 1 kept the RL gate's at the top level
+  (``q_table``, ``dqn``); it is read as the same.
 """
 
 from __future__ import annotations
@@ -19,10 +21,11 @@ from typing import Any
 
 import torch
 
+from tsc.core import ConfigError
 from tsc.files import write_atomic
 
 FORMAT = "tsc-checkpoint"
-VERSION = 1
+VERSION = 2
 NAME = "checkpoint.pt"
 
 
@@ -33,15 +36,12 @@ class CheckpointError(ValueError):
 def state_of(trainer, mine: slice) -> dict[str, Any]:
     """What the runs ``mine`` of a batch learned, in the layout of the job alone."""
     layout = trainer.learner.layout
-    q_table = dqn = None
+    gates = {}
     if layout.num_states is not None:
         offset, states = layout.offsets[mine.start], layout.num_states[mine.start]
-        if trainer.q_table is not None:
-            q_table = trainer.q_table[mine][:, :, offset:offset + states].clone()
-        if trainer.dqn_gate is not None:
-            dqn = {k: v.detach()[mine].clone() for k, v in trainer.dqn_gate.q_net.state_dict().items()}
-            dqn["w1"] = dqn["w1"][..., offset:offset + states].clone()
-    return {"learner": trainer.learner.run_state(mine), "q_table": q_table, "dqn": dqn}
+        for name, state in trainer.gate_state.items():
+            gates[name] = trainer.table.gates[name].save_state(state, mine, slice(offset, offset + states))
+    return {"learner": trainer.learner.run_state(mine), "gates": gates}
 
 
 def save(path: Path, state: dict[str, Any], config: dict[str, Any], scenario_name: str,
@@ -79,6 +79,9 @@ def load(run_folder: str | os.PathLike) -> dict[str, Any]:
     for key in ("config", "learner"):
         if key not in data:
             raise CheckpointError(f"{path} lacks '{key}': it is damaged; re-run the training")
+    if data.get("version", 0) < 2:  # the RL gate's state at the top level
+        rl = {k: data.pop(k) for k in ("q_table", "dqn") if data.get(k) is not None}
+        data["gates"] = {"rl": rl} if rl else {}
     return data
 
 
@@ -88,11 +91,8 @@ def restore(trainer, data: dict[str, Any]) -> None:
         trainer.learner.load_run_state(data["learner"])
     except (ValueError, KeyError, IndexError) as err:
         raise CheckpointError(f"{err}: keep the run's learner settings, scenario and num_seeds") from None
-    if trainer.q_table is not None:
-        if data.get("q_table") is None:
-            raise CheckpointError("the run trained no RL gate: a test with heuristic=rl needs a run trained with it")
-        trainer.q_table.copy_(data["q_table"])
-    if trainer.dqn_gate is not None:
-        if data.get("dqn") is None:
-            raise CheckpointError("the run trained no DQN gate: heuristic.variant=dqn needs a run trained with it")
-        trainer.dqn_gate.q_net.load_state_dict(data["dqn"])
+    for name, state in trainer.gate_state.items():
+        try:
+            trainer.table.gates[name].load_state(state, (data.get("gates") or {}).get(name) or {})
+        except ConfigError as err:
+            raise CheckpointError(str(err)) from None

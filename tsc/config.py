@@ -5,15 +5,17 @@ Every YAML file of a group extends its schema (``defaults: [<schema>, _self_]``)
 so a misspelt field or a wrong type fails when Hydra composes the config, with
 Hydra's own message, before any work starts. Values are checked once more by
 :func:`tsc.experiment.validate` (ranges, names), which also serves runs made
-without Hydra. A scenario's schema is its domain's, a learner's its plug-in's.
+without Hydra. A scenario's schema is its domain's; a learner's, a gate's (the
+``heuristic`` group) and an oracle's are their plug-ins' (:mod:`tsc.learners`,
+:mod:`tsc.gates`, :mod:`tsc.oracles`).
 """
 
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, List, Optional
+from typing import Any, Optional
 
 from omegaconf import MISSING
 
@@ -34,75 +36,14 @@ class Schedule:
         return [n for n in range(1, self.max_length + 1) for _ in range(self.repeats)]
 
 
-@dataclass
-class RLGateConfig:
-    """Q-learning of the query decision (the paper's values)."""
-
-    epsilon: float = 0.05
-    alpha: float = 0.5
-    gamma: float = 0.9
-    reward_success: float = 50.0
-    reward_failure: float = -0.3
-    reward_streak: float = 50.0
-    streak_length: int = 5
-    variant: str = "tabular"  # tabular (the paper's) | dqn (MLP, replay buffer, target network)
-
-
-@dataclass
-class OracleConfig:
-    """Who answers a query: ``teacher`` (knows the joint system), ``expert`` (knows
-    the black box only) or ``human`` (a person, asked in the terminal);
-    ``error_rate``: probability of a wrong answer. A person: ``sees`` ``all`` (the
-    black box's state too, as the teacher) or ``control`` (what the control sees);
-    ``answers``: a file of answers, one per line, instead of the terminal."""
-
-    name: str = "teacher"
-    error_rate: float = 0.0
-    gamma: float = 0.9
-    sees: str = "all"
-    answers: Optional[str] = None
-    # a panel (name: panel) of members, or one oracle whose trust is learned (decline: true);
-    # tsc.oracles.PanelSpec says what each field does
-    members: List[str] = field(default_factory=lambda: ["teacher", "expert"])
-    chooser: str = "trust"
-    horizon: int = 5
-    decline: bool = False
-    memory: float = 1.0
-    explore: float = 1.0
-    # drifting (name: drifting, or a panel member): answers as `first`, then after `after` queries as `then`
-    first: str = "teacher"
-    then: str = "adversary"
-    after: int = 300
-
-
-@dataclass
-class HeuristicConfig(RLGateConfig):
-    """When to query. ``beta``: the threshold of entropy (IG > beta) or util
-    (keep the learned action iff its probability > beta); ``at_test``: query during
-    test too; ``budget``: max queries per execution (-1: unlimited); ``query_cost``:
-    subtracted from the RL gate's reward for each query; ``weighted`` (util): ask when
-    the expected cost of the learned action being wrong, the other actions'
-    probabilities times their ``learner.action_weights``, is at least 1 - beta (with
-    every weight 1 that is util's own rule). The RL gate's fields
-    (epsilon, alpha, gamma, rewards, variant) come from :class:`RLGateConfig`."""
-
-    name: str = "none"
-    at_test: bool = False
-    beta: float = 0.0
-    budget: int = -1
-    query_cost: float = 0.0
-    weighted: bool = False
-
-    def rl_config(self) -> RLGateConfig:
-        """The RL gate's part of this config."""
-        return RLGateConfig(**{f.name: getattr(self, f.name) for f in fields(RLGateConfig)})
+DEFAULTS = {"learner": "iosti", "heuristic": "none", "oracle": "teacher"}  # a TrainConfig's plug-ins when None
 
 
 @dataclass
 class TrainConfig:
     scenario: Any = MISSING
-    oracle: OracleConfig = field(default_factory=OracleConfig)
-    heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
+    oracle: Any = None  # the oracle plug-in's config (tsc.oracles); None: the teacher
+    heuristic: Any = None  # the gate plug-in's config (tsc.gates); None: heuristic=none (No Oracle)
     learner: Any = None  # the learner plug-in's config (tsc.learners); None: the default, learner=iosti
     schedule: Schedule = field(default_factory=Schedule)
     seed: int = 0

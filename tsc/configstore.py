@@ -1,11 +1,12 @@
 """Hydra's ConfigStore: every schema a config group's YAML files extend.
 
-The train schema, the oracle and heuristic schemas, each built-in domain's scenario
-schema (``schema/scenario/<kind>``) and each built-in learner's
-(``schema/learner/<name>``) are stored in their own ``schema`` group, out of the
-option lists of the groups they type. :func:`register_learner` stores a learner
-named by module path as an option of the ``learner`` group itself, so
-``learner=my_package.my_learner`` composes like a built-in one.
+The train schema and each built-in plug-in's schema — a domain's scenario schema
+(``schema/scenario/<kind>``), a learner's (``schema/learner/<name>``), a gate's
+(``schema/heuristic/<name>``) and an oracle's (``schema/oracle/<name>``) — are
+stored in their own ``schema`` group, out of the option lists of the groups they
+type. :func:`register_plugin` stores a learner, gate or oracle named by module path
+as an option of its group itself, so ``heuristic=my_package.my_gate`` composes like a
+built-in one.
 """
 
 from __future__ import annotations
@@ -15,9 +16,13 @@ from pathlib import Path
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
-from tsc.config import HeuristicConfig, OracleConfig, TrainConfig, short_dirname
+from tsc.config import TrainConfig, short_dirname
 from tsc.domains import builtin_domains
+from tsc.gates import builtin_gates, gate_for
 from tsc.learners import builtin_learners, learner_for
+from tsc.oracles import builtin_oracles, oracle_for
+
+PLUGINS = {"learner": learner_for, "heuristic": gate_for, "oracle": oracle_for}  # the groups named by module path
 
 
 def register_configs() -> None:
@@ -26,17 +31,17 @@ def register_configs() -> None:
     cs.store(name="train_schema", node=TrainConfig)
     for domain in builtin_domains():
         cs.store(group="schema/scenario", name=domain.kind, node=domain.schema)
-    for learner in builtin_learners():
-        cs.store(group="schema/learner", name=learner.name, node=learner.schema)
-    cs.store(group="schema", name="oracle", node=OracleConfig)
-    cs.store(group="schema", name="heuristic", node=HeuristicConfig)
+    for group, plugins in (("learner", builtin_learners()), ("heuristic", builtin_gates()),
+                           ("oracle", builtin_oracles())):
+        for plugin in plugins:
+            cs.store(group=f"schema/{group}", name=plugin.name, node=plugin.schema)
     _find_our_plugins()
 
 
-def register_learner(plugin) -> None:
-    """A learner from outside tsc (``learner=<module path>``) as an option of the
-    ``learner`` group: its schema with its name filled in."""
-    ConfigStore.instance().store(group="learner", name=plugin.name, node=plugin.schema(name=plugin.name))
+def register_plugin(group: str, plugin) -> None:
+    """A learner, gate or oracle from outside tsc (``<group>=<module path>``) as an
+    option of its group: its schema with its name filled in."""
+    ConfigStore.instance().store(group=group, name=plugin.name, node=plugin.schema(name=plugin.name))
 
 
 def register_config_dir(folder: str) -> set[str]:
@@ -62,8 +67,12 @@ def register_config_dir(folder: str) -> set[str]:
         sys.path.insert(0, root)
         os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
         _find_our_plugins()  # a namespace package recomputes its path when sys.path changes
+    from tsc.gates import BUILTIN as GATES
+    from tsc.oracles import BUILTIN as ORACLES
+
     cs, named = ConfigStore.instance(), set()
-    for group, key, builtin in (("scenario", "kind", DOMAINS), ("learner", "name", LEARNERS)):
+    for group, key, builtin in (("scenario", "kind", DOMAINS), ("learner", "name", LEARNERS),
+                                ("heuristic", "name", GATES), ("oracle", "name", ORACLES)):
         for path in sorted(Path(root, group).glob("*.yaml")):
             try:
                 check_scenario_file(path)  # read safely: no equal keys, no alias bomb
@@ -73,22 +82,28 @@ def register_config_dir(folder: str) -> set[str]:
             if not isinstance(name, str) or name in builtin:
                 continue
             named.add(name)
-            if group == "scenario":
-                cs.store(group="schema/scenario", name=name, node=domain_for(name).schema)
-            else:
-                cs.store(group="schema/learner", name=name, node=learner_for(name).schema)
+            plugin = domain_for(name) if group == "scenario" else PLUGINS[group](name)
+            cs.store(group=f"schema/{group}", name=name, node=plugin.schema)
     return named
 
 
-def named_learners(overrides: list[str]) -> list[str]:
-    """The learners named by module path in command-line overrides
-    (``learner=my_package.my_learner``, or a sweep ``learner=iosti,my_package.my_learner``)."""
+def named_modules(overrides: list[str], group: str) -> list[str]:
+    """The plug-ins of ``group`` (learner, heuristic, oracle) named by module path in
+    command-line overrides (``learner=my_package.my_learner``, or a sweep
+    ``heuristic=util,my_package.my_gate``)."""
     names = []
     for arg in overrides:
         key, _, value = arg.partition("=")
-        if key.lstrip("+~") == "learner":
+        if key.lstrip("+~") == group:
             names += [name for name in value.split(",") if "." in name]
     return names
+
+
+def register_named(overrides: list[str]) -> None:
+    """Register every learner, gate and oracle the overrides name by module path."""
+    for group, find in PLUGINS.items():
+        for name in named_modules(overrides, group):
+            register_plugin(group, find(name))
 
 
 def _find_our_plugins() -> None:

@@ -71,10 +71,9 @@ def compose(data: dict[str, Any], overrides: list[str], config_dirs: list[str] =
     from hydra.errors import HydraException
 
     from tsc.config import TrainConfig, config_dir
-    from tsc.configstore import named_learners, register_configs, register_learner
+    from tsc.configstore import PLUGINS, named_modules, register_configs, register_plugin
     from tsc.domains import domain_for
     from tsc.experiment import to_config
-    from tsc.learners import learner_for
 
     if data.get("overrides") is None:  # made without Hydra: the saved config, with field overrides only
         if any(o.split("=", 1)[0].lstrip("+~") in GROUPS for o in overrides):
@@ -83,12 +82,13 @@ def compose(data: dict[str, Any], overrides: list[str], config_dirs: list[str] =
         base = OmegaConf.merge(OmegaConf.structured(TrainConfig), data["config"])
         return to_config(OmegaConf.merge(base, OmegaConf.from_dotlist(overrides)))
     register_configs()
-    for name in named_learners(data["overrides"]):  # a module the run folder names is imported only if you name it
-        if name not in named_learners(overrides):
-            raise CheckpointError(f"this run's learner '{name}' is a module outside tsc; tsc.evaluate imports it only "
-                                  f"when you name it: add learner={name} to the command")
-    for name in named_learners(overrides):
-        register_learner(learner_for(name))
+    for group, find in PLUGINS.items():
+        for name in named_modules(data["overrides"], group):  # a module the run folder names is imported only if you name it
+            if name not in named_modules(overrides, group):
+                raise CheckpointError(f"this run's {group} '{name}' is a module outside tsc; tsc.evaluate imports it "
+                                      f"only when you name it: add {group}={name} to the command")
+        for name in named_modules(overrides, group):
+            register_plugin(group, find(name))
     folders = [str(Path(d).resolve()) for d in config_dirs] or data["config_dirs"]
     dirs = [f"hydra.searchpath=[{','.join('file://' + d for d in folders)}]"] if folders else []
     try:
@@ -123,10 +123,10 @@ def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None
              config_dirs: list[str] = ()) -> dict[str, Any]:
     """Re-test the run's checkpoint; write and return ``evaluation.json``'s content.
     ``domains``, ``config_dirs``: what the user trusts, as ``--domain``, ``--config-dir``."""
-    from tsc.configstore import named_learners
+    from tsc.configstore import PLUGINS, named_modules
     from tsc.domains import domain_for
+    from tsc.config import DEFAULTS
     from tsc.experiment import ConfigError, domain_of, raw_scenario, run_specs, summarise, validate
-    from tsc.learners import learner_for
     from tsc.files import write_json_atomic
 
     if name is not None and not name.replace("_", "").replace("-", "").isalnum():
@@ -136,7 +136,10 @@ def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None
     check_belongs(folder, data)
     trusted = trusted_kinds(list(domains), list(config_dirs))
     domain_for((data["config"].get("scenario") or {}).get("kind"), trusted)  # before anything imports it
-    learner_for((data["config"].get("learner") or {}).get("name"), named_learners(list(overrides)))
+    for group, find in PLUGINS.items():  # a stored name imports a module only if you name it
+        stored = data["config"].get(group)
+        find((stored.get("name") if isinstance(stored, dict) else None) or DEFAULTS[group],
+             named_modules(list(overrides), group))
     cfg = compose(data, list(overrides), list(config_dirs), trusted)
     validate(cfg)
     check_learned_unchanged(data, cfg)

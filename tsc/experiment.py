@@ -27,13 +27,16 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
-from tsc.config import TrainConfig
-from tsc.core import (CHOOSERS, COMPOSITE, HEURISTICS, MAX_HORIZON, MAX_MEMBERS, ORACLES, PEOPLE, TABLES, ConfigError,
-                      PanelSpec, RunSpec)
+from tsc.config import DEFAULTS, TrainConfig
+from tsc.core import ConfigError
 from tsc.domains import domain_for
 from tsc.engines import LOOPS
 from tsc.files import write_gif, write_json_atomic
+from tsc.gates import builtin_gates, gate_for
 from tsc.learners import config_of, learner_for
+from tsc.oracles import builtin_oracles, oracle_for
+from tsc.plugins import typed_config
+from tsc.runs import RunSpec
 from tsc.stats import seed_mean, seed_std, seed_summary
 
 log = logging.getLogger("tsc")
@@ -98,46 +101,31 @@ def check_numbers(cfg: TrainConfig) -> None:
         _check(value <= INT32_MAX, f"schedule.{name}={value} must be <= 2^31-1 (the native loop counts steps in 32 bits)")
 
 
+def gate_of(cfg: TrainConfig) -> Any:
+    """A train config's gate config (the ``heuristic`` group's) as its plug-in's schema."""
+    return typed_config(cfg.heuristic, lambda name: gate_for(name).schema, DEFAULTS["heuristic"])
+
+
+def oracle_of(cfg: TrainConfig) -> Any:
+    """A train config's oracle config as its plug-in's schema."""
+    return typed_config(cfg.oracle, lambda name: oracle_for(name).schema, DEFAULTS["oracle"])
+
+
 def validate(cfg: TrainConfig) -> None:
-    """Range and name checks that a schema's types cannot express."""
+    """Range and name checks that a schema's types cannot express: each plug-in
+    checks its own fields (their declared ranges and choices), and this function what
+    the gate and the oracle mean together."""
+    cfg = to_config(cfg)
     check_numbers(cfg)
     h, o, s = cfg.heuristic, cfg.oracle, cfg.schedule
-    _check(h.name in HEURISTICS, f"heuristic.name='{h.name}' is unknown; choose one of {list(HEURISTICS)}")
-    _check(o.name in ORACLES + COMPOSITE, f"oracle.name='{o.name}' is unknown; choose one of {list(ORACLES + COMPOSITE)}")
-    if o.name in COMPOSITE or o.decline:
-        _check(o.name not in PEOPLE, "oracle.decline: a person's answers are always followed")
-        members = list(o.members) if o.name == "panel" else []
-        _check(1 <= len(members) <= MAX_MEMBERS or o.name != "panel",
-               f"oracle.members={members}: a panel has 1 to {MAX_MEMBERS} members")
-        for member in members:
-            _check(member in TABLES + ("drifting",),
-                   f"oracle.members: '{member}' is not an oracle a panel can ask; choose from {list(TABLES) + ['drifting']}")
-        _check(o.chooser in CHOOSERS, f"oracle.chooser='{o.chooser}' must be one of {list(CHOOSERS)}")
-        _check(1 <= o.horizon <= MAX_HORIZON, f"oracle.horizon={o.horizon} must be in [1, {MAX_HORIZON}] steps")
-        _check(0.0 < o.memory <= 1.0, f"oracle.memory={o.memory} must be in (0, 1]")
-        _check(o.explore >= 0.0, f"oracle.explore={o.explore} must be >= 0")
-        for field_name in ("first", "then"):
-            _check(getattr(o, field_name) in TABLES,
-                   f"oracle.{field_name}='{getattr(o, field_name)}' must be one of {list(TABLES)}")
-        _check(o.after >= 0, f"oracle.after={o.after} must be >= 0 (queries before the drift)")
-    _check(0.0 <= h.beta <= 1.0, f"heuristic.beta={h.beta} is outside [0, 1]")
-    _check(h.budget >= -1, f"heuristic.budget={h.budget} must be >= 0 (or -1 for unlimited)")
-    _check(h.query_cost >= 0, f"heuristic.query_cost={h.query_cost} must be >= 0")
-    _check(not h.weighted or h.name == "util",
-           f"heuristic.weighted=true weighs util's decision; heuristic={h.name} has no use for it (drop it, or use heuristic=util)")
-    _check(0.0 <= h.epsilon <= 1.0, f"heuristic.epsilon={h.epsilon} is outside [0, 1]")
-    _check(0.0 < h.alpha <= 1.0, f"heuristic.alpha={h.alpha} must be in (0, 1]")
-    _check(0.0 <= h.gamma < 1.0, f"heuristic.gamma={h.gamma} must be in [0, 1)")
-    _check(h.variant in ("tabular", "dqn"), f"heuristic.variant='{h.variant}' must be tabular or dqn")
-    _check(h.streak_length >= 1, f"heuristic.streak_length={h.streak_length} must be >= 1")
-    _check(0.0 <= o.error_rate <= 1.0, f"oracle.error_rate={o.error_rate} is outside [0, 1]")
-    _check(0.0 < o.gamma < 1.0, f"oracle.gamma={o.gamma} must be in (0, 1)")
-    _check(o.sees in ("all", "control"), f"oracle.sees='{o.sees}' must be all or control")
-    if o.name == "human":
-        _check(h.name != "always" or h.budget >= 0,
-               "oracle=human with heuristic=always would ask a person at every step (30,400 times in training); "
-               "choose a heuristic that asks less (heuristic=util, entropy or rl) or set heuristic.budget")
-        _check(o.answers is None or Path(o.answers).is_file(), f"oracle.answers={o.answers}: no such file")
+    gate, oracle = gate_for(h.name), oracle_for(o.name)
+    gate.check(h)
+    oracle.check(o)
+    if oracle.person:
+        _check(not gate.asks_always or h.budget >= 0,
+               f"oracle={o.name} with heuristic={h.name} would ask a person at every step (30,400 times in training); "
+               f"choose a heuristic that asks less ({', '.join(g.name for g in builtin_gates() if g.adaptive)}) "
+               "or set heuristic.budget")
     _check(cfg.num_seeds >= 1, f"num_seeds={cfg.num_seeds} must be >= 1")
     _check(cfg.num_threads >= 1, f"num_threads={cfg.num_threads} must be >= 1 (torch threads per process)")
     _check(cfg.env_workers >= 1, f"env_workers={cfg.env_workers} must be >= 1 (processes stepping the copies of a "
@@ -150,9 +138,9 @@ def validate(cfg: TrainConfig) -> None:
     learner = config_of(cfg)
     plugin = learner_for(getattr(learner, "name", None))
     plugin.check(learner)
-    _check(not (plugin.discrete or (h.name == "rl" and h.variant == "tabular")) or domain_of(cfg).discrete,
-           "this scenario's domain gives the control no discrete state: choose a learner and gate that read its "
-           "observation (learner=mlp or gru, heuristic.variant=dqn)")
+    _check(not plugin.discrete or domain_of(cfg).discrete,
+           "this scenario's domain gives the control no discrete state: choose a learner that reads its "
+           "observation (learner=mlp or gru)")
     _check(cfg.rollouts in ROLLOUT_MODES, f"rollouts='{cfg.rollouts}' is unknown; choose one of {list(ROLLOUT_MODES)}")
     _check(cfg.logger in LOGGERS, f"logger='{cfg.logger}' is unknown; choose one of {list(LOGGERS)}")
     if cfg.logger in ("tensorboard", "wandb"):  # fail before training, not when logging after it
@@ -166,21 +154,22 @@ MEMORY_SHARE = 0.5  # of the machine's memory, at most, for one job
 
 def memory_estimate(cfg: TrainConfig) -> tuple[int, str]:
     """Bytes a job's tensors take, roughly, and how they were counted: every seed's
-    learner input weights (with their gradient), RL gate Q-table, training records
-    and test copies, all float32."""
+    learner (its plug-in's estimate: :meth:`tsc.learners.LearnerPlugin.memory`), RL
+    gate Q-table, training records and test copies, all float32."""
     size = domain_of(cfg).control_size(scenario_of(cfg))
     if size is None:
         return 0, "the domain gives no size"
     states, actions = size
     learner = config_of(cfg)
-    # the Iosti learner's input weights are a row of 4 x hidden per (state, action); a network's are a few layers
+    plugin = learner_for(learner.name)
     gates = 4 * getattr(learner, "hidden_size", 16)
-    runs, rows = cfg.num_seeds, states * actions if learner_for(learner.name).discrete else 1
+    runs, rows = cfg.num_seeds, states * actions if plugin.discrete else 1
     _check(rows <= INT32_MAX, f"the learner would have {rows} input rows ({states} control states x {actions} "
                               "actions): the native loop stores rows in 32 bits (at most 2^31-1)")
-    per_run = 2 * rows * gates + 2 * states + (cfg.schedule.max_length + cfg.schedule.test_executions) * 2 * gates
-    how = f"{runs} runs of {rows} learner input rows: {states} control states x {actions} actions"
-    return 4 * runs * per_run, how
+    per_run = plugin.memory(learner, rows if plugin.discrete else states, actions)
+    per_run += 4 * (2 * states + (cfg.schedule.max_length + cfg.schedule.test_executions) * 2 * gates)
+    how = f"{runs} runs of a {learner.name} learner, {states} control states x {actions} actions"
+    return runs * per_run, how
 
 
 def check_memory(cfg: TrainConfig) -> None:
@@ -189,7 +178,8 @@ def check_memory(cfg: TrainConfig) -> None:
     have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     _check(need <= MEMORY_SHARE * have,
            f"this job needs about {need / 2**30:.1f} GiB ({how}), more than half of this machine's "
-           f"{have / 2**30:.1f} GiB: use fewer seeds (num_seeds), fewer control states or a smaller learner")
+           f"{have / 2**30:.1f} GiB: use fewer seeds (num_seeds), fewer control states or a smaller learner "
+           "(learner.hidden_size, learner.hidden_sizes)")
 
 
 def _schema_of(schema: type, name: str, value: Any) -> type | None:
@@ -197,8 +187,9 @@ def _schema_of(schema: type, name: str, value: Any) -> type | None:
     the scenario's is its domain's schema."""
     if schema is TrainConfig and name == "scenario":
         return domain_for(value.get("kind") if isinstance(value, dict) else None).schema
-    if schema is TrainConfig and name == "learner":
-        return learner_for(value.get("name") if isinstance(value, dict) else None).schema
+    if schema is TrainConfig and name in DEFAULTS:  # a plug-in's: typed by its name
+        find = {"learner": learner_for, "heuristic": gate_for, "oracle": oracle_for}[name]
+        return find((value.get("name") if isinstance(value, dict) else None) or DEFAULTS[name]).schema
     hint = typing.get_type_hints(schema)[name]
     hint = next((a for a in typing.get_args(hint) if dataclasses.is_dataclass(a)), hint)  # Optional[...]
     return hint if dataclasses.is_dataclass(hint) else None
@@ -213,6 +204,12 @@ def check_fields(node: Any, schema: type = TrainConfig, path: str = "") -> None:
     for key, value in node.items():
         where = f"{path}{key}"
         if key not in known:
+            group = path.rstrip(".")
+            others = [p.name for p in {"heuristic": builtin_gates, "oracle": builtin_oracles}.get(group, list)()
+                      if key in {f.name for f in dataclasses.fields(p.schema)}]
+            if others:  # a field of another plug-in of the group
+                raise ConfigError(f"{where} is not a field of {group}={node.get('name')}; it is one of "
+                                  f"{', '.join(f'{group}={o}' for o in others)}")
             close = difflib.get_close_matches(str(key), known, n=1)
             raise ConfigError(f"{where} is not a known field: did you mean {path}{close[0]}?" if close
                               else f"{where} is not a known field; the fields there are {known}")
@@ -225,15 +222,17 @@ def to_config(cfg: DictConfig | TrainConfig, scenario_file: str | None = None) -
     """Turn a composed DictConfig into typed dataclasses (runs their own checks).
     ``scenario_file``: the scenario option composed, when Hydra's runtime does not say."""
     if isinstance(cfg, TrainConfig):
-        return cfg
-    check_fields(OmegaConf.to_container(cfg, resolve=False))
-    try:
-        obj = OmegaConf.to_object(cfg)
-    except ValueError as err:  # a dataclass __post_init__ refused a value
-        raise ConfigError(str(err)) from err
-    if not isinstance(obj, TrainConfig):
-        raise ConfigError("the config does not follow the train schema")
-    obj.learner = config_of(obj)
+        obj = cfg
+    else:
+        check_fields(OmegaConf.to_container(cfg, resolve=False))
+        try:
+            obj = OmegaConf.to_object(cfg)
+        except ValueError as err:  # a dataclass __post_init__ refused a value
+            raise ConfigError(str(err)) from err
+        if not isinstance(obj, TrainConfig):
+            raise ConfigError("the config does not follow the train schema")
+    # a plug-in's config as its schema: None is the default plug-in's, a mapping is typed by its name
+    obj.learner, obj.heuristic, obj.oracle = config_of(obj), gate_of(obj), oracle_of(obj)
     choice = scenario_file or _scenario_file()
     if choice and not raw_scenario(obj).get("name"):  # named now: a worker parses it where Hydra says nothing
         if isinstance(obj.scenario, dict):
@@ -243,35 +242,9 @@ def to_config(cfg: DictConfig | TrainConfig, scenario_file: str | None = None) -
     return obj
 
 
-def panel_of(o) -> PanelSpec | None:
-    """The oracle config's panel: a panel, a drifting oracle, or an oracle with decline."""
-    if o.name not in COMPOSITE and not o.decline:
-        return None
-    members = {"panel": tuple(o.members), "drifting": ("drifting",)}.get(o.name, (o.name,))
-    return PanelSpec(members, chooser=o.chooser, horizon=o.horizon, decline=o.decline, memory=o.memory,
-                     explore=o.explore, drift=(o.first, o.then, o.after))
-
-
-def oracle_label(o) -> str:
-    """The oracle, as the report's rows name it: ``panel[teacher+expert] trust``, ``adversary declined``."""
-    panel = panel_of(o)
-    if panel is None:
-        return o.name
-    members = "+".join(f"drifting({o.first}->{o.then}@{o.after})" if m == "drifting" else m for m in panel.members)
-    label = f"panel[{members}] {panel.chooser}" if o.name == "panel" else members
-    return label + (" declining" if panel.decline else "")
-
-
 def run_specs(cfg: TrainConfig) -> list[RunSpec]:
     """The ``num_seeds`` runs of this configuration: seeds ``seed .. seed+num_seeds-1``."""
-    h = cfg.heuristic
-    panel = panel_of(cfg.oracle)
-    return [
-        RunSpec(seed=cfg.seed + k, oracle=cfg.oracle.name, heuristic=h.name, beta=h.beta, at_test=h.at_test,
-                budget=h.budget, query_cost=h.query_cost, error_rate=cfg.oracle.error_rate, epsilon=h.epsilon,
-                weighted=h.weighted, panel=panel)
-        for k in range(cfg.num_seeds)
-    ]
+    return [RunSpec(cfg.seed + k, cfg.heuristic, cfg.oracle) for k in range(cfg.num_seeds)]
 
 
 def _mean_lists(lists: list[list[float]]) -> list[float]:
@@ -314,22 +287,18 @@ def make_logger(kind: str, output_dir: Path):
 
 
 def describe(cfg: TrainConfig, scenario_name: str) -> dict[str, Any]:
-    h = cfg.heuristic
-    panel = panel_of(cfg.oracle)
+    """A job's settings as ``metrics.json`` and the report read them: the scenario,
+    the oracle (as the report's rows name it) and the gate, each with its per-run fields."""
+    h, o = cfg.heuristic, cfg.oracle
+    gate, oracle = gate_for(h.name), oracle_for(o.name)
     learner = getattr(config_of(cfg), "name", "iosti")
     return {
         **({"learner": learner} if learner != "iosti" else {}),  # the default learner's runs say nothing
         "scenario": scenario_name,
-        "oracle": oracle_label(cfg.oracle),
-        **({"members": list(panel.members)} if panel is not None else {}),
+        **oracle.describe(o),
+        "oracle": oracle.label(o),
+        **gate.describe(h),
         "heuristic": h.name,
-        "at_test": h.at_test,
-        "beta": h.beta,
-        "budget": h.budget,
-        # only when set: a person's earlier runs (answers.jsonl records this) stay the same runs
-        **({"query_cost": h.query_cost} if h.query_cost else {}),
-        **({"weighted": True} if h.weighted else {}),
-        "error_rate": cfg.oracle.error_rate,
         "seed": cfg.seed,
         "num_seeds": cfg.num_seeds,
         "schedule": OmegaConf.to_container(OmegaConf.structured(cfg.schedule)),
@@ -378,17 +347,21 @@ def work_of(cfg: TrainConfig) -> int:
 
 def batch_key(cfg: TrainConfig) -> str:
     """Configs with the same key can train side by side in one batch: everything but
-    the per-run settings (seeds, oracle, error rate, heuristic and its thresholds)
-    and what the domain lets differ (automata: the use case)."""
+    the per-run settings (seeds, the gate and the oracle with their per-run fields) and
+    what the domain lets differ (automata: the use case)."""
     raw = raw_scenario(cfg)
+    h, o = cfg.heuristic, cfg.oracle
     shared = {
         "scenario": domain_for(raw.get("kind")).batch_key(raw),
         "learner": dataclasses.asdict(config_of(cfg)),
         "loop": cfg.loop,
         "schedule": dataclasses.asdict(cfg.schedule),
-        "teacher_gamma": cfg.oracle.gamma,
-        "rl": dataclasses.asdict(dataclasses.replace(cfg.heuristic.rl_config(), epsilon=0.0)),
+        "teacher_gamma": o.gamma,  # every batch computes the teacher's tables once
+        # a gate's or an oracle's batch-level settings, where they are not their defaults
+        "gate": {h.name: gate_for(h.name).batch_key(h)}, "oracle": {o.name: oracle_for(o.name).batch_key(o)},
     }
+    for group in ("gate", "oracle"):
+        shared[group] = {name: key for name, key in shared[group].items() if key}
     return json.dumps(shared, sort_keys=True, default=str)
 
 
@@ -399,6 +372,7 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
     running in parallel processes) or False; ``output_dir``: a single job's folder
     (a person's answers are kept there). Returns one metrics dict per config, the
     same as each gives alone."""
+    cfgs = [to_config(c) for c in cfgs]
     for cfg in cfgs:
         validate(cfg)
     if len({batch_key(c) for c in cfgs}) != 1:
@@ -410,12 +384,13 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
     specs = [run_specs(c) for c in cfgs]
     runs = [s for group in specs for s in group]
     person = None
-    if any(c.oracle.name == "human" for c in cfgs):
+    people = [c.oracle.name for c in cfgs if oracle_for(c.oracle.name).person]
+    if people:
         from tsc.people import LOG, PersonSettings
 
         _check(len(cfgs) == 1 and output_dir is not None,
-               "oracle=human runs one job at a time, in its own folder (a person answers it, and answers.jsonl keeps "
-               "the answers): not in a batch (hydra/launcher=tsc_batched)")
+               f"oracle={people[0]} runs one job at a time, in its own folder (a person answers it, and answers.jsonl "
+               "keeps the answers): not in a batch (hydra/launcher=tsc_batched)")
         # what decides which questions come, so that the answers are replayed only into the same run
         run = {**describe(first, scenarios[0].name), "learner": dataclasses.asdict(config_of(first)),
                "gate": dataclasses.asdict(first.heuristic)}
@@ -425,7 +400,7 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
     label = ("+".join(sorted({s.name for s in scenarios})) if len(cfgs) > 1
              else f"{scenarios[0].name}/{first.oracle.name}/{first.heuristic.name}")
     epochs = first.schedule.epochs
-    person = any(c.oracle.name in PEOPLE for c in cfgs)  # a bar would be redrawn through the person's questions
+    person = bool(people)  # a bar would be redrawn through the person's questions
     bar = tqdm(total=epochs, desc=f"{label} ({len(runs)} runs)", disable=progress is not True or person)
     said = [0.0]
 
@@ -475,7 +450,7 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
 
 def check_finite(trainer) -> None:
     """Refuse to report numbers of learners whose parameters diverged in training."""
-    tensors = [*trainer.learner.learned_tensors(), *([trainer.q_table] if trainer.q_table is not None else [])]
+    tensors = trainer.learned_tensors()
     bad = torch.zeros(len(trainer.runs), dtype=torch.bool)
     for tensor in tensors:
         bad |= ~torch.isfinite(tensor.reshape(len(trainer.runs), -1)).all(-1)
@@ -508,7 +483,7 @@ def job_of(cfg: TrainConfig | dict[str, Any]) -> dict[str, Any]:
     """What decides a job's numbers, as JSON keeps it (``metrics.json``'s ``job``)."""
     config = cfg if isinstance(cfg, dict) else OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
     job = {k: v for k, v in config.items() if k not in RUN_ONLY}
-    job["learner"] = {k: v for k, v in job["learner"].items() if k != "engine"}
+    job["learner"] = {k: v for k, v in (job.get("learner") or {}).items() if k != "engine"}
     return json.loads(json.dumps(job, default=str))
 
 

@@ -23,18 +23,16 @@ from pathlib import Path
 
 import pandas as pd
 
+from tsc.core import ConfigError
 from tsc.domains import Report, domain_for
+from tsc.gates import BUILTIN as GATES
+from tsc.gates import Gate, builtin_gates, gate_for
+from tsc.oracles import BUILTIN as ORACLES
 from tsc.scenarios import ScenarioError
 from tsc.stats import STUCK_PCT, wilson
 
-# Our columns, named by what ran. The paper's Table I "Entropy" and "Util" query in
-# training and test (its caption); its Table II columns are our presets' training-only runs.
-COLUMNS = ["No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy Train+Test", "Util Train+Test",
-           "RL Train", "RL Train+Test", "Entropy Train", "Util Train"]
-PAPER_COLUMNS = {  # the paper's column -> ours
-    "table1": {"Entropy": "Entropy Train+Test", "Util": "Util Train+Test"},
-    "table2": {"Entropy": "Entropy Train", "Util": "Util Train", "RL": "RL Train"},
-}
+GREEK = {"alpha": "α", "beta": "β", "gamma": "γ", "delta": "δ", "epsilon": "ε"}
+MARKERS = ("X", "^", "s", "D", "P", "v", "*")  # the baselines', in the order of their columns
 
 
 class ReportError(RuntimeError):
@@ -45,39 +43,58 @@ def paper_results() -> dict:
     return json.loads(resources.files("tsc").joinpath("data/paper_results.json").read_text())
 
 
-def column_of(heuristic: str, at_test: bool, weighted: bool = False) -> str:
-    """A job's column, named by what it ran: queries in training only or also in test
-    (``weighted``: util weighing its doubt by the action weights, ``Util-weighted``)."""
-    if heuristic in ("none", "random"):
-        return {"none": "No Oracle", "random": "Random"}[heuristic]
-    name = {"rl": "RL"}.get(heuristic, heuristic.capitalize()) + ("-weighted" if weighted else "")
-    return f"{name} Train+Test" if at_test else f"{name} Train"
+def gate_of(name: str, trusted: Collection[str] = ()) -> Gate | None:
+    """The gate a job names, if it is built in or the user trusts its module (a stored
+    name imports nothing else); None: unknown here, named by its name alone."""
+    if name not in GATES and name not in trusted:
+        return None
+    try:
+        return gate_for(name, trusted)
+    except ConfigError:
+        return None
 
 
-# The knob a gate is swept by (+experiment=tradeoff): its field of tsc.config.HeuristicConfig
-KNOBS = {"entropy": "beta", "util": "beta", "rl": "query_cost"}
-KNOB_LABELS = {"beta": "β", "query_cost": "query cost", "budget": "budget"}
+def column_of(config: dict, trusted: Collection[str] = ()) -> str:
+    """A job's column (``config``: its ``metrics.json`` config), named by what ran: the
+    gate's label (:meth:`tsc.gates.Gate.column`) and whether it queried in training
+    only or in test too."""
+    gate = gate_of(config["heuristic"], trusted)
+    if gate is None:
+        return f"{config['heuristic']} Train+Test" if config.get("at_test") else f"{config['heuristic']} Train"
+    return gate.column(config)
 
 
-def knob_of(config: dict) -> tuple[str, float]:
+def columns() -> list[str]:
+    """Every built-in gate's columns, in the registry's order."""
+    return list(dict.fromkeys(g.column({**variant, "at_test": t}) for g in builtin_gates() for variant in g.variants
+                              for t in (False, True)))
+
+
+def knob_label(knob: str) -> str:
+    return GREEK.get(knob, knob.replace("_", " "))
+
+
+def knob_of(config: dict, trusted: Collection[str] = ()) -> tuple[str, float]:
     """The knob a job's gate was set by: its query budget if it had one, else the
-    gate's threshold (entropy, util) or query cost (rl); ``("", nan)`` for the
-    baselines (No Oracle, Random, Always Train, Always Train+Test)."""
+    gate's declared knob (:attr:`tsc.gates.Gate.knob`: a threshold, a query cost);
+    ``("", nan)`` for a gate without one (No Oracle, Random, Always)."""
     if config.get("budget", -1) >= 0:
         return "budget", config["budget"]
-    knob = KNOBS.get(config["heuristic"])
+    gate = gate_of(config["heuristic"], trusted)
+    knob = gate.knob if gate is not None else None
     return (knob, config.get(knob, 0.0)) if knob else ("", math.nan)
 
 
-def _ordered(columns, report: Report, jobs: pd.DataFrame) -> list[str]:
-    """The domain's columns, then ours, then any others; a swept job's column
+def _ordered(columns_present, report: Report, jobs: pd.DataFrame) -> list[str]:
+    """The domain's columns, then every gate's, then any others; a swept job's column
     ("Util Train (β 0.9)") after its gate's, in order of its knob's value."""
-    first = list(report.columns) + [c for c in COLUMNS if c not in report.columns]
+    columns_present = list(columns_present)
+    first = list(report.columns) + [c for c in columns() if c not in report.columns]
     rank = {c: i for i, c in enumerate(first)}
     swept = {r.column: (rank.get(r.gate, len(first)), r.gate, r.knob, r.value)
              for r in jobs.itertuples() if r.column != r.gate}
-    others = sorted((c for c in columns if c not in rank), key=lambda c: swept.get(c, (len(first), c, "", 0.0)))
-    return [c for c in first if c in columns] + others
+    others = sorted((c for c in columns_present if c not in rank), key=lambda c: swept.get(c, (len(first), c, "", 0.0)))
+    return [c for c in first if c in columns_present] + others
 
 
 # What the tables read of a job's metrics.json
@@ -119,7 +136,7 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def collect(folder: Path, skip_bad: bool = False) -> pd.DataFrame:
+def collect(folder: Path, skip_bad: bool = False, trusted: Collection[str] = ()) -> pd.DataFrame:
     """One row per job: its config, its domain and its metrics. A job whose
     metrics.json cannot be read is refused, or with ``skip_bad`` left out and named."""
     rows, bad = [], []
@@ -131,10 +148,10 @@ def collect(folder: Path, skip_bad: bool = False) -> pd.DataFrame:
             continue
         c = m["config"]
         kind = c.get("kind") or ("lunar" if c["scenario"] == "lunar" else "automata")  # older runs lack it
-        knob, value = knob_of(c)
+        knob, value = knob_of(c, trusted)
         rows.append({
             "job": str(path.parent.relative_to(folder)), "kind": kind, "scenario": c["scenario"], "oracle": c["oracle"],
-            "column": column_of(c["heuristic"], c["at_test"], bool(c.get("weighted", False))), "heuristic": c["heuristic"], "knob": knob, "value": value,
+            "column": column_of(c, trusted), "heuristic": c["heuristic"], "knob": knob, "value": value,
             "at_test": c["at_test"], "schedule": json.dumps(c["schedule"], sort_keys=True),
             "num_seeds": c["num_seeds"], "failure": m["test/failure_pct"], "failure_std": m["test/failure_pct_std"],
             "failure_per_seed": m["test/failure_pct_per_seed"], "queries": m["test/queries_per_execution"],
@@ -153,11 +170,12 @@ def collect(folder: Path, skip_bad: bool = False) -> pd.DataFrame:
     df["gate"] = df["column"]
     # a swept knob puts several jobs in one column: each is named by its knob's value
     swept = df.duplicated(["scenario", "oracle", "column"], keep=False) & (df.knob != "")
-    df.loc[swept, "column"] = [f"{r.gate} ({KNOB_LABELS[r.knob]} {r.value:g})" for r in df[swept].itertuples()]
+    df.loc[swept, "column"] = [f"{r.gate} ({knob_label(r.knob)} {r.value:g})" for r in df[swept].itertuples()]
     # a job that asks at every test step (always, at_test, no budget) tests the oracle, not
     # what it learned: its schedule may differ (+experiment=highway_learned trains it one epoch)
     unlimited = pd.Series([m["config"].get("budget", -1) < 0 for m in df.metrics], index=df.index)
-    oracle_only = (df.heuristic == "always") & df.at_test.astype(bool) & unlimited
+    asks_always = df.heuristic.map(lambda name: bool(getattr(gate_of(name, trusted), "asks_always", False)))
+    oracle_only = asks_always & df.at_test.astype(bool) & unlimited
     for scenario, group in df[~oracle_only].groupby("scenario"):
         if group["schedule"].nunique() > 1:
             raise ReportError(
@@ -189,9 +207,9 @@ def cells_table(df: pd.DataFrame, report: Report, cell) -> pd.DataFrame:
         table[f"{scenario}/{oracle}"] = {r.column: cell(r) for r in group.itertuples()}
     scenarios = [s for s in report.order if s in set(df.scenario)] + sorted(set(df.scenario) - set(report.order))
     order = []
-    for scenario in scenarios:  # the paper's oracles first, then any others (panels, ...)
+    for scenario in scenarios:  # the built-in oracles first, in the registry's order, then any others (panels, ...)
         rows = sorted(r for r in table if r.rsplit("/", 1)[0] == scenario)
-        order += [f"{scenario}/{o}" for o in ("teacher", "expert") if f"{scenario}/{o}" in rows]
+        order += [f"{scenario}/{o}" for o in ORACLES if f"{scenario}/{o}" in rows]
         order += [r for r in rows if r not in order]
     out = pd.DataFrame.from_dict(table, orient="index").reindex(order)
     return out[_ordered(out.columns, report, df)]
@@ -229,12 +247,14 @@ def versus_paper(tables: dict[str, tuple[Report, pd.DataFrame, pd.DataFrame]]) -
     paper = paper_results()
     lines = ["# Ours vs the paper", "",
              "Each cell: ours (mean ± sample std over seeds) / the paper's (mean ± its std), and whether the paper's "
-             "mean lies inside our seeds' spread (between our lowest and our highest seed). Columns are the paper's; "
-             "ours ran " + ", ".join(f"{ours} for its {theirs}" for theirs, ours in PAPER_COLUMNS["table1"].items())
-             + " in Table I.", ""]
+             "mean lies inside our seeds' spread (between our lowest and our highest seed). Columns are the paper's.",
+             ""]
     for name, (report, table, jobs) in tables.items():
         if report.paper is None or table.empty:
             continue
+        if report.paper_columns:
+            lines += ["Ours ran " + ", ".join(f"{ours} for its {theirs}" for theirs, ours in report.paper_columns.items())
+                      + f" ({report.title}).", ""]
         published = paper[report.paper]
         cols = published["columns"]
         if report.layout == "cells":
@@ -245,7 +265,7 @@ def versus_paper(tables: dict[str, tuple[Report, pd.DataFrame, pd.DataFrame]]) -
                 scenario, oracle = row.rsplit("/", 1)
                 cells = []
                 for i, c in enumerate(cols):
-                    ours = PAPER_COLUMNS[report.paper].get(c, c)
+                    ours = report.paper_columns.get(c, c)
                     job = jobs[(jobs.scenario == scenario) & (jobs.oracle == oracle) & (jobs.column == ours)]
                     seeds = job.failure_per_seed.iloc[0] if len(job) else None
                     theirs = f"{means[i]} ± {spread[i]}{_inside(means[i], seeds)}" if means else "–"
@@ -261,7 +281,7 @@ def versus_paper(tables: dict[str, tuple[Report, pd.DataFrame, pd.DataFrame]]) -
                 means, spread = published["rows"][row.paper], published["std"][row.paper]
                 cells = []
                 for i, c in enumerate(cols):
-                    ours = PAPER_COLUMNS[report.paper].get(c, c)
+                    ours = report.paper_columns.get(c, c)
                     seeds = by_column.loc[ours, "metrics"].get(f"{row.key}_per_seed") if ours in by_column.index else None
                     cells.append(f"{table.loc[row.label].get(ours, '–')} / {means[i]} ± {spread[i]}"
                                  f"{_inside(means[i], seeds)}")
@@ -280,20 +300,33 @@ def _pyplot():
     return plt
 
 
-def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", epochs: int = 15) -> bool:
-    """Queries per training epoch, one panel per heuristic, one line per seed."""
+ORACLE_COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown", "tab:olive", "tab:cyan", "tab:pink")
+
+
+def oracle_color(oracle: str) -> str:
+    """An oracle's colour in the figures, by its place in the registry (the teacher blue, the expert red)."""
+    names = list(ORACLES)
+    return ORACLE_COLORS[names.index(oracle) % len(ORACLE_COLORS)] if oracle in names else "tab:gray"
+
+
+def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", epochs: int = 15,
+            trusted: Collection[str] = ()) -> bool:
+    """Queries per training epoch (the paper's Figure 3): a panel per adaptive gate
+    (:attr:`tsc.gates.Gate.adaptive`, whose queries follow what the learner knows), a
+    line per seed, coloured by oracle."""
     plt = _pyplot()
+    adaptive = df.heuristic.map(lambda name: bool(getattr(gate_of(name, trusted), "adaptive", False)))
     # the paper's jobs: a gate's knob swept (+experiment=tradeoff) puts several in a column, each its own
-    sub = df[(df.scenario == scenario) & df.heuristic.isin(["entropy", "util", "rl"]) & (df.column == df.gate)]
+    sub = df[(df.scenario == scenario) & adaptive & (df.column == df.gate)]
     if sub.empty:
         return False
     # training is the same with or without test-time queries: one job per heuristic and oracle
     sub = sub.sort_values("at_test").drop_duplicates(["heuristic", "oracle"])
-    panels = [h for h in ("entropy", "util", "rl") if h in set(sub.heuristic)]
+    panels = [h for h in GATES if h in set(sub.heuristic)] + sorted(set(sub.heuristic) - set(GATES))
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False, sharey=True)
     for ax, heuristic in zip(axes[0], panels):
         for r in sub[sub.heuristic == heuristic].itertuples():
-            color = "tab:blue" if r.oracle == "teacher" else "tab:red"
+            color = oracle_color(r.oracle)
             for k, seed_curve in enumerate(r.train_queries_per_seed):
                 ax.plot(range(1, min(epochs, len(seed_curve)) + 1), seed_curve[:epochs], color=color, alpha=0.75,
                         label=r.oracle if k == 0 else None)
@@ -301,7 +334,7 @@ def figure3(df: pd.DataFrame, path: Path, scenario: str = "combination_lock", ep
         ax.set_xlabel("training epoch")
         ax.legend()
     axes[0][0].set_ylabel("queries per epoch")
-    fig.suptitle(f"Queries per training epoch ({scenario}; teacher blue, expert red)")
+    fig.suptitle(f"Queries per training epoch ({scenario}; a line per seed, coloured by oracle)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -362,7 +395,7 @@ def metrics_figure(df: pd.DataFrame, report: Report, path: Path) -> bool:
             if seeds:
                 ax.scatter([i] * len(seeds), seeds, s=8, color="navy", zorder=3)
         if published and row.paper:
-            theirs = {PAPER_COLUMNS[report.paper].get(c, c): i for i, c in enumerate(published["columns"])}
+            theirs = {report.paper_columns.get(c, c): i for i, c in enumerate(published["columns"])}
             marks = [(i, published["rows"][row.paper][theirs[c]]) for i, c in enumerate(columns) if c in theirs]
             ax.scatter([i for i, _ in marks], [v for _, v in marks], marker="_", s=400, color="black", zorder=4,
                        label="paper")
@@ -410,9 +443,20 @@ def tradeoff_table(df: pd.DataFrame, specs: dict[str, Report]) -> pd.DataFrame:
     return points.sort_values(["scenario", "oracle", "gate", "knob", "train_queries"], ignore_index=True)
 
 
-GATE_COLORS = {"Entropy": "tab:blue", "Util": "tab:orange", "Util-weighted": "tab:purple", "RL": "tab:green",
-               "Always": "tab:red"}
-BASELINE_MARKERS = {"No Oracle": "X", "Random": "^", "Always Train": "s", "Always Train+Test": "D"}
+GATE_COLORS = ("tab:red", "tab:blue", "tab:orange", "tab:purple", "tab:green", "tab:brown", "tab:olive", "tab:cyan")
+
+
+def gate_color(gate: str) -> str:
+    """A curve's colour (``gate``: its column, "Util Train"), by its gate's place among
+    the columns (so a gate keeps its colour from one figure to the next)."""
+    labels = list(dict.fromkeys(c.rsplit(" ", 1)[0] for c in columns() if " Train" in c))
+    label = gate.rsplit(" ", 1)[0]
+    return GATE_COLORS[labels.index(label) % len(GATE_COLORS)] if label in labels else "tab:gray"
+
+
+def baseline_marker(column: str) -> str:
+    order = [c for c in columns()]
+    return MARKERS[order.index(column) % len(MARKERS)] if column in order else "P"
 
 
 def _tradeoff_points(ax, jobs: pd.DataFrame, phase: str, stuck: bool, **style) -> None:
@@ -443,14 +487,14 @@ def tradeoff_figure(points: pd.DataFrame, labels: dict[str, str], path: Path) ->
             shown = jobs if phase == "train" else jobs[jobs.at_test | (jobs.knob == "")]
             for (gate, knob), curve in shown[shown.knob != ""].groupby(["gate", "knob"], sort=False):
                 curve = curve.sort_values(f"{phase}_queries")
-                style = dict(marker="o", ls="--" if gate.endswith("+Test") else "-", color=GATE_COLORS.get(gate.split()[0]))
+                style = dict(marker="o", ls="--" if gate.endswith("+Test") else "-", color=gate_color(gate))
                 _tradeoff_points(ax, curve, phase, stuck, **style, ms=4, lw=1.2)
                 for r in curve.itertuples():
                     ax.annotate(f"{r.value:g}", (getattr(r, f"{phase}_queries"), r.stuck_pct if stuck else r.failure_mean),
                                 textcoords="offset points", xytext=(3, 4), fontsize=6, color=style["color"])
-                legend.setdefault(f"{gate} ({KNOB_LABELS[knob]})", Line2D([], [], **style))
+                legend.setdefault(f"{gate} ({knob_label(knob)})", Line2D([], [], **style))
             for gate, baseline in shown[shown.knob == ""].groupby("gate", sort=False):
-                style = dict(marker=BASELINE_MARKERS.get(gate, "P"), ls="", color="black")
+                style = dict(marker=baseline_marker(gate), ls="", color="black")
                 _tradeoff_points(ax, baseline, phase, stuck, **style, ms=7)
                 legend.setdefault(gate, Line2D([], [], **style))
             ax.set_xscale("symlog", linthresh=1.0)  # from none to every step
@@ -479,7 +523,7 @@ def report(folder: Path, out: Path | None = None, skip_bad: bool = False, truste
     folder = Path(folder)
     if not folder.is_dir():
         raise ReportError(f"{folder} is not a folder; pass the sweep folder (hydra.sweep.dir)")
-    df = collect(folder, skip_bad)
+    df = collect(folder, skip_bad, trusted)
     try:  # a stored kind imports a module only if the user named it
         specs = {kind: domain_for(kind, trusted).report for kind in df.kind.unique()}
     except ScenarioError as err:
@@ -498,16 +542,17 @@ def report(folder: Path, out: Path | None = None, skip_bad: bool = False, truste
             for (scenario, oracle), group in jobs.groupby(["scenario", "oracle"]):
                 name = spec.name if scenario == kind else f"{spec.name}_{scenario}"
                 table = metrics_table(group, spec)
-                if oracle == "teacher":
+                if oracle == next(iter(ORACLES)):  # the teacher's table is named after the domain (Table II's)
                     tables[name] = (spec, table, group)
                 else:
                     name = f"{name}_{oracle}"
                 written += write_table(table, out / name)
                 if metrics_figure(group, spec, out / f"{name}.png"):
                     written.append(out / f"{name}.png")
-    for name, draw in (("figure3.png", figure3), ("trust.png", trust_figure)):
-        if draw(df, out / name):
-            written.append(out / name)
+    if figure3(df, out / "figure3.png", trusted=trusted):
+        written.append(out / "figure3.png")
+    if trust_figure(df, out / "trust.png"):
+        written.append(out / "trust.png")
     points = tradeoff_table(df, specs)
     if not points.empty:
         points.to_csv(out / "tradeoff.csv", index=False)

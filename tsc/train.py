@@ -14,9 +14,8 @@ from omegaconf import DictConfig
 
 from tsc.config import config_dir
 from tsc.core import AnswerError
-from tsc.configstore import named_learners, register_config_dir, register_configs, register_learner
+from tsc.configstore import register_config_dir, register_configs, register_named
 from tsc.experiment import ConfigError, run_experiment
-from tsc.learners import learner_for
 from tsc.scenarios import ScenarioError, check_scenario_file
 
 register_configs()
@@ -68,8 +67,8 @@ def check_scenario_files(args: list[str]) -> None:
 
 
 def cli() -> None:
-    """The console entry point: ``--version``, else Hydra's command line (a learner
-    named by module path is registered as a ``learner`` option first)."""
+    """The console entry point: ``--version``, else Hydra's command line (a learner,
+    gate or oracle named by module path is registered as an option of its group first)."""
     if "--version" in sys.argv[1:]:
         from importlib.metadata import version
 
@@ -79,8 +78,7 @@ def cli() -> None:
         check_scenario_files(sys.argv[1:])
         for folder in config_dirs(sys.argv[1:]):
             register_config_dir(folder)
-        for name in named_learners(sys.argv[1:]):
-            register_learner(learner_for(name))
+        register_named(sys.argv[1:])
     except (ConfigError, ScenarioError) as err:
         print(f"[tsc] {err}", file=sys.stderr)
         sys.exit(2)

@@ -5,8 +5,8 @@ of a batch share the domain, the learner and the schedule and step in lock-step,
 each with its own environment copies, learner parameters, gate state and random
 streams, so a run's numbers do not depend on which other runs share its batch.
 
-A :class:`Trainer` holds what a batch learns (the learner, the RL gate's Q-table or
-DQN, the panels' trust) and its domain's hooks; a loop runs it, the one
+A :class:`Trainer` holds what a batch learns (the learner, its gates' learned state
+such as the RL gate's Q-table, the panels' trust) and its domain's hooks; a loop runs it, the one
 :func:`tsc.engines.choose` picks for the batch (a native loop where the domain
 declares one that fits, else the general TorchRL loop).
 """
@@ -18,9 +18,11 @@ from typing import Any, Callable
 import torch
 
 from tsc import engines
-from tsc.config import RLGateConfig, Schedule
-from tsc.core import MAX_MEMBERS, ORACLES, PEOPLE, Execution, RunResult, RunSpec, RunTable, trust_means
+from tsc.config import Schedule
+from tsc.core import MAX_MEMBERS, Execution, RunResult, trust_means
+from tsc.gates import GateContext
 from tsc.learners import LearnerLayout, learner_for
+from tsc.runs import RunSpec, RunTable
 
 __all__ = ["Trainer"]
 
@@ -40,8 +42,8 @@ class Trainer:
     native_loop: str | None = None
 
     def __init__(self, runs: list[RunSpec], schedule: Schedule | None = None, learner: Any = None,
-                 rl: RLGateConfig | None = None, run_states: list[int] | None = None,
-                 run_offsets: list[int] | None = None, person: Any = None, loop: str = "auto"):
+                 run_states: list[int] | None = None, run_offsets: list[int] | None = None, person: Any = None,
+                 loop: str = "auto"):
         """``learner``: the learner plug-in's config (None: the default learner);
         ``run_states``, ``run_offsets``: each run's control states in a batch of
         several scenarios (default: all of them, from 0); ``person``: where a
@@ -49,9 +51,8 @@ class Trainer:
         ``loop``: ``auto`` or ``general`` (:mod:`tsc.engines`)."""
         self.runs = runs
         self.schedule = schedule or Schedule()
-        self.table = RunTable.of(runs)
+        self.table = RunTable(runs)
         self.seeds = self.table.seed
-        self.rl_config = rl or RLGateConfig()
         self.person = person
         self.loop_choice = loop
         self.learner_plugin = learner_for(getattr(learner, "name", None))
@@ -61,34 +62,38 @@ class Trainer:
                                offsets=run_offsets or [0] * len(runs), observation_size=self.observation_size,
                                action_names=self.names()["actions"])
         self.learner = self.learner_plugin.make(self.learner_cfg, layout)
-        # the RL gate's Q-table [run, {learned, query}, control state] or its DQN, shared by every loop
-        rl_runs = any(r.heuristic == "rl" for r in runs)
-        tabular = self.rl_config.variant == "tabular" and rl_runs
-        self.q_table = torch.zeros(len(runs), 2, self.num_states) if tabular else None
-        self.dqn_gate = self._dqn_gate() if rl_runs and self.rl_config.variant == "dqn" else None
+        # what each gate learns (the RL gate's Q-table), shared by every loop
+        self.gate_state: dict[str, dict[str, Any]] = {}
+        for name, gate in self.table.gates.items():
+            state = gate.make_state(self.gate_context(name))
+            if state is not None:
+                self.gate_state[name] = state
         # each panel member's trust (successes, failures after following it) and queries, shared by every loop
-        self.panels = [r.panel for r in runs]
+        self.panels = [r.oracle_plugin.panel(r.oracle) for r in runs]
         panels = any(p is not None for p in self.panels)
         self.trust = torch.zeros(len(runs), MAX_MEMBERS, 2) if panels else None
         self.asked = torch.zeros(len(runs), MAX_MEMBERS, dtype=torch.long) if panels else None
         self.train_results = [RunResult() for _ in runs]
         self.loops: dict[str, Any] = {}  # the loops built so far, by engine (the general loop's gates keep state)
 
-    def _dqn_gate(self):
-        from tsc.rl_gate import DQNGate  # TorchRL's DQN pieces: imported only by the batches that use them
-        from tsc.rng import CounterRNG
+    def gate_context(self, name: str) -> GateContext:
+        """What the gate ``name``'s modules get from this batch."""
+        return GateContext(self.table, self.num_states, self.num_actions,
+                           getattr(self.learner, "action_weights", None), self.gate_state.get(name))
 
-        return DQNGate(self.num_states, len(self.runs), self.rl_config, query_cost=self.table.query_cost,
-                       rng=CounterRNG(self.seeds), epsilon=self.table.epsilon, seed=int(self.seeds[0]))
+    def learned_tensors(self) -> list[torch.Tensor]:
+        """Every tensor the batch learns, each with a leading run dimension (checked for NaN)."""
+        gates = [t for name, state in self.gate_state.items() for t in self.table.gates[name].learned_tensors(state)]
+        return [*self.learner.learned_tensors(), *gates]
 
     def names(self) -> dict[str, list[str]]:
         """Names of actions and states, for people and rollout readers."""
         return {"actions": [str(a) for a in range(self.num_actions)], "control_states": [], "black_box_states": []}
 
     def oracle_kinds(self) -> torch.Tensor:
-        """Each run's oracle table (a panel's: its first member's, never read)."""
-        return torch.tensor([p.tables()[0][0] if p is not None else ORACLES.index(r.oracle)
-                             for r, p in zip(self.runs, self.panels)])
+        """Each run's answer table, an index into :data:`tsc.core.TABLES` (a panel's:
+        its first member's, never read)."""
+        return torch.tensor([r.oracle_plugin.answer_table(r.oracle) for r in self.runs])
 
     def end_epoch(self, results: list[RunResult], failures: list, queries: list, steps: list) -> None:
         """After each training epoch, in every loop: each run's failures, queries and
@@ -105,24 +110,26 @@ class Trainer:
     def reads_finished_copies(self, on_step: Callable | None) -> bool:
         """Whether this batch reads a copy's steps after its execution ended (a copy
         whose episode ended early), so the copy must go on stepping as gymnasium
-        autoresets it: a per-step callback (rollouts keep every copy's steps), the DQN
-        gate (its replay buffer takes every copy's), a panel (it counts a finished
-        copy's queries) or a person (who is asked about it). Otherwise the loops step
-        only the copies still running, with the same numbers."""
-        return (on_step is not None or self.dqn_gate is not None or self.trust is not None
-                or any(r.oracle in PEOPLE for r in self.runs))
+        autoresets it: a per-step callback (rollouts keep every copy's steps), a gate
+        or an oracle that says it does (the DQN gate's replay buffer takes every copy's
+        steps; a person is asked about it). Otherwise the loops step only the copies
+        still running, with the same numbers."""
+        return (on_step is not None
+                or any(g.reads_finished_copies(self.gate_context(n)) for n, g in self.table.gates.items())
+                or any(o.reads_finished_copies() for o in self.table.oracles.values()))
 
     def oracle_transform(self, copies: int):
         """The runs' oracles as a TorchRL transform over ``copies`` copies per run."""
         from tsc.envs.oracle import OracleTransform
 
         return OracleTransform(self.oracle_tables, kind=self.oracle_kinds().repeat_interleave(copies),
-                               error_rate=self.table.per_copy("error_rate", copies))
+                               error_rate=self.table.values("oracle", "error_rate", "float32").repeat_interleave(copies))
 
     # -- domain hooks ---------------------------------------------------------
     @property
     def oracle_tables(self) -> torch.Tensor:
-        """Every oracle's answer sets, ``[oracle, control state, black-box state, action]``."""
+        """The answer sets of every table of :data:`tsc.core.TABLES`, ``[table, control
+        state, black-box state, action]`` (bool)."""
         raise NotImplementedError
 
     def make_env(self, copies: int, phase: str):

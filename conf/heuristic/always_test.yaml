@@ -1,3 +1,4 @@
-defaults: [/schema/heuristic@_here_, _self_]
+# Always Train+Test: ask at every step, in training and at test.
+defaults: [/schema/heuristic/always@_here_, _self_]
 name: always
 at_test: true   # the paper's "Always Train+Test"

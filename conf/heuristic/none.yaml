@@ -1,3 +1,4 @@
-defaults: [/schema/heuristic@_here_, _self_]
+# No Oracle: the control never asks.
+defaults: [/schema/heuristic/none@_here_, _self_]
 name: none
 at_test: false

@@ -1,4 +1,5 @@
-defaults: [/schema/heuristic@_here_, _self_]
+# RL Train: a Q-learned gate decides when to ask, in training (greedy and frozen at test).
+defaults: [/schema/heuristic/rl@_here_, _self_]
 name: rl
 at_test: false      # rl_test: the paper's "RL Train+Test" (greedy, frozen Q at test)
 epsilon: 0.05

@@ -1,4 +1,4 @@
-defaults: [/schema/oracle@_here_, _self_]
+defaults: [/schema/oracle/drifting@_here_, _self_]
 # Answers as `first` for its first `after` training queries, then as `then`.
 name: drifting
 first: teacher

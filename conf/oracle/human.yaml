@@ -1,4 +1,4 @@
-defaults: [/schema/oracle@_here_, _self_]
+defaults: [/schema/oracle/human@_here_, _self_]
 # A person answers the queries in the terminal (tsc/people.py). Use a heuristic that
 # asks less than "always" (util, entropy, rl) or a heuristic.budget.
 name: human

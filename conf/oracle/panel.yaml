@@ -1,4 +1,4 @@
-defaults: [/schema/oracle@_here_, _self_]
+defaults: [/schema/oracle/panel@_here_, _self_]
 # Several oracles: when the gate queries, the chooser picks whom to ask.
 #   chooser trust: the member of highest learned trust (+ an exploration bonus in training);
 #   uniform: any member. Trust in a member: the steps that succeeded and failed among the

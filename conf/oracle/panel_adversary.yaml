@@ -1,4 +1,4 @@
-defaults: [/schema/oracle@_here_, _self_]
+defaults: [/schema/oracle/panel@_here_, _self_]
 # The teacher and an adversary, chosen by learned trust.
 name: panel
 members: [teacher, adversary]

@@ -20,7 +20,7 @@ import yaml
 
 from tsc.domains.automata import AutomataTrainer
 from tsc.scenarios import parse_scenario
-from tsc.core import RunSpec
+from tsc.runs import RunSpec
 
 ROOT = Path(__file__).resolve().parents[2]
 DECISIONS = ("g0", "g1", "g2")
@@ -52,7 +52,7 @@ def trace(seeds: list[int]):
     q_values = []
 
     def after_epoch(e):
-        q_values.append(trainer.q_table[:, :, states].clone())  # [seed, {learned, query}, state]
+        q_values.append(trainer.gate_state["rl"]["q_table"][:, :, states].clone())  # [seed, {learned, query}, state]
         epoch[0] = e + 1
 
     # the general loop, to see every step (its numbers equal the fused loop's)

@@ -13,9 +13,15 @@
 // O(t·2H·2H·4H). Everything is float32, so the numbers equal the Python engines'
 // up to float rounding (tests/test_fused.py).
 //
-// The limits and indices it shares with Python are defined once, in tsc/core.py:
-// setup.py compiles them in as the TSC_* macros, and constants() exports what this
-// module was built with (tsc/native.py refuses a module whose values differ).
+// The limits it shares with Python are defined once, in tsc/core.py: setup.py
+// compiles them in as the TSC_* macros, and constants() exports what this module was
+// built with (tsc/native.py refuses a module whose values differ). Which gates,
+// oracles, per-run fields and random streams it implements this file declares once,
+// in its claims tables below: claims() exports them, and a batch with anything else
+// runs on Python's general loop (tsc/engines). Python passes each run's gate and
+// oracle as the ids of these tables, and a per-run field as an array named
+// "<group>.<field>"; an id this file has no code for is an error, never a silent
+// default.
 //
 // No torch headers: tsc/engines/fused.py passes every buffer as the address of a
 // contiguous tensor it owns, in a dict keyed by name, and this file never
@@ -42,7 +48,7 @@
 
 namespace {
 
-#ifndef TSC_ABI_VERSION
+#if !defined(TSC_ABI_VERSION) || !defined(TSC_SOURCE_HASH)
 #error "build fused.cpp through setup.py: it passes tsc/core.py's constants as TSC_* macros"
 #endif
 constexpr int ABI_VERSION = TSC_ABI_VERSION;
@@ -126,15 +132,64 @@ int categorical(const float* probs, int n, float u) {
   return std::min(index, n - 1);
 }
 
-// The per-execution streams, in the order of tsc.core.STREAMS.
-enum StreamName {
-  LEARNER = TSC_STREAM_LEARNER, ENV = TSC_STREAM_ENV, ORACLE = TSC_STREAM_ORACLE, RANDOM = TSC_STREAM_RANDOM,
-  RL = TSC_STREAM_RL, PANEL = TSC_STREAM_PANEL, NUM_STREAMS = TSC_NUM_STREAMS
+// ------------------------------------------------------------ what this module implements
+// The random streams of an execution, in the order Python passes their ids (claims()).
+enum StreamName { LEARNER, ENV, ORACLE, RANDOM, RL, PANEL, NUM_STREAMS };
+const char* const STREAM_NAMES[NUM_STREAMS] = {"learner", "env", "oracle", "random", "rl", "panel"};
+
+// A per-run field: its name (read as "<group>.<name>") and how it is passed: "float"
+// (float32), "int" (int64), "bool" (uint8), or "choice:a|b" (int64: the index of the
+// value among the choices this file implements).
+struct FieldDecl {
+  const char* name;
+  const char* type;
 };
-// tsc.core.HEURISTICS
-enum Heuristic {
-  NONE = TSC_HEURISTIC_NONE, RANDOM_BASELINE = TSC_HEURISTIC_RANDOM, ALWAYS = TSC_HEURISTIC_ALWAYS,
-  ENTROPY = TSC_HEURISTIC_ENTROPY, UTIL = TSC_HEURISTIC_UTIL, RL_GATE = TSC_HEURISTIC_RL
+// A gate or oracle this file implements: its name, the version of its semantics (the
+// Python declaration's, tsc.plugins.Plugin.version) and the fields it reads.
+struct Claim {
+  const char* name;
+  int version;
+  std::vector<int> fields;
+};
+
+enum GateId { GATE_NONE, GATE_RANDOM, GATE_ALWAYS, GATE_ENTROPY, GATE_UTIL, GATE_RL, NUM_GATES };
+enum GateField {
+  G_AT_TEST, G_BUDGET, G_BETA, G_WEIGHTED, G_EPSILON, G_ALPHA, G_GAMMA, G_REWARD_SUCCESS, G_REWARD_FAILURE,
+  G_REWARD_STREAK, G_STREAK_LENGTH, G_QUERY_COST, G_VARIANT, NUM_GATE_FIELDS
+};
+const FieldDecl GATE_FIELDS[NUM_GATE_FIELDS] = {
+    {"at_test", "bool"}, {"budget", "int"}, {"beta", "float"}, {"weighted", "bool"}, {"epsilon", "float"}, {"alpha", "float"}, {"gamma", "float"}, {"reward_success", "float"},
+    {"reward_failure", "float"}, {"reward_streak", "float"}, {"streak_length", "int"}, {"query_cost", "float"},
+    {"variant", "choice:tabular"}};
+const Claim GATES[NUM_GATES] = {
+    {"none", 1, {G_AT_TEST, G_BUDGET}},
+    {"random", 1, {G_AT_TEST, G_BUDGET}},
+    {"always", 1, {G_AT_TEST, G_BUDGET}},
+    {"entropy", 1, {G_AT_TEST, G_BUDGET, G_BETA}},
+    {"util", 2, {G_AT_TEST, G_BUDGET, G_BETA, G_WEIGHTED}},
+    {"rl", 2, {G_AT_TEST, G_BUDGET, G_EPSILON, G_ALPHA, G_GAMMA, G_REWARD_SUCCESS, G_REWARD_FAILURE, G_REWARD_STREAK,
+               G_STREAK_LENGTH, G_QUERY_COST, G_VARIANT}},
+};
+
+enum OracleId { ORACLE_TEACHER, ORACLE_EXPERT, ORACLE_ADVERSARY, ORACLE_NOISY, ORACLE_DRIFTING, ORACLE_PANEL, NUM_ORACLES };
+enum OracleField {
+  O_ERROR_RATE, O_DECLINE, O_HORIZON, O_MEMORY, O_EXPLORE, O_CHOOSER, O_MEMBERS, O_FIRST, O_THEN, O_AFTER,
+  NUM_ORACLE_FIELDS
+};
+// a panel's fields reach the loops as its own arrays (tsc.oracles.panel.native_inputs)
+const FieldDecl ORACLE_FIELDS[NUM_ORACLE_FIELDS] = {
+    {"error_rate", "float"}, {"decline", "bool"}, {"horizon", "int"}, {"memory", "float"}, {"explore", "float"},
+    {"chooser", "choice:trust|uniform"}, {"members", "choice:teacher|expert|adversary|drifting"},
+    {"first", "choice:teacher|expert|adversary"}, {"then", "choice:teacher|expert|adversary"}, {"after", "int"}};
+const std::vector<int> TRUSTED = {O_ERROR_RATE, O_DECLINE, O_HORIZON, O_MEMORY};  // a table oracle's
+const Claim ORACLES[NUM_ORACLES] = {
+    {"teacher", 2, TRUSTED},
+    {"expert", 2, TRUSTED},
+    {"adversary", 2, TRUSTED},
+    {"noisy", 2, TRUSTED},
+    {"drifting", 2, {O_ERROR_RATE, O_DECLINE, O_HORIZON, O_MEMORY, O_FIRST, O_THEN, O_AFTER}},
+    {"panel", 2, {O_ERROR_RATE, O_DECLINE, O_HORIZON, O_MEMORY, O_EXPLORE, O_CHOOSER, O_MEMBERS, O_FIRST, O_THEN,
+                  O_AFTER}},
 };
 
 // ------------------------------------------------------------ the learner
@@ -454,25 +509,31 @@ struct Runs {
   LearnerConfig cfg;
   int64_t R = 0, SC = 0, SE = 0;  // the control / black-box states the oracle tables index
   int threads = 1;
-  const uint8_t* oracle;  // [tables, SC, SE, A]: each oracle's answer sets
-  // per run
-  const int64_t *seed, *heuristic, *oracle_table, *budget, *num_states, *offset;
-  const uint8_t *at_test, *learns, *uniform, *weighted;  // weighted: util weighs a wrong answer by its action's weight
-  const float *beta, *error_rate, *epsilon, *query_cost;
+  const uint8_t* oracle;  // [tables, SC, SE, A]: each table's answer sets
+  // per run: its gate and oracle (ids of GATES, ORACLES), their fields ([R] arrays)
+  const int64_t *seed, *gate, *oracle_id, *oracle_table, *num_states, *offset;
+  const uint8_t *learns, *uniform;
+  const void* gate_field[NUM_GATE_FIELDS];
+  const void* oracle_field[NUM_ORACLE_FIELDS];
   // parameters, [R, ...]
   float *w_in, *w_h, *b, *w_out, *b_out;
   float* q;  // [R, 2, SC]: the RL gate's Q-table, or null
-  float rl_alpha = 0.5f, rl_gamma = 0.9f, reward_success = 50.0f, reward_failure = -0.3f, reward_streak = 50.0f;
-  int64_t streak_length = 5;
-  // panels of oracles (tsc.oracles.PanelSpec), per run; panel[r] = 0: the table oracle_table[r]
+  // panels of oracles (tsc.oracles.panel.PanelSpec), per run; panel[r] = 0: the table oracle_table[r]
   const uint8_t *panel, *uniform_chooser, *decline;
   const int64_t *members, *horizon;           // [R]
   const int64_t *first, *then, *after;        // [R, MAX_MEMBERS]: a member's table, after `after` queries `then`
   const float *memory, *explore;              // [R]
   float* trust;                               // [R, MAX_MEMBERS, 2]: successes, failures after following (learned)
   int64_t* asked;                             // [R, MAX_MEMBERS]: queries a member answered in training
+  // a gate or oracle id with no code below (a claims table ahead of the code): set by
+  // the loops, raised by the caller once they are done
+  std::shared_ptr<std::atomic<int>> missing = std::make_shared<std::atomic<int>>(-1);
 
   Params params(int64_t r) const { return params_of(w_in, w_h, b, w_out, b_out, cfg, r); }
+  float gate_f(GateField f, int64_t r) const { return static_cast<const float*>(gate_field[f])[r]; }
+  int64_t gate_i(GateField f, int64_t r) const { return static_cast<const int64_t*>(gate_field[f])[r]; }
+  bool gate_b(GateField f, int64_t r) const { return static_cast<const uint8_t*>(gate_field[f])[r] != 0; }
+  float oracle_f(OracleField f, int64_t r) const { return static_cast<const float*>(oracle_field[f])[r]; }
 };
 
 // A followed answer, judged by the outcomes of the next `horizon` steps.
@@ -507,13 +568,25 @@ int64_t table_answer(const Runs& m, int64_t r, int64_t table, int64_t c, int64_t
   bool any_wrong = false;
   for (int a = 0; a < A; ++a) any_wrong |= (wrong[a] = !available[a]) != 0;
   const int64_t answer = rng.choice(available, A);
-  const bool errs = (rng.uniform() < m.error_rate[r]) && any_wrong;
+  const bool errs = (rng.uniform() < m.oracle_f(O_ERROR_RATE, r)) && any_wrong;
   const int64_t other = rng.choice(wrong, A);
   return errs ? other : answer;
 }
 
+// OracleTransform: every claimed oracle's answer is its table's (a panel replaces it below).
 int64_t oracle_answer(const Runs& m, int64_t r, int64_t c, int64_t e, Stream& rng) {
-  return table_answer(m, r, m.oracle_table[r], c, e, rng);
+  switch (m.oracle_id[r]) {
+    case ORACLE_TEACHER:
+    case ORACLE_EXPERT:
+    case ORACLE_ADVERSARY:
+    case ORACLE_NOISY:
+    case ORACLE_DRIFTING:
+    case ORACLE_PANEL:
+      return table_answer(m, r, m.oracle_table[r], c, e, rng);
+    default:
+      *m.missing = static_cast<int>(NUM_GATES + m.oracle_id[r]);
+      return 0;
+  }
 }
 
 // tsc.panel: a member's trust, the mean of a Beta(1 + successes, 1 + failures)
@@ -594,11 +667,14 @@ Decision decide(const Runs& m, const Layout& L, int64_t r, Copy& k, int64_t cont
   d.learned = act(out, mask, A, k.st[LEARNER].uniform(), probs);
   d.answer = oracle_answer(m, r, control, black_box, k.st[ORACLE]);
   bool wants = false;
-  switch (m.heuristic[r]) {
-    case ALWAYS:
+  switch (m.gate[r]) {  // tsc.gates: each gate's module
+    case GATE_NONE:
+    case GATE_RANDOM:
+      break;
+    case GATE_ALWAYS:
       wants = true;
       break;
-    case ENTROPY: {  // EntropyGate
+    case GATE_ENTROPY: {  // EntropyQuery
       float h_now = 0.0f, unexecutable = 0.0f;
       int enabled = 0;
       for (int a = 0; a < A; ++a) {
@@ -606,24 +682,24 @@ Decision decide(const Runs& m, const Layout& L, int64_t r, Copy& k, int64_t cont
         enabled += mask[a] != 0;
         unexecutable += mask[a] ? 0.0f : out[a];
       }
-      wants = -h_now - unexecutable * std::log2(static_cast<float>(enabled)) > m.beta[r];
+      wants = -h_now - unexecutable * std::log2(static_cast<float>(enabled)) > m.gate_f(G_BETA, r);
       break;
     }
-    case UTIL:  // UtilityGate
-      if (m.weighted[r]) {  // the expected cost of the learned action being wrong, in the Python order
+    case GATE_UTIL:  // UtilQuery
+      if (m.gate_b(G_WEIGHTED, r)) {  // the expected cost of the learned action being wrong, in the Python order
         float risk = 0.0f;
         for (int a = 0; a < A; ++a)
           risk += a == d.learned ? 0.0f : probs[a] * (cfg.weighted ? cfg.action_weight[a] : 1.0f);
-        wants = risk >= 1.0f - m.beta[r];
+        wants = risk >= 1.0f - m.gate_f(G_BETA, r);
       } else {
-        wants = probs[d.learned] <= m.beta[r];
+        wants = probs[d.learned] <= m.gate_f(G_BETA, r);
       }
       break;
-    case RL_GATE: {  // RLGate: greedy (ties keep the learned action), ε-greedy in training
+    case GATE_RL: {  // RLGate: greedy (ties keep the learned action), ε-greedy in training
       const float* q = m.q + r * 2 * m.SC;
       d.rl_choice = q[m.SC + control] > q[control] ? 1 : 0;
       if (train) {
-        const bool explore = k.st[RL].uniform() < m.epsilon[r];
+        const bool explore = k.st[RL].uniform() < m.gate_f(G_EPSILON, r);
         static const uint8_t both[2] = {1, 1};
         const int64_t random_choice = k.st[RL].choice(both, 2);
         d.rl_choice = explore ? random_choice : d.rl_choice;
@@ -631,24 +707,21 @@ Decision decide(const Runs& m, const Layout& L, int64_t r, Copy& k, int64_t cont
       wants = d.rl_choice == 1;
       break;
     }
-    default:
+    default:  // a claimed gate without code here: the loop's caller raises
+      *m.missing = static_cast<int>(m.gate[r]);
       break;
   }
-  d.query = wants && (train || m.at_test[r]) && (m.budget[r] < 0 || k.used < m.budget[r]);
+  const int64_t budget = m.gate_i(G_BUDGET, r);
+  d.query = wants && (train || m.gate_b(G_AT_TEST, r)) && (budget < 0 || k.used < budget);
   k.used += d.query;
-  if (m.panel[r]) {  // tsc.panel.PanelOracle: whom to ask, its answer, whether to follow it
+  if (m.panel[r]) {  // tsc.oracles.panel.PanelOracle: whom to ask, its answer, whether to follow it
     const int64_t member = choose(m, r, k.st[PANEL], train);
-    int64_t* asked = m.asked + r * MAX_MEMBERS + member;
     const int64_t slot = r * MAX_MEMBERS + member;
-    const int64_t table = (m.after[slot] >= 0 && *asked >= m.after[slot]) ? m.then[slot] : m.first[slot];
+    const int64_t table = (m.after[slot] >= 0 && m.asked[slot] >= m.after[slot]) ? m.then[slot] : m.first[slot];
     const int64_t answer = table_answer(m, r, table, control, black_box, k.st[PANEL]);
     if (d.query) {
       d.member = member, d.answer = answer;
       d.followed = !(m.decline[r] && trust_of(m, r, member) < 0.5);
-      if (train) {
-        *asked += 1;
-        if (d.followed && k.open < MAX_HORIZON) k.windows[k.open++] = {member, 0, 0};
-      }
     }
   }
   const int64_t uniform = k.st[RANDOM].choice(mask, A);  // ActionSelector
@@ -656,26 +729,33 @@ Decision decide(const Runs& m, const Layout& L, int64_t r, Copy& k, int64_t cont
   return d;
 }
 
-// After the env step (train): the learner's SGD step on the recorded action and
-// the RL gate's tabular Q-learning update, for a copy still alive.
+// After the env step (train), for a copy that was still running: the learner's SGD
+// step on the recorded action, the RL gate's tabular Q-learning update, and a panel's
+// query count and trust (a finished copy's steps count for nothing).
 void update(const Runs& m, const Layout& L, int64_t r, Copy& k, const Decision& d, int64_t recorded, bool success,
             int64_t next_control, bool alive, const float* rec, int32_t* irec, Scratch& s) {
   int32_t* it = irec + k.t * IREC;
   it[0] = static_cast<int32_t>(d.row), it[1] = static_cast<int32_t>(recorded), it[2] = success ? 0 : 1;
   learn(m.cfg, L, m.params(r), rec, irec, static_cast<int>(k.t), m.learns[r] && alive, s);
-  if (m.heuristic[r] == RL_GATE) {
+  if (m.gate[r] == GATE_RL) {
     k.streak = success ? k.streak + 1 : 0;
     if (alive) {
       float* q = m.q + r * 2 * m.SC;
-      float reward = success ? m.reward_success : m.reward_failure;
-      reward = reward + (k.streak >= m.streak_length ? m.reward_streak : 0.0f);
-      reward = reward - (d.query ? 1.0f : 0.0f) * m.query_cost[r];
-      const float target = reward + m.rl_gamma * std::max(q[next_control], q[m.SC + next_control]);
+      float reward = success ? m.gate_f(G_REWARD_SUCCESS, r) : m.gate_f(G_REWARD_FAILURE, r);
+      reward = reward + (k.streak >= m.gate_i(G_STREAK_LENGTH, r) ? m.gate_f(G_REWARD_STREAK, r) : 0.0f);
+      reward = reward - (d.query ? 1.0f : 0.0f) * m.gate_f(G_QUERY_COST, r);
+      const float target = reward + m.gate_f(G_GAMMA, r) * std::max(q[next_control], q[m.SC + next_control]);
       float& value = q[d.rl_choice * m.SC + d.control];
-      value += m.rl_alpha * (target - value);
+      value += m.gate_f(G_ALPHA, r) * (target - value);
     }
   }
-  if (m.panel[r] && alive) observe(m, r, k, success);
+  if (m.panel[r] && alive) {
+    if (d.query && d.member >= 0) {
+      m.asked[r * MAX_MEMBERS + d.member] += 1;
+      if (d.followed && k.open < MAX_HORIZON) k.windows[k.open++] = {d.member, 0, 0};
+    }
+    observe(m, r, k, success);
+  }
 }
 // ------------------------------------------------------------ the automata loop
 // The agreement protocol's tables (a disjoint union in mixed batches).
@@ -815,27 +895,19 @@ Runs runs_of(const Args& a) {
   m.threads = static_cast<int>(a.i("threads"));
   m.oracle = a.ptr<uint8_t>("oracle_tables");
   m.seed = a.ptr<int64_t>("seed");
-  m.heuristic = a.ptr<int64_t>("heuristic");
+  m.gate = a.ptr<int64_t>("gate");
+  m.oracle_id = a.ptr<int64_t>("oracle");
   m.oracle_table = a.ptr<int64_t>("oracle_table");
-  m.budget = a.ptr<int64_t>("budget");
   m.num_states = a.ptr<int64_t>("num_states");
   m.offset = a.ptr<int64_t>("offset");
-  m.at_test = a.ptr<uint8_t>("at_test");
   m.learns = a.ptr<uint8_t>("learns");
   m.uniform = a.ptr<uint8_t>("uniform");
-  m.weighted = a.ptr<uint8_t>("weighted");
-  m.beta = a.ptr<float>("beta");
-  m.error_rate = a.ptr<float>("error_rate");
-  m.epsilon = a.ptr<float>("epsilon");
-  m.query_cost = a.ptr<float>("query_cost");
+  for (int f = 0; f < NUM_GATE_FIELDS; ++f)
+    m.gate_field[f] = a.ptr<void>((std::string("heuristic.") + GATE_FIELDS[f].name).c_str());
+  for (int f = 0; f < NUM_ORACLE_FIELDS; ++f)
+    m.oracle_field[f] = a.ptr<void>((std::string("oracle.") + ORACLE_FIELDS[f].name).c_str());
   params_from(a, m.w_in, m.w_h, m.b, m.w_out, m.b_out);
   m.q = a.ptr<float>("q_table", true);
-  m.rl_alpha = a.f("rl_alpha");
-  m.rl_gamma = a.f("rl_gamma");
-  m.reward_success = a.f("reward_success");
-  m.reward_failure = a.f("reward_failure");
-  m.reward_streak = a.f("reward_streak");
-  m.streak_length = a.i("streak_length");
   m.panel = a.ptr<uint8_t>("panel");
   m.uniform_chooser = a.ptr<uint8_t>("uniform_chooser");
   m.decline = a.ptr<uint8_t>("decline");
@@ -849,12 +921,26 @@ Runs runs_of(const Args& a) {
   m.trust = a.ptr<float>("trust");
   m.asked = a.ptr<int64_t>("asked");
   for (int64_t r = 0; r < m.R; ++r) {
-    if (m.heuristic[r] == RL_GATE && !m.q) throw std::invalid_argument("fused engine: an rl run needs q_table");
+    if (m.gate[r] < 0 || m.gate[r] >= NUM_GATES)
+      throw std::invalid_argument("fused engine: gate id " + std::to_string(m.gate[r]) + " is not one of this module's");
+    if (m.oracle_id[r] < 0 || m.oracle_id[r] >= NUM_ORACLES)
+      throw std::invalid_argument("fused engine: oracle id " + std::to_string(m.oracle_id[r]) +
+                                  " is not one of this module's");
+    if (m.gate[r] == GATE_RL && !m.q) throw std::invalid_argument("fused engine: an rl run needs q_table");
     if (m.panel[r] && (m.members[r] < 1 || m.members[r] > MAX_MEMBERS || m.horizon[r] < 1 || m.horizon[r] > MAX_HORIZON))
       throw std::invalid_argument("fused engine: a panel has 1 to " + std::to_string(MAX_MEMBERS) +
                                   " members and a horizon of 1 to " + std::to_string(MAX_HORIZON) + " steps");
   }
   return m;
+}
+
+// A gate or oracle the claims tables name but the code above does not implement.
+void raise_missing(const Runs& m) {
+  const int id = *m.missing;
+  if (id < 0) return;
+  const std::string what = id < NUM_GATES ? std::string("gate '") + GATES[id].name
+                                          : std::string("oracle '") + ORACLES[id - NUM_GATES].name;
+  throw std::logic_error("fused engine: " + what + "' is claimed by this module but has no code in decide()");
 }
 
 Agreement agreement_of(const Args& a) {
@@ -905,6 +991,7 @@ PyObject* train_executions(PyObject*, PyObject* args) {
       }
     });
     Py_END_ALLOW_THREADS
+    raise_missing(m);
   });
 }
 
@@ -925,6 +1012,7 @@ PyObject* test_executions(PyObject*, PyObject* args) {
       counts[n * 3 + 0] = out.failures, counts[n * 3 + 1] = out.queries, counts[n * 3 + 2] = out.steps;
     });
     Py_END_ALLOW_THREADS
+    raise_missing(m);
   });
 }
 
@@ -992,6 +1080,7 @@ PyObject* policy_step(PyObject*, PyObject* args) {
       row[n] = d.row, query[n] = d.query, member[n] = d.member, followed[n] = d.followed;
       if (!train) ++k.t;
     }
+    raise_missing(b.m);
   });
 }
 
@@ -1413,11 +1502,7 @@ PyObject* constants(PyObject*, PyObject*) {
   if (!d) return nullptr;
   const std::pair<const char*, long> items[] = {
       {"ABI_VERSION", ABI_VERSION}, {"MAX_MEMBERS", MAX_MEMBERS}, {"MAX_HORIZON", MAX_HORIZON},
-      {"MAX_ACTIONS", MAX_ACTIONS}, {"MAX_HIDDEN", MAX_HIDDEN}, {"HEURISTIC_NONE", NONE},
-      {"HEURISTIC_RANDOM", RANDOM_BASELINE}, {"HEURISTIC_ALWAYS", ALWAYS}, {"HEURISTIC_ENTROPY", ENTROPY},
-      {"HEURISTIC_UTIL", UTIL}, {"HEURISTIC_RL", RL_GATE}, {"STREAM_LEARNER", LEARNER}, {"STREAM_ENV", ENV},
-      {"STREAM_ORACLE", ORACLE}, {"STREAM_RANDOM", RANDOM}, {"STREAM_RL", RL}, {"STREAM_PANEL", PANEL},
-      {"NUM_STREAMS", NUM_STREAMS}};
+      {"MAX_ACTIONS", MAX_ACTIONS}, {"MAX_HIDDEN", MAX_HIDDEN}};
   for (const auto& [name, value] : items) {
     PyObject* v = PyLong_FromLong(value);
     if (!v || PyDict_SetItemString(d, name, v) < 0) {
@@ -1429,6 +1514,60 @@ PyObject* constants(PyObject*, PyObject*) {
   }
   return d;
 }
+
+// A field's type as claims() exports it: "float", "int", "bool", or its choices' list.
+PyObject* field_type(const char* type) {
+  const std::string t(type);
+  if (t.rfind("choice:", 0) != 0) return PyUnicode_FromString(type);
+  PyObject* choices = PyList_New(0);
+  std::string rest = t.substr(7);
+  for (size_t start = 0; choices;) {
+    const size_t end = rest.find('|', start);
+    PyObject* c = PyUnicode_FromString(rest.substr(start, end == std::string::npos ? end : end - start).c_str());
+    if (!c || PyList_Append(choices, c) < 0) Py_CLEAR(choices);
+    Py_XDECREF(c);
+    if (end == std::string::npos) break;
+    start = end + 1;
+  }
+  return choices;
+}
+
+// {name: {"id", "version", "fields": {field: type}}} of one claims table.
+PyObject* claims_of(const Claim* table, int count, const FieldDecl* fields) {
+  PyObject* out = PyDict_New();
+  for (int id = 0; out && id < count; ++id) {
+    PyObject* names = PyDict_New();
+    for (int f : table[id].fields) {
+      PyObject* type = names ? field_type(fields[f].type) : nullptr;
+      if (!type || PyDict_SetItemString(names, fields[f].name, type) < 0) Py_CLEAR(names);
+      Py_XDECREF(type);
+    }
+    PyObject* claim = names ? Py_BuildValue("{s:i,s:i,s:O}", "id", id, "version", table[id].version, "fields", names)
+                            : nullptr;
+    Py_XDECREF(names);
+    if (!claim || PyDict_SetItemString(out, table[id].name, claim) < 0) Py_CLEAR(out);
+    Py_XDECREF(claim);
+  }
+  return out;
+}
+
+// What this module implements: its gates, oracles and streams (tsc.native.claims).
+PyObject* claims(PyObject*, PyObject*) {
+  PyObject* gates = claims_of(GATES, NUM_GATES, GATE_FIELDS);
+  PyObject* oracles = claims_of(ORACLES, NUM_ORACLES, ORACLE_FIELDS);
+  PyObject* streams = PyList_New(NUM_STREAMS);
+  for (int k = 0; streams && k < NUM_STREAMS; ++k) PyList_SET_ITEM(streams, k, PyUnicode_FromString(STREAM_NAMES[k]));
+  PyObject* out = gates && oracles && streams
+                      ? Py_BuildValue("{s:O,s:O,s:O}", "gates", gates, "oracles", oracles, "streams", streams)
+                      : nullptr;
+  Py_XDECREF(gates);
+  Py_XDECREF(oracles);
+  Py_XDECREF(streams);
+  return out;
+}
+
+// The hash of the fused.cpp this module was built from (setup.py): a test tells a stale build.
+PyObject* source_hash(PyObject*, PyObject*) { return PyUnicode_FromString(TSC_SOURCE_HASH); }
 
 PyObject* record_size(PyObject*, PyObject* args) {
   int H = 0, A = 0;
@@ -1455,6 +1594,8 @@ PyMethodDef methods[] = {
     {"learner_forward", learner_forward, METH_VARARGS, "One learner step for every copy."},
     {"learner_learn", learner_learn, METH_VARARGS, "One SGD step for every run."},
     {"constants", constants, METH_NOARGS, "The constants (tsc/core.py's) this module was built with."},
+    {"claims", claims, METH_NOARGS, "The gates, oracles, per-run fields and streams this module implements."},
+    {"source_hash", source_hash, METH_NOARGS, "The hash of the fused.cpp this module was built from."},
     {"record_size", record_size, METH_VARARGS, "Floats a training step records, for (hidden_size, num_actions)."},
     {"derive_key", derive, METH_VARARGS, "rng.derive_keys(seed, stream_id, copy) as an int64."},
     {"value_iteration", value_iteration, METH_VARARGS, "Sweeps of the teacher's value iteration (tsc.oracles)."},

@@ -14,11 +14,11 @@ the functions that need them, so a run imports only its own domain's.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Collection
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
+from tsc.plugins import find_plugin
 from tsc.scenarios import ScenarioError
 
 BUILTIN = {
@@ -45,7 +45,8 @@ class Report:
     """How ``tsc.report`` lays out a domain's jobs: ``cells`` (a row per scenario and
     oracle, a column per heuristic: failure % and the stuck seeds, like Table I) or
     ``metrics`` (a table per scenario and oracle, a row per metric, like Table II); ``name``: the
-    files' stem; ``paper``: the paper's table to compare with. Columns are named by
+    files' stem; ``paper``: the paper's table to compare with, ``paper_columns``: which
+    of our columns ran for each of its columns named otherwise. Columns are named by
     what ran (``tsc.report.column_of``: "No Oracle", "Util Train+Test", ...). The
     trade-off figure plots ``failure`` against queries, or for the ``stuck``
     scenarios the fraction of seeds stuck."""
@@ -57,6 +58,7 @@ class Report:
     order: tuple[str, ...] = ()  # scenarios first, in this order (cells)
     columns: tuple[str, ...] = ()  # columns first, in this order
     paper: str | None = None
+    paper_columns: dict[str, str] = field(default_factory=dict)  # the paper's column -> ours, where they differ
     failure: ReportRow = ReportRow("Test failure (%)", "test/failure_pct")
     stuck: tuple[str, ...] = ()  # scenarios whose seeds are bimodal (learn or sink): judged by the fraction stuck
 
@@ -118,23 +120,9 @@ def domain_for(kind: str | None, trusted: Collection[str] | None = None) -> Doma
     ``trusted``: for a kind read from a stored config (a checkpoint, a run folder),
     which a shared folder can write: the module paths the user named; any other
     module is refused, never imported (importing runs its code)."""
-    kind = kind or "automata"
-    if trusted is not None and kind not in BUILTIN and kind not in trusted:
-        raise ScenarioError(f"the stored config names scenario kind '{kind}', not a built-in domain {sorted(BUILTIN)}: "
-                            f"tsc imports a domain module only when you name it; if you trust it, pass "
-                            f"--domain {kind} (or --config-dir with your scenario file that names it)")
-    path = BUILTIN.get(kind, kind)
-    try:
-        module = importlib.import_module(path)
-    except ImportError as err:
-        if kind not in BUILTIN and err.name and path.startswith(err.name):
-            raise ScenarioError(f"unknown scenario kind '{kind}': choose one of {sorted(BUILTIN)} or name an "
-                                f"importable module that defines DOMAIN (e.g. kind: my_package.my_domain)") from None
-        raise
-    domain = getattr(module, "DOMAIN", None)
-    if not isinstance(domain, Domain):
-        raise ScenarioError(f"scenario kind '{kind}': module {path} defines no DOMAIN (an instance of tsc.domains.Domain)")
-    return domain
+    return find_plugin("scenario kind", kind or "automata", BUILTIN, "DOMAIN", Domain, trusted, ScenarioError,
+                       option=f"pass --domain {kind} (or --config-dir with your scenario file that names it)",
+                       example="kind: my_package.my_domain")
 
 
 def builtin_domains() -> list[Domain]:

@@ -11,9 +11,9 @@ import torch
 from omegaconf import MISSING
 
 from tsc.domains import Domain, Report
-from tsc.oracles import answer_tables
+from tsc.oracles.tables import answer_tables
 from tsc.scenarios import AgreementTables, ScenarioUnion, SharedAutomata, parse_scenario
-from tsc.core import RunSpec
+from tsc.runs import RunSpec
 from tsc.trainer import Trainer
 
 
@@ -39,7 +39,7 @@ class AutomataTrainer(Trainer):
     native_loop = "agreement"
 
     def __init__(self, scenario: SharedAutomata | list[SharedAutomata], runs: list[RunSpec], schedule=None,
-                 learner=None, teacher_gamma: float = 0.9, rl=None, **kwargs):
+                 learner=None, teacher_gamma: float = 0.9, **kwargs):
         self.initial = None
         run_states = run_offsets = None
         if isinstance(scenario, list):
@@ -56,11 +56,11 @@ class AutomataTrainer(Trainer):
         self.tables = AgreementTables.of(scenario)
         self.num_states = len(scenario.control.states)
         self.num_actions = len(scenario.actions)
-        super().__init__(runs, schedule, learner, rl, run_states=run_states, run_offsets=run_offsets, **kwargs)
+        super().__init__(runs, schedule, learner, run_states=run_states, run_offsets=run_offsets, **kwargs)
 
     @cached_property
     def oracle_tables(self) -> torch.Tensor:
-        """Every oracle's answer sets, ``[oracle, control, black box, action]``."""
+        """Every table's answer sets, ``[table, control, black box, action]``."""
         return answer_tables(self.scenario, self.teacher_gamma)
 
     def initial_states(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -92,8 +92,12 @@ class AutomataTrainer(Trainer):
 class AutomataDomain(Domain):
     kind = "automata"
     schema = AutomataScenarioConfig
-    report = Report(name="table1", layout="cells", title="Table I",
-                    order=("cases", "strategy", "combination_lock"), paper="table1", stuck=("combination_lock",))
+    # the paper's Table I: its Entropy and Util columns query in training and test (its caption)
+    report = Report(name="table1", layout="cells", title="Table I", order=("cases", "strategy", "combination_lock"),
+                    columns=("No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy Train+Test",
+                             "Util Train+Test", "RL Train", "RL Train+Test"),
+                    paper="table1", paper_columns={"Entropy": "Entropy Train+Test", "Util": "Util Train+Test"},
+                    stuck=("combination_lock",))
 
     def parse(self, raw: dict[str, Any], name: str, where: str) -> SharedAutomata:
         return parse_scenario(raw, name=name, where=where)
@@ -108,8 +112,7 @@ class AutomataDomain(Domain):
     def make_trainer(self, scenarios: list[SharedAutomata], runs: list[RunSpec], cfg, **settings) -> AutomataTrainer:
         distinct = {repr(s) for s in scenarios}
         scenario = scenarios[0] if len(distinct) == 1 else scenarios
-        return AutomataTrainer(scenario, runs, cfg.schedule, cfg.learner, teacher_gamma=cfg.oracle.gamma,
-                               rl=cfg.heuristic.rl_config(), **settings)
+        return AutomataTrainer(scenario, runs, cfg.schedule, cfg.learner, teacher_gamma=cfg.oracle.gamma, **settings)
 
 
 DOMAIN = AutomataDomain()

@@ -31,14 +31,14 @@ class EpisodeTrainer(Trainer):
     native_loop = "steps"
     env_class: type  # its EpisodeEnv: the control's actions and the observation's shape
 
-    def __init__(self, transform, runs, schedule=None, learner=None, rl=None, env_workers: int = 1, **kwargs):
+    def __init__(self, transform, runs, schedule=None, learner=None, env_workers: int = 1, **kwargs):
         self.transform = transform
         self.env_workers = env_workers
         self.num_states = transform.num_states
         self.num_actions = len(self.env_class.control_actions)
         self.observation_size = self.env_class.feature_size
         self.frames: list = []
-        super().__init__(runs, schedule, learner, rl, **kwargs)
+        super().__init__(runs, schedule, learner, **kwargs)
 
     def episodes(self, n: int, phase: str):
         raise NotImplementedError
@@ -152,8 +152,7 @@ class EpisodeDomain(Domain):
         return scenario
 
     def make_trainer(self, scenarios: list, runs: list, cfg, **settings):
-        return self.trainer(scenarios[0], runs, cfg.schedule, cfg.learner, rl=cfg.heuristic.rl_config(),
-                            env_workers=cfg.env_workers, **settings)
+        return self.trainer(scenarios[0], runs, cfg.schedule, cfg.learner, env_workers=cfg.env_workers, **settings)
 
     def per_seed(self, results: list, scenario) -> dict[str, list[float]]:
         """The metrics with a value per seed."""

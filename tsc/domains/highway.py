@@ -19,9 +19,10 @@ import torch
 
 from tsc.domains import Report, ReportRow
 from tsc.domains.episodes import EpisodeDomain, EpisodeTrainer
-from tsc.oracles import restriction_answer_tables
+from tsc.oracles.tables import restriction_answer_tables
 from tsc.scenarios import ScenarioError
-from tsc.core import Execution, RunSpec
+from tsc.core import Execution
+from tsc.runs import RunSpec
 
 MISSING = "scenario=highway needs highway-env: pip install -e '.[highway]'"
 
@@ -57,12 +58,11 @@ class HighwayScenario:
 
 
 def restriction_oracle_tables(num_states: int) -> torch.Tensor:
-    """One answer table per oracle of ``ORACLES`` (``[oracle, control_state,
+    """One answer table per name of :data:`tsc.core.TABLES` (``[table, control_state,
     black_box_state, action]``). The black box's state is 1 when the driver wants an
     unsafe lane change. The teacher, who sees the traffic, allows iff the wanted
     action is safe; the expert, who knows only the driver, allows whatever it wants;
-    the adversary answers the opposite of the teacher; a person's table (never read:
-    a person answers) allows both."""
+    the adversary answers the opposite of the teacher."""
     from tsc.envs.highway import ALLOW, RESTRICT
 
     teacher = torch.zeros(2, 2, dtype=torch.bool)  # [black_box_state, control_action]
@@ -75,7 +75,7 @@ def restriction_oracle_tables(num_states: int) -> torch.Tensor:
 class HighwayTrainer(EpisodeTrainer):
     frame_repeat = 8  # write_gif keeps every other frame at 25 per second: a decision shows for 0.16 s
 
-    def __init__(self, scenario: HighwayScenario, runs: list[RunSpec], schedule=None, learner=None, rl=None, **kwargs):
+    def __init__(self, scenario: HighwayScenario, runs: list[RunSpec], schedule=None, learner=None, **kwargs):
         if importlib.util.find_spec("highway_env") is None:
             raise ImportError(MISSING)
         from tsc.envs.highway import GapTransform, HighwaySharedEnv, driver_p
@@ -83,7 +83,7 @@ class HighwayTrainer(EpisodeTrainer):
         self.scenario = scenario
         self.env_class = HighwaySharedEnv
         driver_p(scenario.driver, scenario.driver_p)  # fails early on a bad driver
-        super().__init__(GapTransform(scenario.edges), runs, schedule, learner, rl, **kwargs)
+        super().__init__(GapTransform(scenario.edges), runs, schedule, learner, **kwargs)
 
     @property
     def oracle_tables(self) -> torch.Tensor:

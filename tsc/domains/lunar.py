@@ -12,8 +12,9 @@ import torch
 
 from tsc.domains import Report, ReportRow
 from tsc.domains.episodes import EpisodeDomain, EpisodeTrainer
-from tsc.oracles import restriction_answer_tables
-from tsc.core import Execution, RunSpec
+from tsc.oracles.tables import restriction_answer_tables
+from tsc.core import Execution
+from tsc.runs import RunSpec
 
 
 @dataclass
@@ -37,20 +38,20 @@ class LunarScenario:
 def restriction_oracle_tables(num_states: int) -> torch.Tensor:
     """Teacher = expert here: inject iff the operator fires; the adversary
     answers the opposite. The black box's state is 1 when the operator fires an engine,
-    0 when it idles. One answer table per oracle of ``ORACLES``:
-    ``[oracle, control_state, black_box_state, action]``."""
+    0 when it idles. One answer table per name of :data:`tsc.core.TABLES`:
+    ``[table, control_state, black_box_state, action]``."""
     fires = torch.eye(2, dtype=torch.bool)  # [black_box_state, control_action]: inject iff fires
     return restriction_answer_tables(fires, fires, num_states)
 
 
 class LunarTrainer(EpisodeTrainer):
-    def __init__(self, scenario: LunarScenario, runs: list[RunSpec], schedule=None, learner=None, rl=None, **kwargs):
+    def __init__(self, scenario: LunarScenario, runs: list[RunSpec], schedule=None, learner=None, **kwargs):
         from tsc.envs.lunar import DiscretizeTransform, LunarSharedEnv, operator_p
 
         self.scenario = scenario
         self.env_class = LunarSharedEnv
         operator_p(scenario.operator, scenario.operator_p)  # fails early on a bad operator
-        super().__init__(DiscretizeTransform(scenario.edges), runs, schedule, learner, rl, **kwargs)
+        super().__init__(DiscretizeTransform(scenario.edges), runs, schedule, learner, **kwargs)
 
     @property
     def oracle_tables(self) -> torch.Tensor:
@@ -88,7 +89,9 @@ class LunarDomain(EpisodeDomain):
     kind = "lunar"
     schema = LunarScenario
     trainer = LunarTrainer
-    report = Report(name="table2", title="Lunar Lander, teacher", paper="table2", columns=(
+    # the paper's Table II: its Entropy, Util and RL columns are our training-only runs
+    report = Report(name="table2", title="Lunar Lander, teacher", paper="table2",
+                    paper_columns={"Entropy": "Entropy Train", "Util": "Util Train", "RL": "RL Train"}, columns=(
         "No Oracle", "Random", "Always Train", "Always Train+Test", "Entropy Train", "Util Train", "RL Train"), rows=(
         ReportRow("Failure rate (%)", "test/failure_pct", paper="failure_pct"),
         # the paper counts training use (its Always Train has 200)

@@ -10,9 +10,10 @@ Both compute what the general loop computes (tests/test_fused.py):
   each step is one native call for the policy and one for the updates around the
   domain's plain env step.
 
-They cover the built-in table oracles, panels and gates (none, random, always,
-entropy, util, tabular rl) with the Iosti learner; :data:`AGREEMENT` and
-:data:`STEPS` say what else they cannot run.
+They run the gates and oracles the native module claims (:func:`tsc.native.claims`),
+with the Iosti learner; :func:`unsupported` says why a batch cannot run in them. Each
+run's gate and oracle reach the native code as the module's own ids, and each per-run
+field the module reads as an array (:func:`tsc.native.encode_fields`).
 """
 
 from __future__ import annotations
@@ -20,33 +21,11 @@ from __future__ import annotations
 import torch
 
 from tsc import native
-from tsc.core import CHOOSERS, MAX_ACTIONS, MAX_HIDDEN, MAX_MEMBERS, PEOPLE, Execution, RunResult, stream, stream_ids
+from tsc.core import MAX_ACTIONS, MAX_HIDDEN, MAX_MEMBERS, Execution, RunResult, stream, stream_ids
 from tsc.learners.iosti import native_args
+from tsc.oracles.panel import native_inputs
 
 addr = native.addr
-
-
-def _panels(trainer) -> dict[str, torch.Tensor]:
-    """The runs' panels (tsc.oracles.PanelSpec) as fused.cpp reads them; the trust
-    and query counts themselves are the trainer's (``_args``)."""
-    runs = len(trainer.runs)
-    out = {"panel": torch.zeros(runs, dtype=torch.uint8), "uniform_chooser": torch.zeros(runs, dtype=torch.uint8),
-           "decline": torch.zeros(runs, dtype=torch.uint8), "members": torch.ones(runs, dtype=torch.long),
-           "horizon": torch.ones(runs, dtype=torch.long), "memory": torch.ones(runs),
-           "explore": torch.zeros(runs)}
-    out.update({k: torch.zeros(runs, MAX_MEMBERS, dtype=torch.long) for k in ("member_first", "member_then")})
-    out["member_after"] = torch.full((runs, MAX_MEMBERS), -1, dtype=torch.long)
-    if trainer.trust is None:  # read only where panel[r] is set
-        out.update(trust=torch.zeros(runs, MAX_MEMBERS, 2), asked=torch.zeros(runs, MAX_MEMBERS, dtype=torch.long))
-    for r, spec in enumerate(trainer.panels):
-        if spec is None:
-            continue
-        out["panel"][r], out["uniform_chooser"][r] = 1, CHOOSERS.index(spec.chooser) == 1
-        out["decline"][r], out["members"][r], out["horizon"][r] = spec.decline, len(spec.members), spec.horizon
-        out["memory"][r], out["explore"][r] = spec.memory, spec.explore
-        for i, (first, then, after) in enumerate(spec.tables()):
-            out["member_first"][r, i], out["member_then"][r, i], out["member_after"][r, i] = first, then, after
-    return out
 
 
 class _FusedRuns:
@@ -56,38 +35,42 @@ class _FusedRuns:
 
     def __init__(self, trainer, extra: dict[str, torch.Tensor]):
         self.trainer = trainer
-        runs, learner, cfg, table = trainer.runs, trainer.learner, trainer.rl_config, trainer.table
-        tables = trainer.oracle_tables  # [oracle, control state, black-box state, action]
+        runs, learner, table = trainer.runs, trainer.learner, trainer.table
+        tables = trainer.oracle_tables  # [table, control state, black-box state, action]
+        claims = native.claims()
         keep = {
             "oracle_tables": tables.to(torch.uint8),
             "seed": table.seed,
-            "heuristic": table.heuristic,
+            "gate": torch.tensor([claims.gates[r.heuristic].id for r in runs], dtype=torch.long),
+            "oracle": torch.tensor([claims.oracles[r.oracle_name].id for r in runs], dtype=torch.long),
             "oracle_table": trainer.oracle_kinds(),
-            "budget": table.budget,
             "num_states": learner.run_states.long(), "offset": learner.run_offset.long(),
-            "at_test": table.at_test.to(torch.uint8),
             "learns": table.learns.to(torch.uint8), "uniform": table.uniform.to(torch.uint8),
-            "weighted": table.weighted.to(torch.uint8),
-            "beta": table.beta, "error_rate": table.error_rate, "epsilon": table.epsilon,
-            "query_cost": table.query_cost,
-            **_panels(trainer),
+            **native.encode_fields(table, "heuristic"), **native.encode_fields(table, "oracle"),
+            **native_inputs(trainer.panels),
             **extra,
         }
+        if trainer.trust is None:  # read only where a run has a panel
+            keep.update(trust=torch.zeros(len(runs), MAX_MEMBERS, 2),
+                        asked=torch.zeros(len(runs), MAX_MEMBERS, dtype=torch.long))
         self.keep = {k: v.contiguous() for k, v in keep.items()}  # the tensors whose addresses the calls read
         self.static = {
             **{k: addr(v) for k, v in self.keep.items()},
             "runs": len(runs), "control_states": tables.shape[1], "black_box_states": tables.shape[2],
-            "rl_alpha": float(cfg.alpha), "rl_gamma": float(cfg.gamma), "reward_success": float(cfg.reward_success),
-            "reward_failure": float(cfg.reward_failure), "reward_streak": float(cfg.reward_streak),
-            "streak_length": cfg.streak_length,
         }
+        self.streams = claims.streams
 
     def _args(self) -> dict:
         t = self.trainer
         learned = {"trust": t.trust, "asked": t.asked} if t.trust is not None else {}
+        # what the gates learn (the RL gate's "q_table"), by the names their states give it
+        learned.update({k: v for state in t.gate_state.values() for k, v in state.items() if isinstance(v, torch.Tensor)})
         return {**self.static, **native_args(t.learner.cfg, t.learner.params, t.learner.num_actions, t.learner.action_weights),
-                **{k: addr(v) for k, v in learned.items()},
-                "q_table": addr(t.q_table) if t.q_table is not None else None, "threads": torch.get_num_threads()}
+                **{k: addr(v) for k, v in learned.items()}, "threads": torch.get_num_threads()}
+
+    def stream_ids(self, phase: str) -> list[int]:
+        """The ids of the streams the native code draws from, in its order."""
+        return stream_ids(phase, self.streams)
 
     def _results(self):
         results = self.trainer.train_results = [RunResult() for _ in self.trainer.runs]
@@ -115,7 +98,7 @@ class FusedAutomataLoop(_FusedRuns):
         lengths = torch.tensor(trainer.train_lengths(), dtype=torch.long)
         index = 0
         for epoch in range(trainer.schedule.epochs):
-            ids = torch.tensor([stream_ids(f"train/{index + e}") for e in range(len(lengths))], dtype=torch.long)
+            ids = torch.tensor([self.stream_ids(f"train/{index + e}") for e in range(len(lengths))], dtype=torch.long)
             index += len(lengths)
             counts = torch.zeros(len(trainer.runs), 3, dtype=torch.long)
             native.module.train_executions({**self._args(), "count": len(lengths), "lengths": addr(lengths),
@@ -129,7 +112,7 @@ class FusedAutomataLoop(_FusedRuns):
         trainer = self.trainer
         copies, steps = trainer.test_size()
         counts = torch.zeros(len(trainer.runs) * copies, 3, dtype=torch.long)
-        ids = torch.tensor(stream_ids("test"), dtype=torch.long)
+        ids = torch.tensor(self.stream_ids("test"), dtype=torch.long)
         native.module.test_executions({**self._args(), "copies": copies, "steps": steps, "stream_ids": addr(ids),
                                 "counts_out": addr(counts)})
         failures, queries, taken = counts.unbind(-1)
@@ -159,7 +142,7 @@ class FusedStepLoop(_FusedRuns):
                    "int_records": torch.zeros(n, steps, 3, dtype=torch.int32) if train else None}
         base = {**self._args(), "copies": copies, "max_steps": steps,
                 **{k: addr(v) if v is not None else None for k, v in buffers.items()}}
-        ids = torch.tensor(stream_ids(phase), dtype=torch.long)
+        ids = torch.tensor(self.stream_ids(phase), dtype=torch.long)
         native.module.copies_begin({**base, "stream_ids": addr(ids)})
         seen = env.reset()
         last = torch.zeros(n, dtype=torch.long)
@@ -237,18 +220,19 @@ class FusedStepLoop(_FusedRuns):
         return t.train_results
 
 
-
-
 def unsupported(trainer, on_step) -> str | None:
-    """Why a batch the native loops were asked for cannot run in one (None: it can)."""
+    """Why a batch the native loops were asked for cannot run in one (None: it can):
+    a gate, an oracle or a per-run field the native module does not claim, a person
+    as the oracle, a per-step callback, or a learner setting its code does not have."""
     if not native.available():
         return "without its native module"
-    for name in {r.oracle for r in trainer.runs} & set(PEOPLE):
-        return f"oracle '{name}' (a person answers)"
+    for run in trainer.runs:
+        for group in ("heuristic", "oracle"):
+            reason = native.unclaimed(run.plugin(group), run.config(group), group)
+            if reason is not None:
+                return reason
     if on_step is not None:
         return "with a per-step callback (rollouts=test|all, scenario.render)"
-    if trainer.rl_config.variant != "tabular" and any(r.heuristic == "rl" for r in trainer.runs):
-        return f"heuristic.variant={trainer.rl_config.variant}"
     if trainer.learner.cfg.grad_mode not in ("history", "truncated"):
         return f"learner.grad_mode={trainer.learner.cfg.grad_mode}"
     if trainer.num_actions > MAX_ACTIONS or trainer.learner.cfg.hidden_size > MAX_HIDDEN:

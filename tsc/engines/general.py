@@ -15,30 +15,31 @@ import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from tsc.core import HEURISTICS, PEOPLE, Execution, RunResult, stream
-from tsc.heuristics import ActionSelector, AlwaysQuery, EntropyGate, NeverQuery, QueryGate, UtilityGate
-from tsc.panel import PanelOracle
-from tsc.people import PersonOracle, PersonSettings
-from tsc.rl_gate import RLGate
+from tsc.core import Execution, RunResult, stream
+from tsc.gates import ActionSelector, QueryGate
+from tsc.oracles import OracleContext
+from tsc.oracles.panel import PanelOracle
 from tsc.rng import CounterRNG
 
 
 class GeneralLoop:
+    """Every gate's and oracle's reference module (:meth:`tsc.gates.Gate.module`,
+    :meth:`tsc.oracles.Oracle.module`) on TorchRL's env and transforms."""
+
     def __init__(self, trainer):
         self.trainer = trainer
-        runs, table = trainer.runs, trainer.table
-        present = {r.heuristic for r in runs}
-        modules = {name: self._heuristic_module(name) for name in HEURISTICS if name in present}
-        self.gate = QueryGate(modules, table.heuristic, table.at_test, table.budget)
+        table = trainer.table
+        gates = {name: gate.module(trainer.gate_context(name)) for name, gate in table.gates.items()}
+        self.gate = QueryGate(gates, table.gate_index, table.at_test, table.budget)
         self.selector = ActionSelector(table.uniform, CounterRNG(table.seed))
         self.panel = None
         if trainer.trust is not None:
-            self.panel = PanelOracle(trainer.panels, trainer.oracle_tables, table.error_rate, trainer.trust,
-                                     trainer.asked, table.seed)
-        self.person = None
-        if any(r.oracle in PEOPLE for r in runs):
-            self.person = PersonOracle(torch.tensor([r.oracle in PEOPLE for r in runs]), [r.seed for r in runs],
-                                       trainer.names(), trainer.person or PersonSettings())
+            self.panel = PanelOracle(trainer.panels, trainer.oracle_tables,
+                                     table.values("oracle", "error_rate", "float32"), trainer.trust, trainer.asked,
+                                     table.seed)
+        context = OracleContext(table, trainer.names(), trainer.person)
+        oracles = [oracle.module(context) for oracle in table.oracles.values()]
+        self.oracles = [module for module in oracles if module is not None]
         self.policy = TensorDictSequential(
             TensorDictModule(
                 trainer.learner,
@@ -47,24 +48,13 @@ class GeneralLoop:
             ),
             self.gate,
             *([self.panel] if self.panel is not None else []),
-            *([self.person] if self.person is not None else []),
+            *self.oracles,
             self.selector,
         )
-
-    def _heuristic_module(self, name: str):
-        t = self.trainer
-        if name in ("none", "random"):
-            return NeverQuery()
-        if name == "always":
-            return AlwaysQuery()
-        if name == "entropy":
-            return EntropyGate(t.table.beta)
-        if name == "util":
-            return UtilityGate(t.table.beta, t.table.weighted, getattr(t.learner, "action_weights", None))
-        if t.dqn_gate is not None:  # the trainer's: its network is part of what the batch learns
-            return t.dqn_gate
-        return RLGate(t.num_states, len(t.runs), t.rl_config, query_cost=t.table.query_cost, rng=CounterRNG(t.seeds),
-                      epsilon=t.table.epsilon, q_table=t.q_table)
+        # the streams the gates' and oracles' modules draw from, by name
+        self.streams = [(name, rng) for module in (*gates.values(), *self.oracles)
+                        for name, rng in getattr(module, "streams", {}).items()]
+        self.learning = [(index, module) for index, module in enumerate(gates.values()) if hasattr(module, "learn")]
 
     def reseed(self, env, phase: str, copies: int) -> None:
         """Restart every random stream from keys of (run seed, ``phase``, copy).
@@ -78,10 +68,21 @@ class GeneralLoop:
         env.transform[-1].set_stream_keys(stream(seeds, f"{phase}/oracle", copies))
         self.selector.rng.reseed(stream(seeds, f"{phase}/random", copies))
         self.selector.set_copies(copies)
-        if "rl" in self.gate.heuristics:
-            self.gate.heuristics["rl"].explore.rng.reseed(stream(seeds, f"{phase}/rl", copies))
+        for name, rng in self.streams:
+            rng.reseed(stream(seeds, f"{phase}/{name}", copies))
         if self.panel is not None:
             self.panel.rng.reseed(stream(seeds, f"{phase}/panel", copies))
+
+    def begin(self, copies: int, phase: str, execution: int) -> None:
+        """A new execution: every module's per-execution state restarts."""
+        testing = phase == "test"
+        self.trainer.learner.begin(copies, train=not testing)
+        self.gate.begin(copies, testing=testing)
+        if self.panel is not None:
+            self.panel.begin(copies, testing=testing)
+        for module in self.oracles:
+            if hasattr(module, "begin"):
+                module.begin(copies, phase, execution)
 
     def execute(self, env, steps: int, train: bool, on_step: Callable | None = None) -> Execution:
         """One execution of every copy; a copy that reaches ``done`` stops counting."""
@@ -95,10 +96,11 @@ class GeneralLoop:
         alive = torch.ones(n, dtype=torch.bool)
         terminated = torch.zeros(n, dtype=torch.bool)
         landed = torch.zeros(n, dtype=torch.bool)
-        rl = self.gate.heuristics["rl"] if "rl" in self.gate.heuristics else None
         reports_landing = "landed" in env.observation_spec.keys()
         skip_finished = not self.trainer.reads_finished_copies(on_step)
         for _ in range(steps):
+            if self.panel is not None:
+                self.panel.running = alive  # a finished copy's queries count for nothing
             td = self.policy(td)
             if skip_finished and not alive.all():
                 td.set("_step", alive)  # TorchRL's partial steps: an env that can leaves the finished copies be
@@ -106,8 +108,8 @@ class GeneralLoop:
             if train:  # on the recorded action: case 3 records one of the control's own
                 learner.learn(td["next", "last_action"], td["action_mask"], td["next", "failure"],
                               self.trainer.table.learns & alive)
-                if rl is not None:
-                    rl.learn(td, (self.gate.kind == HEURISTICS.index("rl")) & alive)
+                for index, module in self.learning:
+                    module.learn(td, self.gate.uses(index) & alive)
                 if self.panel is not None:
                     self.panel.observe(td["next", "failure"], alive)
             failures += (td["next", "failure"] & alive).long()
@@ -140,13 +142,8 @@ class GeneralLoop:
                 for length in t.train_lengths():
                     t.begin_execution(env.base_env, "train", index)
                     self.reseed(env, f"train/{index}", 1)
+                    self.begin(1, "train", index)
                     index += 1
-                    t.learner.begin(1, train=True)
-                    self.gate.begin(1, testing=False)
-                    if self.panel is not None:
-                        self.panel.begin(1, testing=False)
-                    if self.person is not None:
-                        self.person.begin(1, "train", index - 1)
                     annotate = None
                     if on_step is not None:
                         def annotate(td, epoch=epoch, execution=index - 1):
@@ -172,13 +169,8 @@ class GeneralLoop:
         env = t.make_env(copies, "test")
         try:
             t.begin_execution(env.base_env, "test", 0)
-            t.learner.begin(copies, train=False)
+            self.begin(copies, "test", 0)
             self.reseed(env, "test", copies)
-            self.gate.begin(copies, testing=True)
-            if self.panel is not None:
-                self.panel.begin(copies, testing=True)
-            if self.person is not None:
-                self.person.begin(copies, "test", 0)
             with set_exploration_type(ExplorationType.DETERMINISTIC):
                 out = self.execute(env, steps, train=False, on_step=on_step)
             t.summarise_test(out, copies)

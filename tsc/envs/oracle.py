@@ -11,7 +11,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Binary, Categorical, Composite
 from torchrl.envs import Transform
 
-from tsc.oracles import answer_tables
+from tsc.oracles.tables import answer_tables
 from tsc.rng import CounterRNG, derive_keys
 from tsc.scenarios import SharedAutomata
 

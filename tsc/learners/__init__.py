@@ -29,7 +29,6 @@ learned state.
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass
@@ -39,6 +38,7 @@ import torch
 from torch import nn
 
 from tsc.core import ConfigError
+from tsc.plugins import find_plugin, typed_config
 from tsc.rng import CounterRNG, derive_keys
 
 BUILTIN = {
@@ -191,6 +191,13 @@ class LearnerPlugin:
         """Whether the native loops may run this learner (only the fused Iosti learner)."""
         return False
 
+    def memory(self, cfg: Any, inputs: int, actions: int) -> int:
+        """Bytes one run's learned state takes, about (its parameters with their
+        gradients and optimiser state), for ``inputs`` input rows or features and
+        ``actions`` actions: what a job is refused by before anything is allocated
+        (0: unknown)."""
+        return 0
+
 
 def learner_for(name: str | None, trusted: Collection[str] | None = None) -> LearnerPlugin:
     """The learner plug-in named ``name``: a built-in name or a module path.
@@ -198,22 +205,7 @@ def learner_for(name: str | None, trusted: Collection[str] | None = None) -> Lea
     ``trusted``: for a name read from a stored config (a checkpoint, a run folder),
     which a shared folder can write: the module paths the user named; any other
     module is refused, never imported (importing runs its code)."""
-    name = name or "iosti"
-    if trusted is not None and name not in BUILTIN and name not in trusted:
-        raise ConfigError(f"the stored config names learner '{name}', not a built-in one {sorted(BUILTIN)}: tsc "
-                          f"imports a learner module only when you name it; if you trust it, add learner={name}")
-    path = BUILTIN.get(name, name)
-    try:
-        module = importlib.import_module(path)
-    except ImportError as err:
-        if name not in BUILTIN and err.name and path.startswith(err.name):
-            raise ConfigError(f"unknown learner '{name}': choose one of {sorted(BUILTIN)} or name an importable module "
-                              "that defines LEARNER (e.g. learner=my_package.my_learner)") from None
-        raise
-    plugin = getattr(module, "LEARNER", None)
-    if not isinstance(plugin, LearnerPlugin):
-        raise ConfigError(f"learner '{name}': module {path} defines no LEARNER (an instance of tsc.learners.LearnerPlugin)")
-    return plugin
+    return find_plugin("learner", name or "iosti", BUILTIN, "LEARNER", LearnerPlugin, trusted)
 
 
 def builtin_learners() -> list[LearnerPlugin]:
@@ -224,12 +216,4 @@ def config_of(cfg) -> Any:
     """A train config's learner config as its plug-in's schema (the default
     learner's when none was composed; a plain mapping, as a config saved without
     Hydra holds it, is typed by its ``name``)."""
-    learner = cfg.learner
-    if learner is None:
-        return learner_for("iosti").schema()
-    if isinstance(learner, Mapping):
-        from omegaconf import OmegaConf
-
-        schema = learner_for(learner.get("name")).schema
-        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(schema), dict(learner)))
-    return learner
+    return typed_config(cfg.learner, lambda name: learner_for(name).schema, "iosti")

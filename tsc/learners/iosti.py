@@ -28,6 +28,7 @@ native loops of :mod:`tsc.engines.fused` run), all computing the same numbers.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -36,10 +37,11 @@ import torch
 from torch import nn
 
 from tsc import native
-from tsc.core import ConfigError
+from tsc.core import MAX_ACTIONS, MAX_HIDDEN, ConfigError
 from tsc.learners import Learner, LearnerLayout, LearnerPlugin, action_weight_vector, loss_weights
 
 GRAD_MODES = ("history", "truncated", "recompute")
+_said: set[str] = set()  # the fallback lines said in this process
 ENGINES = ("fused", "forward", "autograd")
 LOSS_INPUTS = ("probs", "logits")
 
@@ -472,16 +474,34 @@ class IostiLearner(LearnerPlugin):
 
     def make(self, cfg: IostiConfig, layout: LearnerLayout) -> RNNLearner:
         """The learner for ``cfg.engine``: ``fused`` (native, the default; ``forward``
-        when the native module is missing), ``forward`` (forward sensitivities in
-        torch) or ``autograd`` (the literal reference)."""
-        if cfg.engine == "fused" and native.available():
+        when the native module is missing or cannot hold this learner's size),
+        ``forward`` (forward sensitivities in torch) or ``autograd`` (the literal
+        reference)."""
+        if cfg.engine == "fused" and native.available() and self._fits(cfg, layout.num_actions):
             cls = FusedLearner
         else:
             cls = RNNLearner if cfg.engine == "autograd" else ForwardAccumulationLearner
         return cls(layout, cfg)
 
+    def _fits(self, cfg: IostiConfig, actions: int) -> bool:
+        """Whether the native code holds this learner: at most MAX_HIDDEN units and MAX_ACTIONS actions."""
+        if cfg.hidden_size <= MAX_HIDDEN and actions <= MAX_ACTIONS:
+            return True
+        line = (f"[tsc] learner.engine=fused holds at most {MAX_HIDDEN} hidden units and {MAX_ACTIONS} actions "
+                f"(here {cfg.hidden_size} and {actions}): using learner.engine=forward instead (the same numbers)")
+        if line not in _said:
+            logging.getLogger("tsc").warning(line)
+            _said.add(line)
+        return False
+
     def wants_native(self, cfg: IostiConfig) -> bool:
         return cfg.engine == "fused"
+
+    def memory(self, cfg: IostiConfig, inputs: int, actions: int) -> int:
+        """A row of 4 x hidden per input (state, action), the recurrent weights and the
+        head, float32, each with its gradient (plain SGD)."""
+        gates = 4 * cfg.hidden_size
+        return 4 * 2 * (inputs * gates + gates * (cfg.hidden_size + 1) + actions * (cfg.hidden_size + 1))
 
 
 LEARNER = IostiLearner()

@@ -151,6 +151,13 @@ class NetworkPlugin(LearnerPlugin):
     def make(self, cfg: Any, layout: LearnerLayout) -> NetworkLearner:
         return NetworkLearner(self, cfg, layout)
 
+    def memory(self, cfg: Any, inputs: int, actions: int) -> int:
+        """The network's parameters, counted on the meta device (nothing allocated),
+        each with its gradient and two optimiser moments, float32."""
+        with torch.device("meta"):
+            network = self.network(cfg, inputs, actions)
+        return 4 * 4 * sum(p.numel() for p in network.parameters())
+
 
 class FeedForward(nn.Module):
     """A feed-forward module as a network learner's: ``(x, hidden) -> (module(x), None)``."""

@@ -1,14 +1,14 @@
-"""The RL query gate (docs: model.md, the query heuristics): Q-learning over control states, actions {learned, query}.
+"""The RL gate's Q-learning machinery (``heuristic=rl``, declared in :mod:`tsc.gates.rl`),
+built DQN-style from TorchRL parts: imported only by the batches that step it on the
+general loop (TorchRL is heavy; the native loops never need it).
 
-Built DQN-style from TorchRL parts: a Q-network (per-run, linear on the one-hot
-control state, which *is* a Q-table), ``QValueModule`` (greedy action and values)
-and an ``EGreedyModule`` (ε-greedy in training; at test the exploration type is
-deterministic, so the gate is greedy, and it is frozen). The update is tabular
-Q-learning, written in closed form for speed; ``tests/test_rl_gate.py`` shows it is
-exactly one SGD step of TorchRL's ``DQNLoss`` on this network.
-
-For large state spaces, :class:`DQNGate` is a real DQN: an MLP, a replay buffer, a
-target network with soft updates and TorchRL's ``DQNLoss``.
+A Q-network (per-run, linear on the one-hot control state, which *is* a Q-table),
+``QValueModule`` (greedy action and values) and an ``EGreedyModule`` (ε-greedy in
+training; at test the exploration type is deterministic, so the gate is greedy, and it
+is frozen). The update is tabular Q-learning, written in closed form for speed;
+``tests/test_heuristics.py`` shows it is exactly one SGD step of TorchRL's ``DQNLoss``
+on this network. :class:`DQNGate` is a real DQN for large state spaces: an MLP, a replay
+buffer, a target network with soft updates and TorchRL's ``DQNLoss``.
 """
 
 from __future__ import annotations
@@ -21,10 +21,9 @@ from torchrl.data import Categorical
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import EGreedyModule, QValueModule
 
-from tsc.config import RLGateConfig
 from tsc.rng import CounterRNG
 
-__all__ = ["DQNGate", "RLGate", "RunLinear", "RunMLP"]
+__all__ = ["DQNGate", "RLGate", "Rewards", "RunLinear", "RunMLP"]
 
 LEARNED, QUERY = 0, 1
 
@@ -72,23 +71,44 @@ class SeededEGreedyModule(EGreedyModule):
         return tensordict
 
 
+class Rewards:
+    """The per-run numbers of the gate's reward and update (``[R]`` each, float32;
+    ``streak_length`` int64), repeated per copy by :meth:`per_copy`."""
+
+    NAMES = ("alpha", "gamma", "reward_success", "reward_failure", "reward_streak", "streak_length", "query_cost")
+
+    def __init__(self, values: dict[str, torch.Tensor]):
+        self.values = {name: values[name] for name in self.NAMES}
+        self.per_copy(1)
+
+    @classmethod
+    def of(cls, configs: list) -> "Rewards":
+        """The numbers of these runs' configs."""
+        return cls({name: torch.tensor([getattr(c, name) for c in configs],
+                                       dtype=torch.int64 if name == "streak_length" else torch.float32)
+                    for name in cls.NAMES})
+
+    def per_copy(self, copies: int) -> None:
+        for name, value in self.values.items():
+            setattr(self, name, value.repeat_interleave(copies))
+
+
 class RLGate(TensorDictModuleBase):
-    """Writes ``("gate", "q_values")`` and ``("gate", "wants")``; :meth:`learn` updates."""
+    """The tabular gate: writes ``("gate", "q_values")`` and ``("gate", "wants")``;
+    :meth:`learn` updates its Q-table; ``streams``: its exploration draws."""
 
     in_keys = ["control_state"]
     out_keys = [("gate", "wants"), ("gate", "q_values")]
 
-    def __init__(self, num_states: int, runs: int, cfg: RLGateConfig, query_cost: torch.Tensor, rng: CounterRNG,
-                 epsilon: torch.Tensor | None = None, q_table: torch.Tensor | None = None):
+    def __init__(self, num_states: int, runs: int, rewards: Rewards, rng: CounterRNG, epsilon: torch.Tensor,
+                 q_table: torch.Tensor | None = None):
         super().__init__()
-        self.cfg = cfg
-        self.query_cost = query_cost.float()
+        self.rewards = rewards
         self.q_net = RunLinear(runs, num_states, 2, weight=q_table)
         spec = Categorical(2, dtype=torch.long)
         keys = dict(action_value_key=("gate", "q_values"),
                     out_keys=[("gate", "rl_choice"), ("gate", "q_values"), ("gate", "chosen_q")])
-        eps = epsilon if epsilon is not None else torch.full((runs,), cfg.epsilon)
-        self.explore = SeededEGreedyModule(spec, eps, rng, action_key=("gate", "rl_choice"))
+        self.explore = SeededEGreedyModule(spec, epsilon, rng, action_key=("gate", "rl_choice"))
         self.policy = TensorDictSequential(
             TensorDictModule(self.q_net, in_keys=["control_state"], out_keys=[("gate", "q_values")]),
             QValueModule(spec=spec, **keys),
@@ -96,14 +116,15 @@ class RLGate(TensorDictModuleBase):
         )
         self.runs = runs
         self.testing = False
+        self.streams = {"rl": rng}
 
     def begin(self, copies: int, testing: bool) -> None:
         self.q_net.set_copies(copies)
         self.explore.set_copies(copies)
+        self.rewards.per_copy(copies)
         self.testing = testing
         self.streak = torch.zeros(self.runs * copies, dtype=torch.long)
         self.run = torch.arange(self.runs).repeat_interleave(copies)
-        self.cost_copy = self.query_cost.repeat_interleave(copies)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         with torch.no_grad():
@@ -112,12 +133,13 @@ class RLGate(TensorDictModuleBase):
         return td
 
     def reward(self, failure: torch.Tensor, queried: torch.Tensor) -> torch.Tensor:
-        """+50 success, -0.3 failure, +50 more once the last five steps succeeded."""
-        cfg = self.cfg
+        """+50 success, -0.3 failure, +50 more once the last five steps succeeded
+        (the paper's values; each run its own), minus the query cost."""
+        w = self.rewards
         self.streak = torch.where(failure, 0, self.streak + 1)
-        r = torch.where(failure, cfg.reward_failure, cfg.reward_success)
-        r = r + torch.where(self.streak >= cfg.streak_length, cfg.reward_streak, 0.0)
-        return r - queried.float() * self.cost_copy
+        r = torch.where(failure, w.reward_failure, w.reward_success)
+        r = r + torch.where(self.streak >= w.streak_length, w.reward_streak, 0.0)
+        return r - queried.float() * w.query_cost
 
     @torch.no_grad()
     def learn(self, td: TensorDictBase, active: torch.Tensor) -> None:
@@ -128,9 +150,9 @@ class RLGate(TensorDictModuleBase):
         r = self.reward(td["next", "failure"], td["gate", "query"])
         state, next_state = td["control_state"], td["next", "control_state"]
         weight, run = self.q_net.weight, self.run
-        target = r + self.cfg.gamma * weight[run, :, next_state].max(-1).values
+        target = r + self.rewards.gamma * weight[run, :, next_state].max(-1).values
         error = target - weight[run, choice, state]
-        step = self.cfg.alpha * error * active.float()  # training: one copy per run
+        step = self.rewards.alpha * error * active.float()  # training: one copy per run
         weight.index_put_((run, choice, state), step, accumulate=True)
 
 
@@ -170,30 +192,28 @@ class DQNGate(RLGate):
     replay buffer (the last 100 steps), a learning rate of 0.01, a target network
     that follows at tau = 0.1, and rewards scaled so the largest step reward is 1
     (the greedy choice does not change with a positive scale; Adam's steps fit
-    values near 10 rather than 1,000).
+    values near 10 rather than 1,000). Its discount and rewards are its batch's
+    (the DQN jobs of a batch share them: :meth:`tsc.gates.rl.RLGatePlugin.batch_key`).
 
     Its replay sampling uses torch's global generator (seeded by the trainer), so
     unlike the tabular gate its runs are reproducible per batch, not per run."""
 
-    def __init__(self, num_states: int, runs: int, cfg: RLGateConfig, query_cost: torch.Tensor, rng: CounterRNG,
-                 epsilon: torch.Tensor | None = None, hidden: int = 32, buffer_size: int = 100,
-                 batch_size: int = 32, lr: float = 1e-2, tau: float = 0.1, seed: int = 0,
-                 reward_scale: float | None = None, loss_function: str = "l2"):
-        super().__init__(num_states, runs, cfg, query_cost, rng, epsilon)
+    def __init__(self, num_states: int, runs: int, rewards: Rewards, rng: CounterRNG, epsilon: torch.Tensor,
+                 hidden: int = 32, buffer_size: int = 100, batch_size: int = 32, lr: float = 1e-2, tau: float = 0.1,
+                 seed: int = 0, reward_scale: float | None = None, loss_function: str = "l2", gamma: float = 0.9):
+        super().__init__(num_states, runs, rewards, rng, epsilon)
         from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        from torchrl.modules import QValueActor
         from torchrl.objectives import DQNLoss, SoftUpdate
 
         torch.manual_seed(seed)
         self.q_net = RunMLP(runs, num_states, hidden, torch.Generator().manual_seed(seed))
         self.policy[0].module = self.q_net
         actor = TensorDictModule(self.q_net, in_keys=["control_state"], out_keys=["action_value"])
-        from torchrl.modules import QValueActor
-
         self.loss = DQNLoss(QValueActor(actor, spec=Categorical(2), action_space="categorical"),
                             loss_function=loss_function, delay_value=True, action_space="categorical")
-        largest = max(abs(cfg.reward_success + cfg.reward_streak), abs(cfg.reward_failure), 1e-9)
-        self.reward_scale = 1.0 / largest if reward_scale is None else reward_scale
-        self.loss.make_value_estimator(gamma=cfg.gamma)
+        self.reward_scale = reward_scale
+        self.loss.make_value_estimator(gamma=gamma)
         self.target_update = SoftUpdate(self.loss, tau=tau)
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=lr)
         self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(buffer_size), batch_size=batch_size)

@@ -1,19 +1,14 @@
-"""Oracles (docs: model.md and oracles.md): who answers a query.
+"""The answer tables a domain gives its oracles (docs: model.md and oracles.md).
 
 An oracle maps the joint state to a set of actions; the answer is one action drawn
-uniformly from that set. The table oracles are answer-set tables of the joint state,
-which :class:`tsc.envs.oracle.OracleTransform` reads (the general loop) as the fused
-loop does:
+uniformly from that set. What each kind of knowledge answers is a table of the joint
+state, one per name of :data:`tsc.core.TABLES`, which
+:class:`tsc.envs.oracle.OracleTransform` reads (the general loop) as the fused loop
+does; every oracle (:mod:`tsc.oracles`) answers from one of them:
 
 - ``teacher``: the actions of highest value on the fully observed joint MDP;
 - ``expert``: the actions the black box accepts now (myopic);
-- ``adversary``: the executable action of *lowest* teacher value (it misleads);
-- ``human``: a person, asked only when the gate queries (:mod:`tsc.people`).
-
-Any of them errs with ``oracle.error_rate`` (a noisy oracle). Beyond one table,
-``drifting`` answers as one table oracle, then, after a number of queries, as another;
-and a ``panel`` asks one of several members chosen by the trust it learned in them
-(:class:`tsc.core.PanelSpec`, :mod:`tsc.panel`).
+- ``adversary``: the executable action of *lowest* teacher value (it misleads).
 """
 
 from __future__ import annotations
@@ -24,7 +19,7 @@ import time
 import torch
 
 from tsc import native
-from tsc.core import ORACLES
+from tsc.core import TABLES
 from tsc.native import addr
 from tsc.scenarios import SharedAutomata
 
@@ -211,21 +206,21 @@ def expert_answers(scenario: SharedAutomata) -> torch.Tensor:
 
 
 def answer_tables(scenario: SharedAutomata, gamma: float = 0.9) -> torch.Tensor:
-    """Every oracle of :data:`ORACLES` as an answer-set table of the joint state,
-    ``[oracle, control_state, black_box_state, action]``."""
+    """Every table of :data:`~tsc.core.TABLES` as an answer set of the joint state,
+    ``[table, control_state, black_box_state, action]``."""
     q = teacher_values(scenario, gamma)  # value iteration once, for the teacher and the adversary
     teacher = _best(q)
     tables = {"teacher": teacher, "expert": expert_answers(scenario).unsqueeze(0).expand_as(teacher),
-              "adversary": _worst(q),
-              "human": torch.ones_like(teacher)}  # a person answers when asked (tsc.people); never read
-    return torch.stack([tables[name] for name in ORACLES])
+              "adversary": _worst(q)}
+    return torch.stack([tables[name] for name in TABLES])
 
 
 def restriction_answer_tables(teacher: torch.Tensor, expert: torch.Tensor, num_states: int) -> torch.Tensor:
     """The tables of a restriction domain whose answers do not depend on the control's
     state (Lunar Lander, lane changes): ``teacher`` and ``expert`` are
-    ``[black_box_state, action]``; the adversary answers the opposite of the teacher.
-    Returns ``[oracle, control_state, black_box_state, action]`` over :data:`ORACLES`."""
-    tables = {"teacher": teacher, "expert": expert, "adversary": ~teacher, "human": torch.ones_like(teacher)}
-    return torch.stack([tables[name] for name in ORACLES]).unsqueeze(1).expand(len(ORACLES), num_states,
-                                                                                *teacher.shape)
+    ``[black_box_state, action]``; the adversary answers every action the teacher does
+    not (the other one, with two actions). Returns ``[table, control_state,
+    black_box_state, action]`` over :data:`~tsc.core.TABLES`."""
+    tables = {"teacher": teacher, "expert": expert, "adversary": ~teacher}
+    return torch.stack([tables[name] for name in TABLES]).unsqueeze(1).expand(len(TABLES), num_states,
+                                                                               *teacher.shape)
