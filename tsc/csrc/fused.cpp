@@ -152,13 +152,14 @@ struct Claim {
   std::vector<int> fields;
 };
 
-enum GateId { GATE_NONE, GATE_RANDOM, GATE_ALWAYS, GATE_ENTROPY, GATE_UTIL, GATE_RL, NUM_GATES };
+enum GateId { GATE_NONE, GATE_RANDOM, GATE_ALWAYS, GATE_ENTROPY, GATE_UTIL, GATE_RL, GATE_MARGIN, NUM_GATES };
 enum GateField {
-  G_AT_TEST, G_BUDGET, G_BETA, G_WEIGHTED, G_EPSILON, G_ALPHA, G_GAMMA, G_REWARD_SUCCESS, G_REWARD_FAILURE,
+  G_AT_TEST, G_BUDGET, G_BETA, G_WEIGHTED, G_DELTA, G_EPSILON, G_ALPHA, G_GAMMA, G_REWARD_SUCCESS, G_REWARD_FAILURE,
   G_REWARD_STREAK, G_STREAK_LENGTH, G_QUERY_COST, G_VARIANT, NUM_GATE_FIELDS
 };
 const FieldDecl GATE_FIELDS[NUM_GATE_FIELDS] = {
-    {"at_test", "bool"}, {"budget", "int"}, {"beta", "float"}, {"weighted", "bool"}, {"epsilon", "float"}, {"alpha", "float"}, {"gamma", "float"}, {"reward_success", "float"},
+    {"at_test", "bool"}, {"budget", "int"}, {"beta", "float"}, {"weighted", "bool"}, {"delta", "float"},
+    {"epsilon", "float"}, {"alpha", "float"}, {"gamma", "float"}, {"reward_success", "float"},
     {"reward_failure", "float"}, {"reward_streak", "float"}, {"streak_length", "int"}, {"query_cost", "float"},
     {"variant", "choice:tabular"}};
 const Claim GATES[NUM_GATES] = {
@@ -169,6 +170,7 @@ const Claim GATES[NUM_GATES] = {
     {"util", 2, {G_AT_TEST, G_BUDGET, G_BETA, G_WEIGHTED}},
     {"rl", 2, {G_AT_TEST, G_BUDGET, G_EPSILON, G_ALPHA, G_GAMMA, G_REWARD_SUCCESS, G_REWARD_FAILURE, G_REWARD_STREAK,
                G_STREAK_LENGTH, G_QUERY_COST, G_VARIANT}},
+    {"margin", 1, {G_AT_TEST, G_BUDGET, G_DELTA}},
 };
 
 enum OracleId { ORACLE_TEACHER, ORACLE_EXPERT, ORACLE_ADVERSARY, ORACLE_NOISY, ORACLE_DRIFTING, ORACLE_PANEL, NUM_ORACLES };
@@ -705,6 +707,20 @@ Decision decide(const Runs& m, const Layout& L, int64_t r, Copy& k, int64_t cont
         d.rl_choice = explore ? random_choice : d.rl_choice;
       }
       wants = d.rl_choice == 1;
+      break;
+    }
+    case GATE_MARGIN: {  // MarginQuery: the two largest probabilities (torch.topk keeps ties)
+      float first = -INFINITY, second = -INFINITY;
+      for (int a = 0; a < A; ++a) {
+        if (probs[a] > first) {
+          second = first;
+          first = probs[a];
+        } else if (probs[a] > second) {
+          second = probs[a];
+        }
+      }
+      const float margin = A < 2 ? 1.0f : first - second;
+      wants = margin < m.gate_f(G_DELTA, r);
       break;
     }
     default:  // a claimed gate without code here: the loop's caller raises

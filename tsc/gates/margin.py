@@ -59,6 +59,7 @@ class MarginGate(Gate):
     schema = MarginConfig
     label = "Margin"
     adaptive = True
+    native = True  # tsc/csrc/fused.cpp: GATES and decide()'s GATE_MARGIN
     probe_context = {"delta": 0.9}  # it asks often enough for at_test and budget to matter
     knob = "delta"
 
