@@ -45,7 +45,7 @@ setup(
     + ["tsc.data"] + configs,
     package_dir={"tsc.conf": "conf"},
     include_package_data=False,  # exactly the package_data below (not the C++ source)
-    package_data={"tsc.data": ["*.json"], **{package: ["*.yaml"] for package in configs}},
+    package_data={"tsc": ["py.typed"], "tsc.data": ["*.json"], **{package: ["*.yaml"] for package in configs}},
     ext_modules=[Extension("tsc._fused", sources=["tsc/csrc/fused.cpp"], language="c++", extra_compile_args=flags,
                            define_macros=native_constants(),
                            optional=True)],

@@ -1,16 +1,17 @@
 # Composes one experiment: a scenario, an oracle and a heuristic (each a config
-# group) and a learner (a group too), plus the schedule and the run settings below.
+# group), a learner and a logger (groups too), plus the schedule and the run settings below.
 defaults:
   - train_schema
   - scenario: combination_lock
   - oracle: teacher
   - heuristic: always
   - learner: iosti
+  - logger: none
   - _self_
 
 seed: 0
 num_seeds: 5
-logger: none         # none | csv | tensorboard | wandb (a TorchRL logger; metrics.json holds every number)
+objective: test/failure_pct   # what the task function returns to a sweeper (Optuna): a metric, or a list of them
 progress: true
 num_threads: 1       # the learner is tiny: one thread per process is fastest
 env_workers: 1       # processes stepping highway's or Lunar Lander's copies (2: both cores of a 2-core machine); same numbers
@@ -19,6 +20,11 @@ force: false         # re-run a job whose metrics.json is already complete
 rollouts: none       # none | test | all: save rollouts (memory-mapped TensorDicts) in the run folder
 
 hydra:
+  help:  # --help: the groups and the composed config, under the console script's name
+    app_name: tsc-train
+    header: |
+      tsc-train (python -m tsc.train): trains a control on a scenario with an oracle and a gate, over num_seeds
+      seeds, tests it and writes metrics.json into the run folder. -m runs a sweep; --version prints tsc's version.
   callbacks:
     preflight:  # checks the config and the run folder before Hydra writes into it
       _target_: tsc.preflight.Preflight
@@ -33,4 +39,4 @@ hydra:
       override_dirname:
         kv_sep: "="
         item_sep: ","
-        exclude_keys: [output_dir, experiment, +experiment, force]
+        exclude_keys: [output_dir, experiment, +experiment, force, objective]  # objective: its "/" would make folders

@@ -1,0 +1,14 @@
+"""tsc: shared control with black-box agents and oracle queries, on TorchRL.
+
+A control agent learns, with a small recurrent network, to act together with a
+hidden black-box agent, and may query an oracle (a teacher, an expert, a person);
+heuristics (gates) decide when a query is worth it. tsc implements and reproduces
+Avraham & Mirsky, *Shared Control with Black Box Agents using Oracle Queries*, on the
+automata use cases, Lunar Lander and lane changes on highway-env.
+
+Run an experiment with ``tsc-train`` (Hydra, :mod:`tsc.train`) or, from Python,
+:func:`tsc.experiment.run_experiment`; make the paper's tables with ``tsc-report``.
+The distribution is ``tsc-shared-control``; the import name is ``tsc``.
+"""
+
+__version__ = "0.1.0"

@@ -99,16 +99,39 @@ class HeuristicConfig(RLGateConfig):
 
 
 @dataclass
+class LoggerConfig:
+    """Where a job's scalars go while it trains: a TorchRL logger
+    (:mod:`torchrl.record.loggers`), one logged run per job, with the composed config
+    as its hyper-parameters. ``project``, ``group`` and ``name`` are wandb's and MLflow's
+    (MLflow: the experiment, a ``group`` tag, the run's name); the csv and tensorboard
+    logs go into the run folder's ``tsc/``."""
+
+    backend: str = "none"  # none | csv | tensorboard | wandb | mlflow (conf/logger/ has one option each)
+    project: str = "tsc"  # the wandb project, or the MLflow experiment, the runs are logged under
+    group: Optional[str] = None  # the runs' group (wandb's run group, an MLflow tag), e.g. a sweep's name; null: none
+    name: Optional[str] = None  # the logged run's name; null: its run folder's name
+
+
+METRIC = "test/failure_pct"  # what a job is judged by, unless ``objective`` says otherwise
+
+
+@dataclass
 class TrainConfig:
+    """One job: a scenario, an oracle, a heuristic (gate) and a learner, trained on
+    ``num_seeds`` seeds (``seed``, ``seed + 1``, ...) and tested."""
+
     scenario: Any = MISSING
     oracle: OracleConfig = field(default_factory=OracleConfig)
     heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
     learner: Any = None  # the learner plug-in's config (tsc.learners); None: the default, learner=iosti
     schedule: Schedule = field(default_factory=Schedule)
-    seed: int = 0
-    num_seeds: int = 5
-    logger: str = "none"
-    progress: bool = True
+    seed: int = 0  # the first run's seed; run k of the job uses seed + k, and the same seed gives the same numbers
+    num_seeds: int = 5  # independent runs (learners) of the job, trained side by side; its numbers are their mean ± std
+    logger: LoggerConfig = field(default_factory=LoggerConfig)  # conf/logger/: logger=wandb, logger.project=...
+    # the metric, or list of metrics, the Hydra task function returns (what a sweeper such as Optuna optimises),
+    # by its metrics.json name: objective=[test/failure_pct,train/queries_per_200_steps]
+    objective: Any = METRIC
+    progress: bool = True  # a progress bar, and a line every 5 s (also in train.log); false: the summary line only
     num_threads: int = 1
     env_workers: int = 1  # processes stepping a gymnasium domain's copies (highway, Lunar); 1: the training process
     output_dir: Optional[str] = None
@@ -116,6 +139,10 @@ class TrainConfig:
     rollouts: str = "none"  # none | test | all: save rollouts as memory-mapped TensorDicts
     checkpoint: bool = True  # write checkpoint.pt: every seed's learner and gate, for tsc.evaluate and tsc.play
     loop: str = "auto"  # auto: the fastest engine that can run the batch (tsc.engines); general: the TorchRL loop
+
+    def __post_init__(self) -> None:
+        if isinstance(self.logger, str):  # TrainConfig(logger="csv"): a backend by its name, as on the command line
+            self.logger = LoggerConfig(backend=self.logger)
 
 
 def config_dir() -> str:
@@ -126,7 +153,7 @@ def config_dir() -> str:
         if (folder / "config.yaml").is_file():
             return str(folder)
     raise FileNotFoundError(f"tsc's Hydra configs are missing: neither {package / 'conf'} nor {package.parent / 'conf'} "
-                            "holds config.yaml; reinstall tsc (pip install tsc, or pip install -e . in a checkout)")
+                            "holds config.yaml; reinstall tsc (pip install tsc-shared-control, or pip install -e . in a checkout)")
 
 
 MAX_DIRNAME = 120

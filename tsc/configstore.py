@@ -1,6 +1,6 @@
 """Hydra's ConfigStore: every schema a config group's YAML files extend.
 
-The train schema, the oracle and heuristic schemas, each built-in domain's scenario
+The train schema, the oracle, heuristic and logger schemas, each built-in domain's scenario
 schema (``schema/scenario/<kind>``) and each built-in learner's
 (``schema/learner/<name>``) are stored in their own ``schema`` group, out of the
 option lists of the groups they type. :func:`register_learner` stores a learner
@@ -15,7 +15,7 @@ from pathlib import Path
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
-from tsc.config import HeuristicConfig, OracleConfig, TrainConfig, short_dirname
+from tsc.config import HeuristicConfig, LoggerConfig, OracleConfig, TrainConfig, short_dirname
 from tsc.domains import builtin_domains
 from tsc.learners import builtin_learners, learner_for
 
@@ -30,6 +30,7 @@ def register_configs() -> None:
         cs.store(group="schema/learner", name=learner.name, node=learner.schema)
     cs.store(group="schema", name="oracle", node=OracleConfig)
     cs.store(group="schema", name="heuristic", node=HeuristicConfig)
+    cs.store(group="schema", name="logger", node=LoggerConfig)
     _find_our_plugins()
 
 

@@ -27,7 +27,7 @@ from typing import Any
 import yaml
 from omegaconf import OmegaConf, open_dict, read_write
 
-from tsc import checkpoint
+from tsc import __version__, checkpoint
 from tsc.checkpoint import CheckpointError
 
 # What the checkpoint's learned state depends on: an evaluation may not change these.
@@ -157,7 +157,10 @@ def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tsc.evaluate", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="tsc-evaluate", description="Re-test a run's trained control: its checkpoint.pt, its config composed again "
+        "with the overrides given; the results go to evaluation.json beside it (also: python -m tsc.evaluate).")
+    parser.add_argument("--version", action="version", version=f"tsc {__version__}")
     parser.add_argument("run", type=Path, help="a run folder (holds checkpoint.pt)")
     parser.add_argument("overrides", nargs="*", help="config overrides for the test, e.g. schedule.test_executions=1000")
     parser.add_argument("--name", default=None, help="write evaluation_<name>.json instead of evaluation.json")

@@ -12,6 +12,7 @@ import dataclasses
 import difflib
 import fcntl
 import importlib.util
+import itertools
 import json
 import logging
 import math
@@ -19,6 +20,8 @@ import os
 import sys
 import time
 import typing
+from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,16 +32,17 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 
 from tsc.config import TrainConfig
 from tsc.core import (CHOOSERS, COMPOSITE, HEURISTICS, MAX_HORIZON, MAX_MEMBERS, ORACLES, PEOPLE, TABLES, ConfigError,
-                      PanelSpec, RunSpec)
+                      PanelSpec, RunResult, RunSpec)
 from tsc.domains import domain_for
 from tsc.engines import LOOPS
 from tsc.files import write_gif, write_json_atomic
 from tsc.learners import config_of, learner_for
-from tsc.stats import seed_mean, seed_std, seed_summary
+from tsc.stats import scalars, seed_mean, seed_std, seed_summary
 
 log = logging.getLogger("tsc")
 
-LOGGERS = ("csv", "tensorboard", "wandb", "none")
+LOGGERS = ("none", "csv", "tensorboard", "wandb", "mlflow")  # TorchRL's loggers (conf/logger/ has one option each)
+LOGGER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb", "mlflow": "mlflow"}  # what each needs installed
 PROGRESS_EVERY = 5.0  # seconds between progress lines
 
 
@@ -154,11 +158,63 @@ def validate(cfg: TrainConfig) -> None:
            "this scenario's domain gives the control no discrete state: choose a learner and gate that read its "
            "observation (learner=mlp or gru, heuristic.variant=dqn)")
     _check(cfg.rollouts in ROLLOUT_MODES, f"rollouts='{cfg.rollouts}' is unknown; choose one of {list(ROLLOUT_MODES)}")
-    _check(cfg.logger in LOGGERS, f"logger='{cfg.logger}' is unknown; choose one of {list(LOGGERS)}")
-    if cfg.logger in ("tensorboard", "wandb"):  # fail before training, not when logging after it
-        _check(importlib.util.find_spec(cfg.logger) is not None,
-               f"logger={cfg.logger} needs the {cfg.logger} package: pip install {cfg.logger}")
+    check_logger(cfg)
+    check_objective(cfg)
     check_memory(cfg)
+
+
+def check_logger(cfg: TrainConfig) -> None:
+    """A backend that exists and is installed: refused before training, not when it first logs."""
+    backend = cfg.logger.backend
+    _check(backend in LOGGERS, f"logger.backend='{backend}' is unknown; choose one of {list(LOGGERS)} (logger=<backend>)")
+    package = LOGGER_PACKAGES.get(backend)
+    _check(package is None or importlib.util.find_spec(package) is not None,
+           f"logger={backend} needs the {package} package: pip install {package} "
+           f"(or tsc's extra: pip install 'tsc-shared-control[{backend}]')")
+
+
+TIMING = ("time/train_seconds", "time/total_seconds", "time/batched_runs")
+
+
+def objectives(objective: str | Sequence[str]) -> list[str]:
+    """The metric names an ``objective`` gives (a name, or a list of them)."""
+    names = [objective] if isinstance(objective, str) else objective
+    _check(isinstance(names, Sequence) and len(names) >= 1 and all(isinstance(n, str) for n in names),
+           f"objective={objective!r} must be a metric's name or a list of them "
+           "(objective=test/failure_pct, objective=[test/failure_pct,train/queries_per_200_steps])")
+    return list(names)
+
+
+def reported_metrics(cfg: TrainConfig, domain_too: bool) -> list[str]:
+    """The single-number metrics a job of ``cfg`` reports, as :func:`run_batch` makes
+    them (computed on a placeholder result: only their names are used); the
+    domain's own (``domain_too``) need the scenario."""
+    result = RunResult(train_failure_pct_per_epoch=[0.0], train_queries_per_epoch=[0.0], train_steps_per_epoch=[1.0],
+                       test_outcomes=defaultdict(int))
+    metrics = {**summarise([result], cfg), **dict.fromkeys(TIMING, 0.0)}
+    if domain_too:
+        metrics.update(domain_of(cfg).metrics([result], scenario_of(cfg)))
+    return sorted(scalars(metrics))
+
+
+def check_objective(cfg: TrainConfig) -> None:
+    """Every objective a metric the job reports, refused before training otherwise."""
+    names = objectives(cfg.objective)
+    known = reported_metrics(cfg, domain_too=False)
+    if not set(names) <= set(known):
+        known = reported_metrics(cfg, domain_too=True)
+    for name in names:
+        close = difflib.get_close_matches(name, known, n=1)
+        _check(name in known, f"objective: '{name}' is not a metric this job reports"
+               + (f": did you mean {close[0]}?" if close else "") + f" (choose from {known})")
+
+
+def objective_of(objective: str | Sequence[str], metrics: dict[str, Any]) -> float | list[float]:
+    """What the Hydra task function returns: the ``objective`` metric of a job's
+    metrics, or the list of them."""
+    values = scalars(metrics)
+    chosen = [values[name] for name in objectives(objective)]
+    return chosen[0] if isinstance(objective, str) else chosen
 
 
 MEMORY_SHARE = 0.5  # of the machine's memory, at most, for one job
@@ -224,8 +280,8 @@ def check_fields(node: Any, schema: type = TrainConfig, path: str = "") -> None:
 def to_config(cfg: DictConfig | TrainConfig, scenario_file: str | None = None) -> TrainConfig:
     """Turn a composed DictConfig into typed dataclasses (runs their own checks).
     ``scenario_file``: the scenario option composed, when Hydra's runtime does not say."""
-    if isinstance(cfg, TrainConfig):
-        return cfg
+    if isinstance(cfg, TrainConfig):  # made in Python: its learner named as a composed config's is
+        return dataclasses.replace(cfg, learner=config_of(cfg))
     check_fields(OmegaConf.to_container(cfg, resolve=False))
     try:
         obj = OmegaConf.to_object(cfg)
@@ -303,14 +359,6 @@ def summarise(results, cfg: TrainConfig) -> dict[str, Any]:
             "test/trust_per_seed": [r.train_trust_per_epoch[-1] for r in results]}
            if results[0].train_trust_per_epoch else {}),
     }
-
-
-def make_logger(kind: str, output_dir: Path):
-    if kind == "none":
-        return None
-    from torchrl.record.loggers import get_logger
-
-    return get_logger(kind, logger_name=str(output_dir), experiment_name="tsc")
 
 
 def describe(cfg: TrainConfig, scenario_name: str) -> dict[str, Any]:
@@ -424,12 +472,18 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
                                   person=person, loop=first.loop)
     label = ("+".join(sorted({s.name for s in scenarios})) if len(cfgs) > 1
              else f"{scenarios[0].name}/{first.oracle.name}/{first.heuristic.name}")
+    jobs = job_slices(specs)
+    logs = job_logs(cfgs, output_dir)  # before the bar: a logger takes a while to start
     epochs = first.schedule.epochs
     person = any(c.oracle.name in PEOPLE for c in cfgs)  # a bar would be redrawn through the person's questions
     bar = tqdm(total=epochs, desc=f"{label} ({len(runs)} runs)", disable=progress is not True or person)
     said = [0.0]
 
+
     def on_epoch(epoch: int) -> None:
+        for log, mine in zip(logs, jobs):  # each job's curve, live
+            if log is not None:
+                log.epoch(epoch, trainer.train_results[mine])
         bar.update(1)
         now = time.perf_counter() - start
         if progress and (epoch + 1 == epochs or now - said[0] >= PROGRESS_EVERY):
@@ -442,23 +496,29 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
     train_rec = RolloutRecorder() if "all" in modes else None
     test_rec = RolloutRecorder() if modes & {"test", "all"} else None
     start = time.perf_counter()
-    trainer.train(progress=on_epoch, on_step=train_rec)
-    check_finite(trainer)
-    train_seconds = time.perf_counter() - start
-    bar.close()
-    if progress and train_seconds >= PROGRESS_EVERY:  # a long training has a long test too
-        say(f"[tsc] {label} ({len(runs)} runs): testing")
-    results = trainer.test(on_step=test_rec)
+    try:
+        trainer.train(progress=on_epoch, on_step=train_rec)
+        check_finite(trainer)
+        train_seconds = time.perf_counter() - start
+        bar.close()
+        if progress and train_seconds >= PROGRESS_EVERY:  # a long training has a long test too
+            say(f"[tsc] {label} ({len(runs)} runs): testing")
+        results = trainer.test(on_step=test_rec)
+    except BaseException:
+        for log in filter(None, logs):
+            log.close()
+        raise
     rollouts = {phase: rec.stacked(len(runs)) for phase, rec in (("train", train_rec), ("test", test_rec)) if rec}
     timing = {"time/train_seconds": train_seconds, "time/total_seconds": time.perf_counter() - start,
               "time/batched_runs": len(runs)}
-    out, offset = [], 0
-    for cfg, scenario, group in zip(cfgs, scenarios, specs):
-        mine = slice(offset, offset + len(group))
-        offset += len(group)
+    out = []
+    for cfg, scenario, mine, log in zip(cfgs, scenarios, jobs, logs):
         metrics = {**summarise(results[mine], cfg), **domain.metrics(results[mine], scenario), **timing,
                    "config": {**describe(cfg, scenario.name), "kind": raw_scenario(cfg).get("kind") or "automata",
                               **domain.describe(scenario)}}
+        if log is not None:
+            log.test(metrics, step=cfg.schedule.epochs)
+            log.close()
         if cfg.rollouts != "none":
             phases = ("train", "test") if cfg.rollouts == "all" else ("test",)
             metrics["_rollouts"] = ({p: rollouts[p][mine] for p in phases}, domain.names(trainer))
@@ -471,6 +531,30 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
             metrics["_checkpoint"] = (checkpoint.state_of(trainer, mine), scenario.name)
         out.append(metrics)
     return out
+
+
+def job_slices(specs: list[list[RunSpec]]) -> list[slice]:
+    """Each job's runs among a batch's (its seeds, in the order of ``specs``)."""
+    ends = list(itertools.accumulate(len(group) for group in specs))
+    return [slice(end - len(group), end) for end, group in zip(ends, specs)]
+
+
+def job_logs(cfgs: list[TrainConfig], output_dir: Path | None) -> list:
+    """Each job's logged run (:class:`tsc.loggers.JobLog`; None for ``logger=none``),
+    in its run folder: ``output_dir`` for a single job, else the job's ``output_dir``
+    (the batched launcher sets it)."""
+    if all(c.logger.backend == "none" for c in cfgs):
+        return [None] * len(cfgs)
+    from tsc.loggers import JobLog  # TorchRL's loggers take a second to import: only when a job logs
+
+    separate = sum(c.logger.backend == "mlflow" for c in cfgs) > 1
+    logs = []
+    for cfg in cfgs:
+        folder = output_dir if len(cfgs) == 1 and output_dir is not None else cfg.output_dir
+        _check(cfg.logger.backend == "none" or folder is not None,
+               f"logger={cfg.logger.backend} logs each job into its run folder: set the job's output_dir")
+        logs.append(JobLog(cfg, Path(folder), separate) if cfg.logger.backend != "none" else None)
+    return logs
 
 
 def check_finite(trainer) -> None:
@@ -499,7 +583,7 @@ def completed_metrics(output_dir: Path) -> dict[str, Any] | None:
 
 # Settings that change how a job runs or what else it writes, not its numbers (the
 # engines compute the same): a folder's job is the same job whatever these are.
-RUN_ONLY = ("progress", "logger", "force", "output_dir", "num_threads", "env_workers", "checkpoint", "rollouts")
+RUN_ONLY = ("progress", "logger", "objective", "force", "output_dir", "num_threads", "env_workers", "checkpoint", "rollouts")
 LOCK = ".tsc.lock"
 _locks: dict[Path, Any] = {}  # the run folders this process writes, each with its locked file
 
@@ -552,7 +636,8 @@ def claim_folder(cfg: TrainConfig, output_dir: str | os.PathLike) -> dict[str, A
 
 
 def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathLike) -> dict[str, Any]:
-    """Log through the TorchRL logger, write ``metrics.json`` atomically, print a line."""
+    """Write what a job leaves (``metrics.json`` atomically, its checkpoint, rollouts
+    and GIFs), print its line; its logger logged it as it ran (:func:`run_batch`)."""
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     gifs = metrics.pop("_gifs", {})
@@ -567,16 +652,6 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
     for name, frames in gifs.items():
         if frames:
             write_gif(output_dir / name, frames)
-    logger = make_logger(cfg.logger, output_dir)
-    if logger is not None:
-        for epoch, (f, q) in enumerate(zip(metrics["train/failure_pct_per_epoch"], metrics["train/queries_per_epoch"])):
-            logger.log_scalar("train/failure_pct", f, step=epoch)
-            logger.log_scalar("train/queries", q, step=epoch)
-        for key in ("test/failure_pct", "test/failure_pct_std", "test/queries_per_execution", "test/total_reward",
-                    "test/queries_per_200_steps"):
-            if key in metrics:
-                logger.log_scalar(key, metrics[key], step=cfg.schedule.epochs)
-        logger.log_scalar("time/total_seconds", metrics["time/total_seconds"], step=cfg.schedule.epochs)
     write_json_atomic(output_dir / "metrics.json", {**metrics, "job": job_of(cfg)})
     c = metrics["config"]
     say(

@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tsc import __version__
+
 KEYS = {"up": 2, "w": 2, "left": 1, "a": 1, "right": 3, "d": 3}  # LunarLander-v3: 1 left engine, 2 main, 3 right
 
 
@@ -202,7 +204,10 @@ def at_least_one(text: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = Parser(prog="python -m tsc.play", description=__doc__.splitlines()[0])
+    parser = Parser(prog="tsc-play", description="Fly Lunar Lander with a Lunar run's learned control: you are the "
+                    "pilot (the arrow keys, or W/A/D), the control decides when fuel flows; every episode is saved in "
+                    "<run>/play/ (also: python -m tsc.play).")
+    parser.add_argument("--version", action="version", version=f"tsc {__version__}")
     parser.add_argument("run", type=Path, help="the run folder of a Lunar Lander run (holds checkpoint.pt)")
     parser.add_argument("--pilot", choices=["keyboard", "heuristic", "laggy", "noisy"], default="keyboard")
     parser.add_argument("--control", choices=["learned", "none"], default="learned",

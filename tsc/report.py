@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from tsc import __version__
 from tsc.domains import Report, domain_for
 from tsc.scenarios import ScenarioError
 from tsc.stats import STUCK_PCT, wilson
@@ -522,7 +523,11 @@ def report(folder: Path, out: Path | None = None, skip_bad: bool = False, truste
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tsc.report", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="tsc-report", description="Tables and figures from a sweep: every job's metrics.json below the folder, "
+        "in the layout of its domain (the paper's Tables I and II, Figure 3, the trade-off curves), as Markdown, CSV "
+        "and LaTeX, beside the paper's values (also: python -m tsc.report).")
+    parser.add_argument("--version", action="version", version=f"tsc {__version__}")
     parser.add_argument("folder", type=Path, help="a sweep folder (holds job folders with metrics.json)")
     parser.add_argument("--out", type=Path, default=None, help="where to write (default: the sweep folder)")
     parser.add_argument("--config-dir", action="append", default=[], dest="config_dirs",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 STUCK_PCT = 50.0  # a seed whose test failure is above this is stuck (the lock's sink: 98.5 %)
 
@@ -34,3 +35,18 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def scalars(metrics: dict[str, Any], prefix: str = "") -> dict[str, float]:
+    """A job's metrics that are single numbers, by their ``metrics.json`` names
+    (nested counts such as ``test/outcomes`` as ``test/outcomes/landed``); per-seed
+    and per-epoch lists, the ``config``, the ``job`` and private entries (``_gifs``) left out."""
+    out: dict[str, float] = {}
+    for key, value in metrics.items():
+        if key.startswith("_") or key in ("config", "job"):
+            continue
+        if isinstance(value, dict):
+            out.update(scalars(value, f"{prefix}{key}/"))
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            out[f"{prefix}{key}"] = float(value)
+    return out

@@ -15,7 +15,7 @@ from omegaconf import DictConfig
 from tsc.config import config_dir
 from tsc.core import AnswerError
 from tsc.configstore import named_learners, register_config_dir, register_configs, register_learner
-from tsc.experiment import ConfigError, run_experiment
+from tsc.experiment import ConfigError, objective_of, run_experiment
 from tsc.learners import learner_for
 from tsc.scenarios import ScenarioError, check_scenario_file
 
@@ -23,7 +23,8 @@ register_configs()
 
 
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="config")
-def main(cfg: DictConfig) -> float:
+def main(cfg: DictConfig) -> float | list[float]:
+    """One job; returns its ``objective`` (``test/failure_pct`` unless set), what a sweeper optimises."""
     output_dir = cfg.output_dir or HydraConfig.get().runtime.output_dir
     try:
         metrics = run_experiment(cfg, output_dir)
@@ -35,7 +36,7 @@ def main(cfg: DictConfig) -> float:
     except AnswerError as err:  # a person's run that stopped: where, and how to resume, without a traceback
         logging.getLogger("tsc").error(f"[tsc] {err}")
         sys.exit(err.exit_code)
-    return metrics["test/failure_pct"]
+    return objective_of(cfg.objective, metrics)
 
 
 def config_dirs(args: list[str]) -> list[str]:
@@ -71,9 +72,9 @@ def cli() -> None:
     """The console entry point: ``--version``, else Hydra's command line (a learner
     named by module path is registered as a ``learner`` option first)."""
     if "--version" in sys.argv[1:]:
-        from importlib.metadata import version
+        from tsc import __version__
 
-        print(f"tsc {version('tsc')}")
+        print(f"tsc {__version__}")
         return
     try:
         check_scenario_files(sys.argv[1:])

@@ -233,7 +233,8 @@ class BatchedLauncher(Launcher):
         return _SubmititPool(self.executor, self.submitit)
 
     def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:
-        from tsc.experiment import batch_key, claim_folder, finish, say, scenario_of, to_config, validate, work_of
+        from tsc.experiment import (batch_key, claim_folder, finish, objective_of, say, scenario_of, to_config, validate,
+                                    work_of)
 
         setup_globals()
         configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
@@ -258,6 +259,7 @@ class BatchedLauncher(Launcher):
                 validate(cfg)
                 scenario_of(cfg)
                 done = claim_folder(cfg, output_dir)  # this job's results, another job's refused
+                cfg.output_dir = str(output_dir)  # where its logger writes, from the worker that trains it
             except ValueError as err:  # ConfigError, ScenarioError: this job fails alone
                 outcomes[i] = err
                 continue
@@ -282,9 +284,9 @@ class BatchedLauncher(Launcher):
                     raise outcome
                 if outcome[0] == "skipped":
                     say(f"[tsc] skipping {HydraConfig.get().runtime.output_dir}: metrics.json is complete")
-                    return outcome[1]["test/failure_pct"]
+                    return objective_of(_cfg.objective, outcome[1])
                 _, cfg, metrics = outcome
-                return finish(cfg, metrics, HydraConfig.get().runtime.output_dir)["test/failure_pct"]
+                return objective_of(cfg.objective, finish(cfg, metrics, HydraConfig.get().runtime.output_dir))
 
             try:
                 returns.append(run_job(hydra_context=self.hydra_context, task_function=task, config=sweep_config,
