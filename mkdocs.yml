@@ -24,7 +24,6 @@ markdown_extensions:
 # schemas at build time; the hook itself is not a page
 hooks:
   - docs/hooks/options.py
-  - docs/hooks/roles.py
 exclude_docs: |
   hooks/
 
@@ -43,6 +42,11 @@ plugins:
             show_if_no_docstring: true
             filters: ["!^_"]
             heading_level: 2
+            docstring_section_style: table
+            show_signature_annotations: true
+            separate_signature: true
+            extensions:
+              - docs/hooks/griffe_tsc.py:TscDocstrings  # parameter tables, cross-references, no attribute lines
 
 validation:
   links:
@@ -94,5 +98,8 @@ nav:
       - tsc.envs.automata: api/envs_automata.md
       - tsc.envs.lunar: api/envs_lunar.md
       - tsc.envs.episodes: api/envs_episodes.md
+      - tsc.envs.highway: api/envs_highway.md
+      - tsc.envs.oracle: api/envs_oracle.md
+      - tsc.rng: api/rng.md
       - tsc.checkpoint: api/checkpoint.md
       - tsc.rollouts: api/rollouts.md

@@ -24,8 +24,8 @@ class Schedule:
     ``repeats`` times; test: ``test_executions`` executions of ``test_steps`` steps.
     (Lunar Lander: one episode per epoch; its scenario sets episode and test sizes.)"""
 
-    epochs: int = 40
-    max_length: int = 19
+    epochs: int = 40  # training epochs (Lunar Lander, highway: one episode per copy each)
+    max_length: int = 19  # the longest training execution: an epoch runs lengths 1 .. max_length
     repeats: int = 4
     test_executions: int = 100
     test_steps: int = 200
@@ -38,13 +38,13 @@ class Schedule:
 class RLGateConfig:
     """Q-learning of the query decision (the paper's values)."""
 
-    epsilon: float = 0.05
-    alpha: float = 0.5
-    gamma: float = 0.9
-    reward_success: float = 50.0
-    reward_failure: float = -0.3
-    reward_streak: float = 50.0
-    streak_length: int = 5
+    epsilon: float = 0.05  # the RL gate's exploration: probability of a random query decision in training
+    alpha: float = 0.5  # the RL gate's learning rate (tabular Q-learning; dqn: Adam's)
+    gamma: float = 0.9  # the RL gate's discount
+    reward_success: float = 50.0  # the RL gate's reward for a step that succeeded
+    reward_failure: float = -0.3  # the RL gate's reward for a step that failed
+    reward_streak: float = 50.0  # the RL gate's bonus for streak_length successes in a row
+    streak_length: int = 5  # successes in a row that earn reward_streak
     variant: str = "tabular"  # tabular (the paper's) | dqn (MLP, replay buffer, target network)
 
 
@@ -58,17 +58,17 @@ class OracleConfig:
 
     name: str = "teacher"
     error_rate: float = 0.0
-    gamma: float = 0.9
+    gamma: float = 0.9  # the teacher's discount: it answers the action of highest value in the joint system
     sees: str = "all"
     answers: Optional[str] = None
     # a panel (name: panel) of members, or one oracle whose trust is learned (decline: true);
     # tsc.oracles.PanelSpec says what each field does
     members: List[str] = field(default_factory=lambda: ["teacher", "expert"])
     chooser: str = "trust"
-    horizon: int = 5
+    horizon: int = 5  # a panel: steps after a member's answer that judge it (its trust)
     decline: bool = False
     memory: float = 1.0
-    explore: float = 1.0
+    explore: float = 1.0  # a panel (chooser: trust): the weight of the exploration bonus (UCB) in training
     # drifting (name: drifting, or a panel member): answers as `first`, then after `after` queries as `then`
     first: str = "teacher"
     then: str = "adversary"
@@ -120,11 +120,11 @@ class TrainConfig:
     """One job: a scenario, an oracle, a heuristic (gate) and a learner, trained on
     ``num_seeds`` seeds (``seed``, ``seed + 1``, ...) and tested."""
 
-    scenario: Any = MISSING
-    oracle: OracleConfig = field(default_factory=OracleConfig)
-    heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
+    scenario: Any = MISSING  # the shared system: a conf/scenario/ file, typed by its domain's schema (kind)
+    oracle: OracleConfig = field(default_factory=OracleConfig)  # who answers a query (conf/oracle/)
+    heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)  # when to query: the gate (conf/heuristic/)
     learner: Any = None  # the learner plug-in's config (tsc.learners); None: the default, learner=iosti
-    schedule: Schedule = field(default_factory=Schedule)
+    schedule: Schedule = field(default_factory=Schedule)  # how long to train and test
     seed: int = 0  # the first run's seed; run k of the job uses seed + k, and the same seed gives the same numbers
     num_seeds: int = 5  # independent runs (learners) of the job, trained side by side; its numbers are their mean ± std
     logger: LoggerConfig = field(default_factory=LoggerConfig)  # conf/logger/: logger=wandb, logger.project=...
@@ -132,10 +132,10 @@ class TrainConfig:
     # by its metrics.json name: objective=[test/failure_pct,train/queries_per_200_steps]
     objective: Any = METRIC
     progress: bool = True  # a progress bar, and a line every 5 s (also in train.log); false: the summary line only
-    num_threads: int = 1
+    num_threads: int = 1  # torch's and the fused loop's threads per process (the learner is tiny: 1 is fastest)
     env_workers: int = 1  # processes stepping a gymnasium domain's copies (highway, Lunar); 1: the training process
-    output_dir: Optional[str] = None
-    force: bool = False
+    output_dir: Optional[str] = None  # the run folder; null: Hydra's
+    force: bool = False  # re-run a job whose folder already holds its complete metrics.json
     rollouts: str = "none"  # none | test | all: save rollouts as memory-mapped TensorDicts
     checkpoint: bool = True  # write checkpoint.pt: every seed's learner and gate, for tsc.evaluate and tsc.play
     loop: str = "auto"  # auto: the fastest engine that can run the batch (tsc.engines); general: the TorchRL loop

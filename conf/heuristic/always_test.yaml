@@ -1,3 +1,4 @@
+# The paper's "Always Train+Test": query the oracle at every step, in training and at test.
 defaults: [/schema/heuristic@_here_, _self_]
 name: always
 at_test: true   # the paper's "Always Train+Test"

@@ -1,3 +1,4 @@
+# Entropy ("Entropy Train+Test"): query when the learner's information gain is above beta, in training and at test.
 defaults: [/schema/heuristic@_here_, _self_]
 name: entropy
 beta: 0.25

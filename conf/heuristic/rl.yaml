@@ -1,3 +1,4 @@
+# The paper's "RL Train": a Q-learned gate decides when to query, in training only.
 defaults: [/schema/heuristic@_here_, _self_]
 name: rl
 at_test: false      # rl_test: the paper's "RL Train+Test" (greedy, frozen Q at test)

@@ -1,3 +1,4 @@
+# The paper's "RL Train+Test": a Q-learned gate decides when to query, in training and (greedy, frozen) at test.
 defaults: [/schema/heuristic@_here_, _self_]
 name: rl
 at_test: true       # the paper's "RL Train+Test" (greedy, frozen Q at test)

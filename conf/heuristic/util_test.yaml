@@ -1,3 +1,4 @@
+# Util ("Util Train+Test"): query when the learner's probability of its own action is at most beta, in training and at test.
 defaults: [/schema/heuristic@_here_, _self_]
 name: util
 beta: 0.95

@@ -1,3 +1,4 @@
+# The expert: knows only the black box, and answers the actions the black box accepts now.
 defaults: [/schema/oracle@_here_, _self_]
 name: expert
 error_rate: 0.0

@@ -1,3 +1,4 @@
+# The teacher: knows the whole joint system, and answers the control actions of highest long-run value in it.
 defaults: [/schema/oracle@_here_, _self_]
 name: teacher
 error_rate: 0.0

@@ -11,9 +11,9 @@ code and the config folder hold at build time:
 - every schema dataclass, found by walking ``TrainConfig``'s nested dataclass
   fields, the built-in domains' scenario schemas, the schemas stored in Hydra's
   ConfigStore under ``schema/`` (what option files extend) and the plug-ins' config
-  dataclasses, with each field's name, type, default and description (the field's
-  own comment, else the clause of the class docstring that names it, else a
-  comment above it).
+  dataclasses, with each field's name, type, default and description (its
+  ``metadata={"help": ...}``, else the field's own comment, else the clause of the
+  class docstring that names it, else a comment above it).
 
 Nothing is listed by hand, so a new option, field or group appears by itself;
 ``tests/test_docs.py`` checks that it does.
@@ -241,13 +241,23 @@ def type_text(f: dataclasses.Field) -> str:
 
 
 def field_descriptions(cls: type) -> dict[str, str]:
-    """Each field's description: its own trailing comment, else the clause of the
-    class docstring (or of any comment in the class) that names it in backticks,
-    else the comment block right above it. Inherited fields get their class's."""
+    """Each field's description: its ``help`` metadata
+    (``dataclasses.field(metadata={"help": ...})``), else its own trailing comment,
+    else the clause of the class docstring (or of any comment in the class) that
+    names it in backticks, else the comment block right above it. An inherited field
+    gets its class's, else the clause of this class's docstring that names it."""
     out: dict[str, str] = {}
     for base in reversed([c for c in cls.__mro__ if dataclasses.is_dataclass(c)]):
-        out.update(_own_descriptions(base))
+        out.update({name: text for name, text in _own_descriptions(base).items() if text or name not in out})
+    clauses = _clauses(inspect.getdoc(cls) or "")
+    for f in dataclasses.fields(cls):
+        out[f.name] = f.metadata.get("help") or out.get(f.name) or _naming(clauses, f.name) or ""
     return out
+
+
+def _naming(clauses: list[str], name: str) -> str | None:
+    """The first clause that names ``name`` in backticks."""
+    return next((c for c in clauses if re.search(rf"``{re.escape(name)}``|`{re.escape(name)}`", c)), None)
 
 
 def _own_descriptions(cls: type) -> dict[str, str]:
@@ -280,8 +290,7 @@ def _own_descriptions(cls: type) -> dict[str, str]:
     for f in dataclasses.fields(cls):
         if f.name not in cls.__dict__.get("__annotations__", {}):
             continue
-        named = next((c for c in clauses if re.search(rf"``{re.escape(f.name)}``|`{re.escape(f.name)}`", c)), None)
-        text = trailing.get(f.name) or named or above.get(f.name) or ""
+        text = trailing.get(f.name) or _naming(clauses, f.name) or above.get(f.name) or ""
         out[f.name] = text
     return out
 

@@ -45,10 +45,10 @@ EXECUTORS = ("local", "submitit_local", "slurm")
 class SubmititConf:
     """Where and how submitit runs the batches (``executor: submitit_local|slurm``)."""
 
-    folder: str = "${hydra.sweep.dir}/.submitit/%j"
-    timeout_min: int = 60
+    folder: str = "${hydra.sweep.dir}/.submitit/%j"  # submitit's logs and pickles, a folder per cluster job
+    timeout_min: int = 60  # a batch's time limit, in minutes
     cpus_per_task: int = 1  # the fused loop's threads per batch
-    mem_gb: int = 4
+    mem_gb: int = 4  # a batch's memory
     partition: Optional[str] = None  # SLURM
     array_parallelism: int = 64  # SLURM: batches running at once
     additional_parameters: Dict[str, Any] = field(default_factory=dict)  # SLURM: e.g. {account: ...}
@@ -61,7 +61,7 @@ class BatchedLauncherConf:
     # a batch for each.
     n_jobs: int = -1
     executor: str = "local"  # local | submitit_local | slurm
-    submitit: SubmititConf = field(default_factory=SubmititConf)
+    submitit: SubmititConf = field(default_factory=SubmititConf)  # with executor submitit_local or slurm
 
 
 class BatchedSweeper(BasicSweeper):
@@ -98,6 +98,10 @@ class BatchedSweeper(BasicSweeper):
 
 @dataclass
 class BatchedSweeperConf(BasicSweeperConf):
+    """Hydra's basic sweeper, with ``grids``. ``max_batch_size`` (Hydra's): jobs
+    launched at a time (null: all); ``params`` (Hydra's): the sweep, a value list per
+    key, crossed with the command line's."""
+
     _target_: str = "hydra_plugins.tsc_launcher.batched_launcher.BatchedSweeper"
     # named sweeps whose jobs are added together, each crossed with params and the command line
     grids: Dict[str, Any] = field(default_factory=dict)

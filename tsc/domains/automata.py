@@ -23,9 +23,9 @@ class AutomataScenarioConfig:
 
     kind: str = "automata"
     name: str = ""  # defaults to the file's name
-    actions: list[str] = MISSING
-    control: Any = MISSING
-    black_box: Any = MISSING
+    actions: list[str] = MISSING  # the shared action alphabet
+    control: Any = MISSING  # the control's automaton: {initial: state, transitions: {state: {action: next state}}}
+    black_box: Any = MISSING  # the black box's automaton, in the same form
 
 
 class AutomataTrainer(Trainer):

@@ -41,7 +41,7 @@ class HighwayScenario:
     and other numbers)."""
 
     kind: str = "highway"
-    name: str = "highway"
+    name: str = "highway"  # the scenario's name in the run's config and the report
     driver: str = "impatient"
     driver_p: Optional[float] = None
     lanes: int = 3

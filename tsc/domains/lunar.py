@@ -25,7 +25,7 @@ class LunarScenario:
     gymnasium's observation space); ``render``: save a test episode as a GIF."""
 
     kind: str = "lunar"
-    name: str = "lunar"
+    name: str = "lunar"  # the scenario's name in the run's config and the report
     operator: str = "heuristic"
     operator_p: Optional[float] = None
     episode_steps: int = 200

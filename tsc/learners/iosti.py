@@ -48,15 +48,15 @@ LOSS_INPUTS = ("probs", "logits")
 class IostiConfig:
     """Hyperparameters of the RNN learner (defaults are the paper's)."""
 
-    name: str = "iosti"
+    name: str = "iosti"  # the learner option (learner=iosti)
     hidden_size: int = 5
     lr: float = 0.1
-    lookahead: int = 0
-    clip_norm: float = 5.0
-    forget_bias: float = 1.0
-    grad_mode: str = "history"
-    loss_input: str = "probs"
-    engine: str = "fused"
+    lookahead: int = 0  # L: the loss of the step L back weighs its action by the last L+1 steps' outcomes (0: its own)
+    clip_norm: float = 5.0  # the gradient's norm is clipped to this
+    forget_bias: float = 1.0  # added to the LSTM's forget gate
+    grad_mode: str = "history"  # history (the reference engine's) | truncated (one step) | recompute (needs engine=autograd)
+    loss_input: str = "probs"  # probs: log-softmax of the softmax output (the reference engine's) | logits
+    engine: str = "fused"  # fused (native) | forward (forward sensitivities in torch) | autograd (the literal reference)
     failure_sign: bool = True  # the input entry is -1 after a failed step (Iosti et al.); false: always +1
     # an action's weight in the loss as the right answer, by name (e.g. {restrict: 10}); null: all 1 (the paper's)
     action_weights: Any = None

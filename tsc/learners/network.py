@@ -40,10 +40,10 @@ class NetworkConfig:
     tells a failure (``failure_sign``), and each action's weight in the loss as the
     right answer (``action_weights``, by name; None: all 1)."""
 
-    name: str = ""
+    name: str = ""  # the learner option (learner=<name>): a built-in one or a module path
     lr: float = 0.01
-    optimizer: str = "adam"
-    clip_norm: float = 5.0
+    optimizer: str = "adam"  # adam | sgd
+    clip_norm: float = 5.0  # the gradient's norm is clipped to this
     failure_sign: bool = True
     action_weights: Any = None
 
