@@ -547,13 +547,12 @@ def job_logs(cfgs: list[TrainConfig], output_dir: Path | None) -> list:
         return [None] * len(cfgs)
     from tsc.loggers import JobLog  # TorchRL's loggers take a second to import: only when a job logs
 
-    separate = sum(c.logger.backend == "mlflow" for c in cfgs) > 1
     logs = []
     for cfg in cfgs:
         folder = output_dir if len(cfgs) == 1 and output_dir is not None else cfg.output_dir
         _check(cfg.logger.backend == "none" or folder is not None,
                f"logger={cfg.logger.backend} logs each job into its run folder: set the job's output_dir")
-        logs.append(JobLog(cfg, Path(folder), separate) if cfg.logger.backend != "none" else None)
+        logs.append(JobLog(cfg, Path(folder)) if cfg.logger.backend != "none" else None)
     return logs
 
 

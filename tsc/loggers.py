@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -34,11 +35,8 @@ def flat(tree: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix.rstrip("."): leaf}
 
 
-def make_logger(cfg: LoggerConfig, folder: Path, separate: bool = False):
-    """The TorchRL logger of a job whose run folder is ``folder`` (None for
-    ``backend: none``). ``separate``: in a process of its own (TorchRL's
-    ``service_backend="process"``), for MLflow runs of jobs that share a batch, as
-    MLflow's client holds one active run per process."""
+def make_logger(cfg: LoggerConfig, folder: Path):
+    """The TorchRL logger of a job whose run folder is ``folder`` (None for ``backend: none``)."""
     if cfg.backend == "none":
         return None
     name = cfg.name or folder.name
@@ -50,38 +48,57 @@ def make_logger(cfg: LoggerConfig, folder: Path, separate: bool = False):
         return WandbLogger(exp_name=name, save_dir=str(folder), project=cfg.project, group=cfg.group,
                            reinit="create_new")  # jobs of one batch log side by side, each its own run
     uri = os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{folder.resolve() / 'mlflow.db'}"
-    return MLflowRun(exp_name=cfg.project, tracking_uri=uri, run_name=name, group=cfg.group,
-                     **({"service_backend": "process"} if separate else {}))
+    return MLflowRun(exp_name=cfg.project, tracking_uri=uri, run_name=name, group=cfg.group)
 
 
 class MLflowRun(MLFlowLogger):
-    """TorchRL's MLflow logger, its run named and tagged with its group, and ended
-    when the logger shuts down."""
+    """TorchRL's MLflow logger, named and tagged with its group, logging through
+    MLflow's client to its own run rather than to the process's one active run, so
+    the jobs of a batch log side by side; the run ends when the logger shuts down."""
 
-    def __init__(self, exp_name: str, tracking_uri: str, run_name: str, group: str | None = None, **kwargs):
-        self.run_name, self.group = run_name, group
-        super().__init__(exp_name=exp_name, tracking_uri=tracking_uri, **kwargs)
+    MAX_BATCH = 100  # params per request (MLflow's limit)
+
+    def __init__(self, exp_name: str, tracking_uri: str, run_name: str, group: str | None = None):
+        self.run_name, self.group, self.tracking_uri = run_name, group, tracking_uri
+        super().__init__(exp_name=exp_name, tracking_uri=tracking_uri)
 
     def _create_experiment(self):
         import mlflow
 
-        found = mlflow.get_experiment_by_name(self._mlflow_kwargs["name"])
-        self.id = found.experiment_id if found else mlflow.create_experiment(**self._mlflow_kwargs)
-        return mlflow.start_run(experiment_id=self.id, run_name=self.run_name,
-                                tags={"group": self.group} if self.group else None)
+        self.client = mlflow.MlflowClient(tracking_uri=self.tracking_uri)
+        found = self.client.get_experiment_by_name(self._mlflow_kwargs["name"])
+        self.id = found.experiment_id if found else self.client.create_experiment(**self._mlflow_kwargs)
+        return self.client.create_run(self.id, run_name=self.run_name, tags={"group": self.group} if self.group else None)
+
+    def log_scalar(self, name: str, value: float, step: int | None = None) -> None:
+        self.log_metrics({name: value}, step=step)
+
+    def log_metrics(self, metrics: dict[str, float], step: int | None = None, **kwargs) -> dict[str, float]:
+        from mlflow.entities import Metric
+
+        now = int(time.time() * 1000)
+        self.client.log_batch(self.experiment.info.run_id, metrics=[Metric(k, float(v), now, step or 0)
+                                                                    for k, v in metrics.items()])
+        return metrics
+
+    def log_hparams(self, cfg: dict[str, Any]) -> None:
+        from mlflow.entities import Param
+
+        params = [Param(k, str(v)) for k, v in cfg.items()]
+        for start in range(0, len(params), self.MAX_BATCH):
+            self.client.log_batch(self.experiment.info.run_id, params=params[start:start + self.MAX_BATCH])
 
     def shutdown(self, timeout: float | None = None) -> None:
-        import mlflow
-
-        mlflow.end_run()
-        super().shutdown(timeout)
+        if not self._service_shutdown:
+            self.client.set_terminated(self.experiment.info.run_id)
+            self._service_shutdown = True
 
 
 class JobLog:
     """One job's logged run: its config when made, then :meth:`epoch` and :meth:`test`."""
 
-    def __init__(self, cfg: TrainConfig, folder: Path, separate: bool = False):
-        self.logger = make_logger(cfg.logger, folder, separate)
+    def __init__(self, cfg: TrainConfig, folder: Path):
+        self.logger = make_logger(cfg.logger, folder)
         config = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
         self.logger.log_hparams(config if cfg.logger.backend == "wandb" else flat(config))  # wandb nests its own
 
