@@ -1,6 +1,20 @@
-"""The docs cannot drift: the generated configuration reference lists every option
-and field there is, the README stays short, nothing points outside the repository,
-and the site builds with ``mkdocs build --strict``."""
+"""The docs cannot drift: the generated configuration reference lists and describes
+every option and field there is, the README stays short, nothing points outside the
+repository, every code block that says it runs does, and the site builds with
+``mkdocs build --strict``, its API pages with parameter tables and resolved
+cross-references.
+
+A code block runs in a test when an HTML comment on the line before its fence says so:
+
+- ``<!-- runs -->``: as it is;
+- ``<!-- runs with: ARGS -->``: with ``ARGS`` (a tiny budget, say) added to every
+  ``tsc.train``/``tsc-train`` command in it.
+
+A page's ``python`` blocks run in order as one script (a tutorial's state carries
+on); a ``bash`` block runs alone (``bash -e``). Both run in an empty folder, with this
+environment's ``python`` first on the ``PATH``. Every ``python`` block says whether it
+runs: ``<!-- runs -->`` or ``<!-- not run: why -->``.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +24,7 @@ import os
 import re
 import subprocess
 import sys
+from collections import defaultdict
 from pathlib import Path
 
 import pytest
@@ -132,3 +147,98 @@ def test_mkdocs_build_strict(tmp_path):
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, f"mkdocs build --strict failed:\n{done.stdout}\n{done.stderr}"
     assert (tmp_path / "site" / "reference" / "configuration" / "index.html").is_file()
+    api = {p.parent.name: p.read_text(encoding="utf-8") for p in (tmp_path / "site" / "api").glob("*/index.html")}
+    assert {"envs_highway", "envs_oracle", "rng"} <= set(api) and "HighwaySharedEnv" in api["envs_highway"]
+    for name, html in api.items():
+        assert not re.search(r"<code>~|:(class|func|meth|mod|attr|data|exc):", html), f"api/{name}: a literal reference"
+        assert "instance-attribute" not in html, f"api/{name} shows an instance attribute as a source line"
+    assert 'href="../rng/#tsc.rng.CounterRNG"' in api["envs_automata"]  # ~tsc.rng.CounterRNG, resolved
+    assert 'href="../config/#tsc.config.TrainConfig"' in api["domains"]
+    assert api["experiment"].count("Parameters:") >= 10  # a table for each function
+    assert "Parameters:" in api["config"] and "the first run's seed" in api["config"]  # a field's comment
+
+
+def table_rows(page: str, columns: int) -> list[list[str]]:
+    """The rows of the page's tables of ``columns`` columns (header and rule left out)."""
+    rows = []
+    for line in page.splitlines():
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]]
+        if len(cells) == columns and cells[0].startswith("`"):
+            rows.append(cells)
+    return rows
+
+
+def test_every_option_and_field_has_a_description(page):
+    options = [row for row in table_rows(page, 3)]
+    fields = [row for row in table_rows(page, 4)]
+    assert len(options) >= 50 and len(fields) >= 100
+    assert not [o[0] for o in options if not o[1]], "options with no description in the configuration reference"
+    assert not [f[0] for f in fields if not f[3]], "fields with no description in the configuration reference"
+
+
+def test_a_fields_help_metadata_is_its_description():
+    hook = load_hook()
+
+    @dataclasses.dataclass
+    class Gate:
+        """A gate: ``threshold``: from the docstring."""
+
+        threshold: float = dataclasses.field(default=0.5, metadata={"help": "from the metadata"})
+        budget: int = 3  # from its comment
+
+    assert hook.field_descriptions(Gate) == {"threshold": "from the metadata", "budget": "from its comment"}
+
+
+FENCE = re.compile(r"(?:^<!-- (?P<mark>runs(?: with: (?P<args>.*?))?|not run: .*?) -->\n)?^```(?P<lang>\w*)\n"
+                   r"(?P<code>.*?)^```$", re.M | re.S)
+
+
+def doc_blocks():
+    """Every fenced block of the docs: ``(page, language, code, mark, args)``."""
+    for path in sorted((ROOT / "docs").rglob("*.md")):
+        for m in FENCE.finditer(path.read_text(encoding="utf-8")):
+            yield path.relative_to(ROOT).as_posix(), m["lang"], m["code"], m["mark"] or "", m["args"]
+
+
+def with_args(code: str, args: str | None) -> str:
+    """``args`` added to every tsc.train command of a shell block (before its comment)."""
+    if not args:
+        return code
+    lines = []
+    for line in code.replace("\\\n", " ").splitlines():
+        command, _, comment = line.partition(" # ")
+        command = " && ".join(f"{part.strip()} {args}" if re.search(r"tsc[.-]train", part) else part.strip()
+                              for part in command.split("&&"))
+        lines.append(command.rstrip() + (f"  # {comment}" if comment else ""))
+    return "\n".join(lines) + "\n"
+
+
+def runnable() -> list:
+    python, shell = defaultdict(list), []
+    for page, lang, code, mark, args in doc_blocks():
+        if mark.startswith("runs"):
+            assert lang in ("python", "bash"), f"{page}: a block marked to run is {lang or 'plain text'}"
+            if lang == "python":
+                python[page].append(code)
+            else:
+                shell.append(pytest.param("bash", with_args(code, args), id=f"{page}:bash{len(shell)}"))
+    return [pytest.param("python", "\n".join(codes), id=f"{page}:python") for page, codes in python.items()] + shell
+
+
+def test_every_python_block_says_whether_it_runs():
+    unmarked = [page for page, lang, _, mark, _ in doc_blocks() if lang == "python" and not mark]
+    assert not unmarked, f"python blocks with neither <!-- runs --> nor <!-- not run: why --> in {unmarked}"
+
+
+def test_a_shell_blocks_commands_get_the_args():
+    code = "python -m tsc.train a=1 \\\n    b=2   # why\npython -m tsc.train -m c=3 && python -m tsc.report x\n"
+    assert with_args(code, "n=1") == ("python -m tsc.train a=1      b=2 n=1  # why\n"
+                                      "python -m tsc.train -m c=3 n=1 && python -m tsc.report x\n")
+
+
+@pytest.mark.parametrize("lang,code", runnable())
+def test_the_docs_code_blocks_run(tmp_path, lang, code):
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    command = [sys.executable, "-c", code] if lang == "python" else ["bash", "-e", "-c", code]
+    done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, f"the block failed ({done.returncode}):\n{code}\n{done.stdout[-2000:]}\n{done.stderr[-3000:]}"

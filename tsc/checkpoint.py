@@ -47,9 +47,9 @@ def state_of(trainer, mine: slice) -> dict[str, Any]:
 def save(path: Path, state: dict[str, Any], config: dict[str, Any], scenario_name: str,
          overrides: list[str] | None, config_dirs: list[str]) -> None:
     """Write atomically (a temporary file renamed into place)."""
-    from importlib.metadata import version
+    from tsc import __version__
 
-    data = {"format": FORMAT, "version": VERSION, "tsc": version("tsc"), "config": config,
+    data = {"format": FORMAT, "version": VERSION, "tsc": __version__, "config": config,
             "scenario_name": scenario_name, "overrides": overrides, "config_dirs": config_dirs, **state}
     write_atomic(path, lambda tmp: torch.save(data, tmp))
 
