@@ -1,6 +1,7 @@
-"""Installed the way a user gets it: the wheel, resolved from its own declared
-dependencies into a fresh venv, runs a training, the table1 preset's launcher and the
-report from a folder outside the checkout.
+"""Installed the way a user gets it: the wheel (``tsc-shared-control``, MIT, typed),
+resolved from its own declared dependencies into a fresh venv, runs a training, the
+table1 preset's launcher and the report from a folder outside the checkout, and every
+console script answers ``--version`` and ``--help`` in its own name.
 
 The dependencies come from a local wheelhouse, offline: pip cannot be relied on to
 reach an index here, and a venv with ``--system-site-packages`` (or a ``.pth`` onto
@@ -34,6 +35,7 @@ from packaging.utils import canonicalize_name
 
 from tests.conftest import ROOT
 
+NAME = "tsc-shared-control"  # on the package index (the name tsc there is another project's); imported as tsc
 TINY = ["schedule.epochs=1", "schedule.max_length=2", "schedule.repeats=1", "schedule.test_executions=2",
         "schedule.test_steps=5", "num_seeds=1"]
 
@@ -41,7 +43,7 @@ TINY = ["schedule.epochs=1", "schedule.max_length=2", "schedule.repeats=1", "sch
 def closure(name: str) -> dict[str, metadata.Distribution]:
     """This environment's distributions that ``name`` needs, with every extra any of them asks for."""
     found, extras_of = {}, {}
-    todo = [(name, {"dev", "launchers", "notebook", "highway", "tensorboard", "ray"})]
+    todo = [(name, {"dev", "launchers", "notebook", "highway", "tensorboard", "wandb", "mlflow", "optuna", "ray"})]
     while todo:
         key, extras = todo.pop()
         try:
@@ -100,18 +102,35 @@ def wheelhouse(folder: Path) -> list[Path]:
     folder.mkdir()
     links = _find_links()
     have = {p.name.split("-")[0].lower() + "-" + p.name.split("-")[1] for link in links for p in link.glob("*.whl")}
-    for key, dist in closure("tsc").items():
-        if key == "tsc" or f"{re.sub(r'[-_.]+', '_', key)}-{dist.version}".lower() in have:
+    for key, dist in closure(NAME).items():
+        if key == NAME or f"{re.sub(r'[-_.]+', '_', key)}-{dist.version}".lower() in have:
             continue
         repack(dist, folder)
     return [folder, *links]
+
+
+def check_wheel(wheel: Path) -> None:
+    """The wheel's metadata: its name, the MIT license (declared and shipped), classifiers,
+    authors, and ``py.typed``."""
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+        info = next(n.split("/")[0] for n in names if n.endswith(".dist-info/METADATA"))
+        meta = zf.read(f"{info}/METADATA").decode()
+        assert "tsc/py.typed" in names and f"{info}/licenses/LICENSE" in names
+        assert zf.read(f"{info}/licenses/LICENSE").decode().startswith("MIT License")
+    fields = [line.split(": ", 1) for line in meta.split("\n\n")[0].splitlines() if ": " in line]
+    assert ["Name", NAME] in fields and ["License-Expression", "MIT"] in fields and ["License-File", "LICENSE"] in fields
+    classifiers = [value for key, value in fields if key == "Classifier"]
+    assert "Typing :: Typed" in classifiers and any(c.startswith("Programming Language :: Python :: 3") for c in classifiers)
+    assert any(key in ("Author", "Author-email") for key, _ in fields)
 
 
 def test_the_wheel_resolves_its_own_dependencies_and_runs_outside_the_checkout(tmp_path):
     wheels = tmp_path / "wheels"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(wheels),
                     str(ROOT)], check=True, capture_output=True)
-    (wheel,) = wheels.glob("tsc-*.whl")
+    (wheel,) = wheels.glob("tsc_shared_control-0.1.0-*.whl")
+    check_wheel(wheel)
     links = wheelhouse(tmp_path / "wheelhouse")
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
@@ -132,7 +151,15 @@ def test_the_wheel_resolves_its_own_dependencies_and_runs_outside_the_checkout(t
     where = subprocess.run([str(python), "-c", "import tsc, tsc.config; print(tsc.__file__, tsc.config.config_dir())"],
                            cwd=work, check=True, capture_output=True, text=True).stdout
     assert where.startswith(site) and f"{site}/tsc/conf" in where and str(ROOT) not in where
-    assert run("tsc-train", "--version").stdout.strip() == "tsc 0.1.0"
+    for tool in ("tsc-train", "tsc-report", "tsc-evaluate", "tsc-play"):
+        assert run(tool, "--version").stdout.strip() == "tsc 0.1.0", tool
+        help_text = run(tool, "--help").stdout
+        assert tool in help_text.splitlines()[0] and "python -m" not in help_text.splitlines()[0], tool
+        assert "``" not in help_text, f"{tool} --help shows raw markup"
+    package = subprocess.run([str(python), "-c", "import importlib.metadata as m, tsc; "
+                              f"print(tsc.__version__, m.version('{NAME}'), tsc.__doc__.splitlines()[0])"],
+                             cwd=work, check=True, capture_output=True, text=True).stdout.split(" ", 2)
+    assert package[:2] == ["0.1.0", "0.1.0"] and package[2].startswith("tsc: shared control")
 
     single = run("tsc-train", "scenario=cases", "hydra.run.dir=run", *TINY)
     assert single.returncode == 0, single.stderr[-2000:]

@@ -425,46 +425,54 @@ def _tradeoff_points(ax, jobs: pd.DataFrame, phase: str, stuck: bool, **style) -
 
 
 def tradeoff_figure(points: pd.DataFrame, labels: dict[str, str], path: Path) -> None:
-    """Failure against oracle queries per 200 steps, a row of panels per scenario and
-    oracle: training queries (every job) and test queries (the jobs that query at
-    test, and the baselines). A curve per gate and knob (dashed: Train+Test), its
-    points in order of queries and labelled by the knob's value; the baselines as
-    black markers; mean ± sample std over seeds, or for a stuck scenario the seeds
-    stuck with their 95 % Wilson interval. ``labels``: each failure key's axis label."""
+    """Failure against oracle queries per 200 steps, two panels per scenario and
+    oracle, one above the other: training queries (every job) and test queries (the
+    jobs that query at test, and the baselines). A curve per gate and knob (dashed:
+    Train+Test), its points in order of queries and labelled by the knob's value; the
+    baselines as black markers; mean ± sample std over seeds, or for a stuck scenario
+    the seeds stuck with their 95 % Wilson interval. ``labels``: each failure key's
+    axis label. Sized for a page's width (about 8 inches), its text at 9 points or more."""
     plt = _pyplot()
     from matplotlib.lines import Line2D
 
     pairs = list(dict.fromkeys(zip(points.scenario, points.oracle)))
-    fig, axes = plt.subplots(len(pairs), 2, figsize=(12, 4.4 * len(pairs) + 0.8), squeeze=False)
     legend = {}
-    for panels, (scenario, oracle) in zip(axes, pairs):
-        jobs = points[(points.scenario == scenario) & (points.oracle == oracle)]
-        stuck = bool(jobs.stuck_pct.notna().all())
-        for ax, phase in zip(panels, ("train", "test")):
-            shown = jobs if phase == "train" else jobs[jobs.at_test | (jobs.knob == "")]
-            for (gate, knob), curve in shown[shown.knob != ""].groupby(["gate", "knob"], sort=False):
-                curve = curve.sort_values(f"{phase}_queries")
-                style = dict(marker="o", ls="--" if gate.endswith("+Test") else "-", color=GATE_COLORS.get(gate.split()[0]))
-                _tradeoff_points(ax, curve, phase, stuck, **style, ms=4, lw=1.2)
-                for r in curve.itertuples():
-                    ax.annotate(f"{r.value:g}", (getattr(r, f"{phase}_queries"), r.stuck_pct if stuck else r.failure_mean),
-                                textcoords="offset points", xytext=(3, 4), fontsize=6, color=style["color"])
-                legend.setdefault(f"{gate} ({KNOB_LABELS[knob]})", Line2D([], [], **style))
-            for gate, baseline in shown[shown.knob == ""].groupby("gate", sort=False):
-                style = dict(marker=BASELINE_MARKERS.get(gate, "P"), ls="", color="black")
-                _tradeoff_points(ax, baseline, phase, stuck, **style, ms=7)
-                legend.setdefault(gate, Line2D([], [], **style))
-            ax.set_xscale("symlog", linthresh=1.0)  # from none to every step
-            ax.set_xlim(-0.3, 400)
-            ax.set_xlabel(f"oracle queries per 200 {'training' if phase == 'train' else 'test'} steps")
-            ax.set_ylabel("seeds stuck (%), 95 % Wilson interval" if stuck else labels[jobs.failure.iloc[0]])
-            ax.set_title(f"{scenario}/{oracle}: " + ("training" if phase == "train" else "test (gates that query at test)"))
-            ax.grid(alpha=0.3)
-    fig.legend(legend.values(), legend.keys(), loc="lower center", ncol=4, fontsize=8)
-    fig.suptitle("What every query buys: mean ± sample std over seeds; each point labelled by its knob's value")
-    fig.tight_layout(rect=(0, 0.8 / fig.get_figheight() + 0.02, 1, 1))
-    fig.savefig(path, dpi=110)
+    with plt.rc_context({"font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10, "legend.fontsize": 9}):
+        fig, axes = plt.subplots(2 * len(pairs), 1, figsize=(8, 4.2 * 2 * len(pairs) + 1.6), squeeze=False)
+        for i, (scenario, oracle) in enumerate(pairs):
+            jobs = points[(points.scenario == scenario) & (points.oracle == oracle)]
+            stuck = bool(jobs.stuck_pct.notna().all())
+            for ax, phase in zip(axes[2 * i:2 * i + 2, 0], ("train", "test")):
+                _tradeoff_panel(ax, jobs, phase, stuck, legend, Line2D)
+                ax.set_ylabel("seeds stuck (%), 95 % Wilson" if stuck else labels[jobs.failure.iloc[0]])
+                ax.set_title(f"{scenario}/{oracle}, " + ("training" if phase == "train" else "at test (gates that query then)"))
+        fig.legend(legend.values(), legend.keys(), loc="lower center", ncol=3)
+        fig.suptitle("What every query buys (mean ± sample std over seeds; points labelled by the knob's value)",
+                     fontsize=11)
+        fig.tight_layout(rect=(0, 1.3 / fig.get_figheight(), 1, 1))
+        fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _tradeoff_panel(ax, jobs: pd.DataFrame, phase: str, stuck: bool, legend: dict, Line2D) -> None:
+    """One panel of :func:`tradeoff_figure`: the gates' curves and the baselines in ``phase``."""
+    shown = jobs if phase == "train" else jobs[jobs.at_test | (jobs.knob == "")]
+    for (gate, knob), curve in shown[shown.knob != ""].groupby(["gate", "knob"], sort=False):
+        curve = curve.sort_values(f"{phase}_queries")
+        style = dict(marker="o", ls="--" if gate.endswith("+Test") else "-", color=GATE_COLORS.get(gate.split()[0]))
+        _tradeoff_points(ax, curve, phase, stuck, **style, ms=5, lw=1.4)
+        for r in curve.itertuples():
+            ax.annotate(f"{r.value:g}", (getattr(r, f"{phase}_queries"), r.stuck_pct if stuck else r.failure_mean),
+                        textcoords="offset points", xytext=(3, 4), fontsize=8.5, color=style["color"])
+        legend.setdefault(f"{gate} ({KNOB_LABELS[knob]})", Line2D([], [], **style))
+    for gate, baseline in shown[shown.knob == ""].groupby("gate", sort=False):
+        style = dict(marker=BASELINE_MARKERS.get(gate, "P"), ls="", color="black")
+        _tradeoff_points(ax, baseline, phase, stuck, **style, ms=8)
+        legend.setdefault(gate, Line2D([], [], **style))
+    ax.set_xscale("symlog", linthresh=1.0)  # from none to every step
+    ax.set_xlim(-0.3, 400)
+    ax.set_xlabel(f"oracle queries per 200 {'training' if phase == 'train' else 'test'} steps")
+    ax.grid(alpha=0.3)
 
 
 def write_table(table: pd.DataFrame, stem: Path) -> list[Path]:
