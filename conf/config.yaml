@@ -23,8 +23,8 @@ hydra:
   help:  # --help: the groups and the composed config, under the console script's name
     app_name: tsc-train
     header: |
-      tsc-train (python -m tsc.train): trains a control on a scenario with an oracle and a gate, over num_seeds
-      seeds, tests it and writes metrics.json into the run folder. -m runs a sweep; --version prints tsc's version.
+      tsc-train: trains a control on a scenario with an oracle and a gate, over num_seeds seeds, tests it and
+      writes metrics.json into the run folder (also: python -m tsc.train). -m runs a sweep; --version: tsc's version.
   callbacks:
     preflight:  # checks the config and the run folder before Hydra writes into it
       _target_: tsc.preflight.Preflight

@@ -43,3 +43,11 @@ def test_unknown_scenario_fails_clearly(tmp_path):
     proc = _train("scenario=lunr", f"hydra.run.dir={tmp_path}/run", cwd=ROOT)
     assert proc.returncode != 0
     assert "Could not find 'scenario/lunr'" in proc.stderr and "Available options" in proc.stderr
+
+
+def test_help_is_in_the_scripts_own_name_and_lists_the_logger_group():
+    proc = subprocess.run([sys.executable, "-m", "tsc.train", "--help"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0
+    assert proc.stdout.startswith("tsc-train: trains a control") and "powered by Hydra" not in proc.stdout
+    assert "logger: csv, mlflow, none, tensorboard, wandb" in proc.stdout

@@ -479,7 +479,6 @@ def run_batch(cfgs: list[TrainConfig], progress: bool | str = True, output_dir: 
     bar = tqdm(total=epochs, desc=f"{label} ({len(runs)} runs)", disable=progress is not True or person)
     said = [0.0]
 
-
     def on_epoch(epoch: int) -> None:
         for log, mine in zip(logs, jobs):  # each job's curve, live
             if log is not None:
@@ -582,7 +581,8 @@ def completed_metrics(output_dir: Path) -> dict[str, Any] | None:
 
 # Settings that change how a job runs or what else it writes, not its numbers (the
 # engines compute the same): a folder's job is the same job whatever these are.
-RUN_ONLY = ("progress", "logger", "objective", "force", "output_dir", "num_threads", "env_workers", "checkpoint", "rollouts")
+RUN_ONLY = ("progress", "logger", "objective", "force", "output_dir", "num_threads", "env_workers", "checkpoint",
+            "rollouts")
 LOCK = ".tsc.lock"
 _locks: dict[Path, Any] = {}  # the run folders this process writes, each with its locked file
 
