@@ -70,7 +70,7 @@ def test_play_refuses_no_episodes_before_it_flies_or_writes(tmp_path):
     run.mkdir()
     (run / checkpoint.NAME).write_bytes(b"")
     line = refused(tmp_path, "tsc.play", "run", "--episodes", "-1", "--pilot", "heuristic")
-    assert line == "python -m tsc.play: argument --episodes: must be a whole number of at least 1, got '-1' (see --help)"
+    assert line == "tsc-play: argument --episodes: must be a whole number of at least 1, got '-1' (see --help)"
 
 
 @pytest.mark.parametrize("args", [["--episodes", "0"], ["--episodes", "1.5"], ["--episodes", "two"],
