@@ -66,3 +66,11 @@ def test_a_gate_field_out_of_its_range_is_one_line(tmp_path):
                   cwd=ROOT)
     assert proc.returncode == 2
     assert "heuristic.p=2.0 is outside [0, 1]" in proc.stdout + proc.stderr
+
+
+def test_help_is_in_the_scripts_own_name_and_lists_the_logger_group():
+    proc = subprocess.run([sys.executable, "-m", "tsc.train", "--help"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0
+    assert proc.stdout.startswith("tsc-train: trains a control") and "powered by Hydra" not in proc.stdout
+    assert "logger: csv, mlflow, none, tensorboard, wandb" in proc.stdout

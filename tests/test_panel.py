@@ -10,7 +10,8 @@ from tsc import native
 from tsc.domains.automata import AutomataTrainer
 from tsc.learners.iosti import IostiConfig as LearnerConfig
 from tsc.core import MAX_MEMBERS, TABLES, stream, trust_means
-from tsc.oracles.panel import PanelOracle, PanelSpec
+from tsc.oracles import PanelSpec
+from tsc.oracles.panel import PanelOracle
 from tsc.oracles.tables import answer_tables
 from tsc.stats import wilson
 from tsc.config import Schedule

@@ -1,6 +1,6 @@
 """Hydra's ConfigStore: every schema a config group's YAML files extend.
 
-The train schema and each built-in plug-in's schema — a domain's scenario schema
+The train schema, the logger schema and each built-in plug-in's schema — a domain's scenario schema
 (``schema/scenario/<kind>``), a learner's (``schema/learner/<name>``), a gate's
 (``schema/heuristic/<name>``) and an oracle's (``schema/oracle/<name>``) — are
 stored in their own ``schema`` group, out of the option lists of the groups they
@@ -16,7 +16,7 @@ from pathlib import Path
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
-from tsc.config import TrainConfig, short_dirname
+from tsc.config import LoggerConfig, TrainConfig, short_dirname
 from tsc.domains import builtin_domains
 from tsc.gates import builtin_gates, gate_for
 from tsc.learners import builtin_learners, learner_for
@@ -35,6 +35,7 @@ def register_configs() -> None:
                            ("oracle", builtin_oracles())):
         for plugin in plugins:
             cs.store(group=f"schema/{group}", name=plugin.name, node=plugin.schema)
+    cs.store(group="schema", name="logger", node=LoggerConfig)
     _find_our_plugins()
 
 

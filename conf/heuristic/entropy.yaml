@@ -1,4 +1,4 @@
-# Entropy Train: ask when the answer's information gain exceeds beta, in training.
+# Entropy ("Entropy Train"): query in training when the learner's information gain is above beta.
 defaults: [/schema/heuristic/entropy@_here_, _self_]
 name: entropy
 beta: 0.25

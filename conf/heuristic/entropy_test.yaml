@@ -1,4 +1,4 @@
-# Entropy Train+Test: ask when the answer's information gain exceeds beta (the paper's Table I column).
+# Entropy ("Entropy Train+Test"): query when the learner's information gain is above beta, in training and at test.
 defaults: [/schema/heuristic/entropy@_here_, _self_]
 name: entropy
 beta: 0.25

@@ -1,4 +1,4 @@
-# RL Train+Test: the Q-learned gate asks in training and, greedy and frozen, at test.
+# The paper's "RL Train+Test": a Q-learned gate decides when to query, in training and (greedy, frozen) at test.
 defaults: [/schema/heuristic/rl@_here_, _self_]
 name: rl
 at_test: true       # the paper's "RL Train+Test" (greedy, frozen Q at test)

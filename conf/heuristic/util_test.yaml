@@ -1,4 +1,4 @@
-# Util Train+Test: ask unless the learned action's probability exceeds beta (the paper's Table I column).
+# Util ("Util Train+Test"): query when the learner's probability of its own action is at most beta, in training and at test.
 defaults: [/schema/heuristic/util@_here_, _self_]
 name: util
 beta: 0.95

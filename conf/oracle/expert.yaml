@@ -1,5 +1,5 @@
+# The expert: knows only the black box, and answers the actions the black box accepts now.
 defaults: [/schema/oracle/expert@_here_, _self_]
-# The expert: knows only the black box, answers the actions it accepts now.
 name: expert
 error_rate: 0.0
 gamma: 0.9

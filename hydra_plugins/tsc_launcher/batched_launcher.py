@@ -45,10 +45,10 @@ EXECUTORS = ("local", "submitit_local", "slurm")
 class SubmititConf:
     """Where and how submitit runs the batches (``executor: submitit_local|slurm``)."""
 
-    folder: str = "${hydra.sweep.dir}/.submitit/%j"
-    timeout_min: int = 60
+    folder: str = "${hydra.sweep.dir}/.submitit/%j"  # submitit's logs and pickles, a folder per cluster job
+    timeout_min: int = 60  # a batch's time limit, in minutes
     cpus_per_task: int = 1  # the fused loop's threads per batch
-    mem_gb: int = 4
+    mem_gb: int = 4  # a batch's memory
     partition: Optional[str] = None  # SLURM
     array_parallelism: int = 64  # SLURM: batches running at once
     additional_parameters: Dict[str, Any] = field(default_factory=dict)  # SLURM: e.g. {account: ...}
@@ -61,7 +61,7 @@ class BatchedLauncherConf:
     # a batch for each.
     n_jobs: int = -1
     executor: str = "local"  # local | submitit_local | slurm
-    submitit: SubmititConf = field(default_factory=SubmititConf)
+    submitit: SubmititConf = field(default_factory=SubmititConf)  # with executor submitit_local or slurm
 
 
 class BatchedSweeper(BasicSweeper):
@@ -98,6 +98,10 @@ class BatchedSweeper(BasicSweeper):
 
 @dataclass
 class BatchedSweeperConf(BasicSweeperConf):
+    """Hydra's basic sweeper, with ``grids``. ``max_batch_size`` (Hydra's): jobs
+    launched at a time (null: all); ``params`` (Hydra's): the sweep, a value list per
+    key, crossed with the command line's."""
+
     _target_: str = "hydra_plugins.tsc_launcher.batched_launcher.BatchedSweeper"
     # named sweeps whose jobs are added together, each crossed with params and the command line
     grids: Dict[str, Any] = field(default_factory=dict)
@@ -233,7 +237,8 @@ class BatchedLauncher(Launcher):
         return _SubmititPool(self.executor, self.submitit)
 
     def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:
-        from tsc.experiment import batch_key, claim_folder, finish, say, scenario_of, to_config, validate, work_of
+        from tsc.experiment import (batch_key, claim_folder, finish, objective_of, say, scenario_of, to_config, validate,
+                                    work_of)
 
         setup_globals()
         configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
@@ -258,6 +263,7 @@ class BatchedLauncher(Launcher):
                 validate(cfg)
                 scenario_of(cfg)
                 done = claim_folder(cfg, output_dir)  # this job's results, another job's refused
+                cfg.output_dir = str(output_dir)  # where its logger writes, from the worker that trains it
             except ValueError as err:  # ConfigError, ScenarioError: this job fails alone
                 outcomes[i] = err
                 continue
@@ -282,9 +288,9 @@ class BatchedLauncher(Launcher):
                     raise outcome
                 if outcome[0] == "skipped":
                     say(f"[tsc] skipping {HydraConfig.get().runtime.output_dir}: metrics.json is complete")
-                    return outcome[1]["test/failure_pct"]
+                    return objective_of(_cfg.objective, outcome[1])
                 _, cfg, metrics = outcome
-                return finish(cfg, metrics, HydraConfig.get().runtime.output_dir)["test/failure_pct"]
+                return objective_of(cfg.objective, finish(cfg, metrics, HydraConfig.get().runtime.output_dir))
 
             try:
                 returns.append(run_job(hydra_context=self.hydra_context, task_function=task, config=sweep_config,

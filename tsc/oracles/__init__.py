@@ -72,6 +72,36 @@ class TrustConfig(OracleConfig):
 
 
 @dataclass(frozen=True)
+class PanelSpec:
+    """Several oracles and how the control deals with them (one member: a single
+    oracle whose trust is learned, e.g. to decline it).
+
+    ``members``: table oracles or ``drifting`` (``drift``: answer as ``first`` for the
+    first ``after`` queries to it, then as ``then``). When the gate queries, the
+    ``chooser`` picks whom to ask: ``trust`` — the member with the highest trust, plus
+    an exploration bonus in training (UCB, weight ``explore``) — or ``uniform``.
+    Trust is learned from what happens after following a member: the steps
+    succeeded and failed among the ``horizon`` steps from its answer on, added to a
+    Beta(1, 1) prior, older evidence weighed by ``memory`` per new judgement; frozen at
+    test. With ``decline``, the control does not follow a member whose trust is below
+    one half (it acts on its own, and the query still counts)."""
+
+    members: tuple[str, ...]
+    chooser: str = "trust"
+    horizon: int = 5
+    decline: bool = False
+    memory: float = 1.0
+    explore: float = 1.0
+    drift: tuple[str, str, int] = ("teacher", "adversary", 300)
+
+    def tables(self) -> list[tuple[int, int, int]]:
+        """Per member: (its first table, its table after the drift, queries before it; -1: never)."""
+        first, then, after = self.drift
+        return [(TABLES.index(first), TABLES.index(then), after) if m == "drifting" else (TABLES.index(m), TABLES.index(m), -1)
+                for m in self.members]
+
+
+@dataclass(frozen=True)
 class OracleContext:
     """What a batch gives its oracles' modules: the run table, the names of actions
     and states (a person's screen), and a person's settings
@@ -102,12 +132,10 @@ class Oracle(Plugin):
         return panel.tables()[0][0] if panel is not None else TABLES.index(self.table)
 
     def panel(self, cfg: Any):
-        """The panel whose trust machinery serves this run (:class:`tsc.oracles.panel.PanelSpec`),
+        """The panel whose trust machinery serves this run (:class:`PanelSpec`),
         or None: a table oracle that declines gets one of one member."""
         if not getattr(cfg, "decline", False):
             return None
-        from tsc.oracles.panel import PanelSpec
-
         return PanelSpec((self.table,), horizon=cfg.horizon, decline=True, memory=cfg.memory)
 
     def module(self, ctx: OracleContext) -> nn.Module | None:

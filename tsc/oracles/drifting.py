@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from tsc.oracles import Oracle
-from tsc.oracles.panel import DriftConfig, PanelSpec, members_label
+from tsc.oracles import Oracle, PanelSpec
+from tsc.oracles.panel import DriftConfig, members_label
 
 
 @dataclass

@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from tsc.core import MAX_MEMBERS, TABLES, ConfigError, trust_means
-from tsc.oracles import Oracle, TrustConfig
+from tsc.oracles import Oracle, PanelSpec, TrustConfig
 from tsc.plugins import per_run
 from tsc.rng import CounterRNG
 
@@ -32,36 +32,6 @@ if TYPE_CHECKING:  # tensordict is imported by the loops that step TorchRL, neve
 
 CHOOSERS = ("trust", "uniform")
 MEMBERS = TABLES + ("drifting",)  # what a panel can ask: the domain's table oracles, or a drifting one
-
-
-@dataclass(frozen=True)
-class PanelSpec:
-    """Several oracles and how the control deals with them (one member: a single
-    oracle whose trust is learned, e.g. to decline it).
-
-    ``members``: table oracles or ``drifting`` (``drift``: answer as ``first`` for the
-    first ``after`` queries to it, then as ``then``). When the gate queries, the
-    ``chooser`` picks whom to ask: ``trust`` — the member with the highest trust, plus
-    an exploration bonus in training (UCB, weight ``explore``) — or ``uniform``.
-    Trust is learned from what happens after following a member: the steps
-    succeeded and failed among the ``horizon`` steps from its answer on, added to a
-    Beta(1, 1) prior, older evidence weighed by ``memory`` per new judgement; frozen at
-    test. With ``decline``, the control does not follow a member whose trust is below
-    one half (it acts on its own, and the query still counts)."""
-
-    members: tuple[str, ...]
-    chooser: str = "trust"
-    horizon: int = 5
-    decline: bool = False
-    memory: float = 1.0
-    explore: float = 1.0
-    drift: tuple[str, str, int] = ("teacher", "adversary", 300)
-
-    def tables(self) -> list[tuple[int, int, int]]:
-        """Per member: (its first table, its table after the drift, queries before it; -1: never)."""
-        first, then, after = self.drift
-        return [(TABLES.index(first), TABLES.index(then), after) if m == "drifting" else (TABLES.index(m), TABLES.index(m), -1)
-                for m in self.members]
 
 
 @dataclass
