@@ -16,7 +16,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tsc.config import HeuristicConfig, LoggerConfig, Schedule, TrainConfig
+from tsc.config import LoggerConfig, Schedule, TrainConfig
+from tsc.gates.none import NoneConfig
+from tsc.gates.util import UtilConfig
 from tsc.experiment import ConfigError, run_batch, run_experiment
 from tsc.trainer import Trainer
 from tests.conftest import ROOT, TINY, TINY_OVERRIDES
@@ -27,7 +29,7 @@ EPOCHS = 3
 def config(backend: str = "csv", scenario: str = "cases", **logger) -> TrainConfig:
     raw = yaml.safe_load((ROOT / "conf" / "scenario" / f"{scenario}.yaml").read_text())
     raw.pop("defaults", None)
-    return TrainConfig(scenario={**raw, "name": scenario}, heuristic=HeuristicConfig(name="util", beta=0.9),
+    return TrainConfig(scenario={**raw, "name": scenario}, heuristic=UtilConfig(beta=0.9),
                        schedule=Schedule(**{**TINY, "epochs": EPOCHS}), num_seeds=2, progress=False,
                        checkpoint=False, logger=LoggerConfig(backend=backend, **logger))
 
@@ -146,7 +148,7 @@ def test_mlflow_logs_each_job_of_a_batch_as_its_own_run(tmp_path, monkeypatch):
     store = f"sqlite:///{tmp_path / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", store)
     cfgs = [config("mlflow", group="g"), config("mlflow", group="g")]
-    cfgs[1].heuristic = HeuristicConfig(name="none")
+    cfgs[1].heuristic = NoneConfig()
     for cfg, name in zip(cfgs, ("util", "none")):
         cfg.output_dir, cfg.logger.name = str(tmp_path / name), name
     results = dict(zip(("util", "none"), run_batch(cfgs, progress=False)))

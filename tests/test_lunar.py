@@ -124,8 +124,8 @@ def test_lunar_run_in_a_batch_equals_run_alone():
 
     batch = numbers(runs)
     assert len({tuple(r[1]) for r in batch}) > 1, "the episodes should end at different steps"
-    for i, run in enumerate(runs):
-        assert numbers([run])[0] == batch[i], run
+    for i, one in enumerate(runs):
+        assert numbers([one])[0] == batch[i], one
 
 
 def test_outcomes_count_landings():

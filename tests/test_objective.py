@@ -11,7 +11,9 @@ import sys
 import pytest
 import yaml
 
-from tsc.config import HeuristicConfig, Schedule, TrainConfig
+from tsc.config import Schedule, TrainConfig
+from tsc.gates.none import NoneConfig
+from tsc.gates.util import UtilConfig
 from tsc.experiment import ConfigError, objective_of, run_experiment, validate
 from tests.conftest import ROOT, TINY, TINY_OVERRIDES
 
@@ -19,7 +21,7 @@ from tests.conftest import ROOT, TINY, TINY_OVERRIDES
 def config(scenario: str = "strategy", objective="test/failure_pct") -> TrainConfig:
     raw = yaml.safe_load((ROOT / "conf" / "scenario" / f"{scenario}.yaml").read_text())
     raw.pop("defaults", None)
-    return TrainConfig(scenario={**raw, "name": scenario}, heuristic=HeuristicConfig(name="util", beta=0.9),
+    return TrainConfig(scenario={**raw, "name": scenario}, heuristic=UtilConfig(beta=0.9),
                        schedule=Schedule(**TINY), num_seeds=2, progress=False, checkpoint=False, objective=objective)
 
 

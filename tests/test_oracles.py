@@ -101,7 +101,7 @@ def random_scenario(n_control, n_black_box, seed=0, actions=("a", "b", "c")):
 
 
 def teacher_values_loop(scenario, gamma=0.9, tol=1e-10):
-    """tsc.oracles.teacher_values as it was before it gathered per action: the reference."""
+    """tsc.oracles.tables.teacher_values as it was before it gathered per action: the reference."""
     control_next = scenario.control_next
     black_box_next = scenario.black_box_next
     n_c, n_a = control_next.shape
@@ -153,7 +153,8 @@ def test_teacher_values_are_the_loops_on_random_automata(sizes, seed, actions):
 def test_a_2000_state_automaton_is_solved_in_seconds_and_says_how_far_it_is(path, caplog, monkeypatch):
     import time
 
-    from tsc import native, oracles
+    from tsc import native
+    from tsc.oracles import tables as oracles
 
     if path == "native" and native.module is None:
         pytest.skip("the native module is not built")
@@ -209,7 +210,7 @@ def test_native_values_are_the_torch_paths_on_random_automata(sizes, seed, actio
 
 @native_only
 def test_teacher_values_use_the_native_sweeps_where_built(monkeypatch):
-    from tsc import oracles
+    from tsc.oracles import tables as oracles
 
     def refused(*args):
         raise AssertionError("the torch path ran")
@@ -220,7 +221,8 @@ def test_teacher_values_use_the_native_sweeps_where_built(monkeypatch):
 
 
 def test_without_the_native_module_teacher_values_use_torch(monkeypatch):
-    from tsc import native, oracles
+    from tsc import native
+    from tsc.oracles import tables as oracles
 
     def refused(*args):
         raise AssertionError("the native sweeps ran")
