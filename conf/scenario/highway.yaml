@@ -16,6 +16,7 @@ min_gap: 5.0             # the teacher: a lane change is unsafe if a gap in the 
 min_ttc: 3.0             # ... or the time to collision with the vehicle ahead or behind there is below min_ttc [s]
 render: false            # true: save one test episode as test_episode.gif in the run folder
 simulation_frequency: 5  # highway-env's simulation steps per decision (highway-fast's 5); fewer: cheaper, coarser, other numbers
+fast_traffic: true       # tsc's faster copies of highway-env's hot methods: the same traffic bit for bit; false: untouched
 edges:                   # the control's view of the signalled lane: 4 x 2 x 3 x 1 bins, 25 states
   front_gap: [0.0, 10.0, 25.0]   # bumper-to-bumper gap to the vehicle ahead [m] (negative: beside)
   front_closing: [0.0]           # the speed at which that gap closes [m/s]

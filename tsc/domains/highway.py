@@ -38,7 +38,10 @@ class HighwayScenario:
     ``front_closing``, ``rear_gap``, ``rear_closing``); ``render``: save a test
     episode as a GIF; ``simulation_frequency``: highway-env's simulation steps per
     decision (5, highway-fast's; fewer cost less per decision, a coarser simulation
-    and other numbers)."""
+    and other numbers); ``fast_traffic``: step the roads through tsc's faster
+    copies of highway-env's hot methods (:mod:`tsc.envs.fast_traffic`: the same
+    traffic, bit for bit, about 3-4 times the decisions per second; false: highway-env
+    untouched)."""
 
     kind: str = "highway"
     name: str = "highway"
@@ -54,6 +57,7 @@ class HighwayScenario:
     edges: Dict[str, List[float]] = field(default_factory=dict)
     render: bool = False
     simulation_frequency: int = 5
+    fast_traffic: bool = True
 
 
 def restriction_oracle_tables(num_states: int) -> torch.Tensor:
@@ -101,7 +105,7 @@ class HighwayTrainer(EpisodeTrainer):
         return HighwaySharedEnv(n, Driver(s.driver, s.driver_p), SafetyCriterion(s.min_gap, s.min_ttc),
                                 lanes=s.lanes, vehicles=s.vehicles, density=s.density, max_steps=s.episode_steps,
                                 render_first=phase == "test" and s.render, workers=self.env_workers,
-                                simulation_frequency=s.simulation_frequency)
+                                simulation_frequency=s.simulation_frequency, fast_traffic=s.fast_traffic)
 
     def summarise_test(self, out: Execution, copies: int) -> None:
         """Adds, per run, the test's counts: episodes that crashed or ran to the step
@@ -146,11 +150,14 @@ class HighwayDomain(EpisodeDomain):
         return super().parse(raw, name, where)
 
     def check(self, scenario: HighwayScenario) -> None:
-        from tsc.envs.highway import checked_gap_edges, driver_p
+        from tsc.envs.highway import PERCEPTION_DISTANCE, check_traffic, checked_gap_edges, driver_p
 
-        for field_name in ("density", "min_ttc"):
-            if getattr(scenario, field_name) <= 0:
-                raise ValueError(f"scenario.{field_name}={getattr(scenario, field_name)} must be > 0")
+        check_traffic(scenario.lanes, scenario.vehicles, scenario.density, scenario.simulation_frequency)
+        if not 0 <= scenario.min_gap <= PERCEPTION_DISTANCE:
+            raise ValueError(f"scenario.min_gap={scenario.min_gap} is outside [0, {PERCEPTION_DISTANCE:g}] m (a "
+                             "bumper-to-bumper gap; up to what the ego's sensors see)")
+        if not 0 < scenario.min_ttc < math.inf:
+            raise ValueError(f"scenario.min_ttc={scenario.min_ttc} must be > 0 s and finite")
         driver_p(scenario.driver, scenario.driver_p)
         checked_gap_edges(scenario.edges)
 

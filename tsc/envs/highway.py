@@ -52,6 +52,10 @@ OBSERVED_VEHICLES = 8  # rows of the kinematics observation: the ego and its 7 n
 FEATURES = ("presence", "x", "y", "vx", "vy")  # the ego row absolute, the others relative to the ego
 TARGET_SPEEDS = (15.0, 20.0, 25.0, 30.0)  # the ego's cruise set-points [m/s]; 15 lets it follow slow traffic
 SIMULATION_FREQUENCY = 5  # highway-fast-v0's simulation steps per second (one decision a second)
+ROAD_LENGTH, SPEED_LIMIT = 10_000.0, 30.0  # highway-env's straight road [m] and its speed limit [m/s]
+EGO_SPACING = 1.5  # highway-fast-v0's ego_spacing: the ego's own gap, in its default gaps
+MAX_LANES, MAX_VEHICLES, MAX_SIMULATION_FREQUENCY = 10, 100, 30  # a step's cost grows with each (vehicles: squared)
+PERCEPTION_DISTANCE = 200.0  # highway-env's AbstractEnv.PERCEPTION_DISTANCE [m]: what the ego's sensors see
 
 
 def road_config(lanes: int, vehicles: int, density: float, episode_steps: int,
@@ -67,6 +71,35 @@ def road_config(lanes: int, vehicles: int, density: float, episode_steps: int,
                         "normalize": False, "absolute": False, "see_behind": True},
         "action": {"type": "DiscreteMetaAction", "target_speeds": list(TARGET_SPEEDS)},
     }
+
+
+def density_range(lanes: int, vehicles: int) -> tuple[float, float]:
+    """The ``vehicles_density`` at which highway-env (``Vehicle.create_random``) places
+    ``vehicles`` on ``lanes`` lanes sensibly: each one ``(12 + speed) · e^(−lanes/8) /
+    density · U(0.9, 1.1)`` metres ahead of the last, its speed drawn in [0.7, 0.8] of
+    the speed limit. Above the range two vehicles in one lane can start overlapping;
+    below it the traffic starts beyond the road's end."""
+    spread = math.exp(-5 / 40 * lanes)
+    closest = 0.9 * (12 + 0.7 * SPEED_LIMIT) * spread  # metres apart at density 1, at least
+    farthest = 1.1 * (12 + 0.8 * SPEED_LIMIT) * spread  # at most
+    ego = (3 + 1.1) * EGO_SPACING * (12 + 25.0) * spread  # the ego starts first, at 25 m/s, 3 to 4.1 of its gaps in
+    return vehicles * farthest / (ROAD_LENGTH - ego), closest / VEHICLE_LENGTH
+
+
+def check_traffic(lanes: int, vehicles: int, density: float, simulation_frequency: int) -> None:
+    """Refuse traffic that highway-env would not simulate sensibly, or not in a
+    sensible time (a physics step costs about vehicles² neighbour tests), before any
+    is built: a ValueError of one line with the accepted range."""
+    for name, value, top in (("lanes", lanes, MAX_LANES), ("vehicles", vehicles, MAX_VEHICLES),
+                             ("simulation_frequency", simulation_frequency, MAX_SIMULATION_FREQUENCY)):
+        if not 1 <= value <= top:
+            raise ValueError(f"scenario.{name}={value} is outside [1, {top}]: the cost of a highway-env step grows "
+                             f"with it ({'squared' if name == 'vehicles' else 'linearly'})")
+    low, high = density_range(lanes, vehicles)
+    if not low <= density <= high:  # (a NaN is outside)
+        raise ValueError(f"scenario.density={density} is outside [{low:.3g}, {high:.3g}] for {vehicles} vehicles on "
+                         f"{lanes} lanes: above, highway-env starts vehicles overlapping; below, beyond its "
+                         f"{ROAD_LENGTH / 1000:g} km road")
 
 
 def lane_gaps(road, vehicle, lane_index) -> tuple[float, float, float, float]:
@@ -218,19 +251,24 @@ class HighwayCopy(SharedCopy):
     """One road, read where it steps: the driver's wish for the state reached
     (``wanted``, from its numbers ``u``, ``side``) and whether the teacher's criterion
     calls it unsafe (``unsafe``). Its kinematics observation is highway-env's, computed
-    without pandas (:class:`tsc.envs.kinematics.Kinematics`)."""
+    without pandas (:class:`tsc.envs.kinematics.Kinematics`); with ``fast_traffic``
+    its road steps through :mod:`tsc.envs.fast_traffic` (the same traffic, faster)."""
 
-    def __init__(self, env: gym.Env, driver: Driver, criterion: SafetyCriterion):
+    def __init__(self, env: gym.Env, driver: Driver, criterion: SafetyCriterion, fast_traffic: bool = False):
         super().__init__(env)
-        self.driver, self.criterion = driver, criterion
+        self.driver, self.criterion, self.fast_traffic = driver, criterion, fast_traffic
 
     def reset(self, *, seed=None, options=None):
         from tsc.envs.kinematics import Kinematics
 
-        result = super().reset(seed=seed, options=options)
-        highway = self.unwrapped  # its reset made a new observation type
+        observation, _ = self.env.reset(seed=seed)
+        highway = self.unwrapped  # its reset made a new road and a new observation type
+        if self.fast_traffic:
+            from tsc.envs.fast_traffic import install
+
+            install(highway)
         highway.observation_type = Kinematics(highway, **highway.config["observation"])
-        return result
+        return observation, self.read(observation, (options or {}).get("draws"))
 
     def read(self, observation, draws) -> dict:
         highway = self.unwrapped
@@ -245,11 +283,23 @@ class HighwayCopy(SharedCopy):
         return highway.render()
 
 
-def make_highway(config: dict, driver: Driver, criterion: SafetyCriterion, render_mode: str | None) -> HighwayCopy:
+def make_highway(config: dict, driver: Driver, criterion: SafetyCriterion, fast_traffic: bool,
+                 render_mode: str | None) -> HighwayCopy:
     """One copy (in a worker process too: this imports highway-env, which registers ``highway-fast-v0``)."""
     import highway_env  # noqa: F401
 
-    return HighwayCopy(gym.make("highway-fast-v0", config=config, render_mode=render_mode), driver, criterion)
+    return HighwayCopy(gym.make("highway-fast-v0", config=config, render_mode=render_mode), driver, criterion,
+                       fast_traffic)
+
+
+def fast_traffic_used(fast_traffic: bool) -> bool:
+    """Whether the roads step through :mod:`tsc.envs.fast_traffic`: asked for, and the
+    installed highway-env is a tested one (if not, one line says so)."""
+    if not fast_traffic:
+        return False
+    from tsc.envs.fast_traffic import supported
+
+    return supported()
 
 
 class HighwaySharedEnv(EpisodeEnv):
@@ -277,10 +327,11 @@ class HighwaySharedEnv(EpisodeEnv):
 
     def __init__(self, num_vehicles: int = 1, driver: Driver | None = None, criterion: SafetyCriterion | None = None,
                  lanes: int = 3, vehicles: int = 8, density: float = 1.5, max_steps: int = 30,
-                 render_first: bool = False, workers: int = 1, simulation_frequency: int = SIMULATION_FREQUENCY):
+                 render_first: bool = False, workers: int = 1, simulation_frequency: int = SIMULATION_FREQUENCY,
+                 fast_traffic: bool = True):
         driver, criterion = driver or Driver(), criterion or SafetyCriterion()
         config = road_config(lanes, vehicles, density, max_steps, simulation_frequency)
-        make = partial(make_highway, config, driver, criterion)
+        make = partial(make_highway, config, driver, criterion, fast_traffic_used(fast_traffic))
         super().__init__(num_vehicles, make, driver, max_steps, render_first, workers)
         self.driver, self.criterion = driver, criterion
 

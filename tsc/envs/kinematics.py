@@ -22,10 +22,11 @@ class Kinematics(KinematicObservation):
         super().__init__(env, **config)
         if self.normalize or self.order != "sorted" or not set(self.features) <= set(COVERED):
             raise ValueError(f"Kinematics covers unnormalised, sorted observations of {list(COVERED)}, not {config}")
+        self.box = self.space()  # highway-env builds a new gymnasium Box at every call
 
     def observe(self) -> np.ndarray:
         if not self.env.road:
-            return np.zeros(self.space().shape)
+            return np.zeros(self.box.shape)
         ego = self.observer_vehicle
         close = self.env.road.close_objects_to(ego, self.env.PERCEPTION_DISTANCE, count=self.vehicles_count - 1,
                                                see_behind=self.see_behind, sort=True,
@@ -34,7 +35,7 @@ class Kinematics(KinematicObservation):
         rows = [self._row(ego, None)] + [self._row(v, origin) for v in close[-self.vehicles_count + 1:]]
         obs = np.zeros((self.vehicles_count, len(self.features)))
         obs[:len(rows)] = rows
-        return obs.astype(self.space().dtype)
+        return obs.astype(self.box.dtype)
 
     def _row(self, thing, origin) -> list[float]:
         """``thing.to_dict(origin)``'s features, as highway-env computes them."""
