@@ -1,17 +1,19 @@
 """Decisions per second of the gymnasium domains' copies, in one process and split over
-worker processes (``env_workers``), side by side in one run, with the ratio.
+worker processes (``env_workers``), side by side in one run, with the ratios; on
+highway, with tsc's fast traffic (``scenario.fast_traffic=true``, the default) and
+with highway-env untouched (``false``), and the ratio of the two.
 
 A decision is one copy's step of the restriction protocol: the black box's wish (and,
 on highway, the teacher's verdict on it), the control's choice (here: allow every wish)
 and the simulator's step; every copy steps every step (a finished episode starts
 another). Start-up (building the copies; the first parallel env also starts the
-forkserver, which imports tsc and the simulator once) is timed apart. The two are
-measured in turns, ``--repeats`` times, and the medians printed, with the machine's
+forkserver, which imports tsc and the simulator once) is timed apart. Every variant
+is measured in turns, ``--repeats`` times, and the medians printed, with the machine's
 load average and a control: a pure-Python loop split over as many processes, against
 one process (what the cores free of other work can give). Last, the schedule the
 learned lane-change control needs (``+experiment=highway_learned``): its decisions,
 training and test, at most (an episode ends at a crash), and the wall time they take
-at the measured rate in one process and on ``--workers`` cores.
+at the measured rates in one process and on ``--workers`` cores.
 
     python benchmarks/env_throughput.py                    # highway (if installed) and Lunar, 10 copies, 2 workers
     python benchmarks/env_throughput.py --copies 5 --workers 2 --domains highway
@@ -24,21 +26,30 @@ import importlib.util
 import os
 import statistics
 import time
+from functools import partial
 
 import torch
 
 
 def domains(names: list[str]) -> dict:
+    """name -> (make(copies, workers), the allowing action, an episode's steps)."""
     from tsc.envs.lunar import INJECT, LunarSharedEnv
 
     out = {}
     if "highway" in names and importlib.util.find_spec("highway_env") is not None:
-        from tsc.envs.highway import ALLOW, HighwaySharedEnv
+        from tsc.envs.highway import ALLOW
 
-        out["highway"] = (lambda n, w: HighwaySharedEnv(n, max_steps=30, workers=w), ALLOW, 30)
+        for name, fast in (("highway", True), ("untouched", False)):  # scenario.fast_traffic
+            out[name] = (partial(highway, fast=fast), ALLOW, 30)
     if "lunar" in names:
         out["lunar"] = (lambda n, w: LunarSharedEnv(n, max_steps=200, workers=w), INJECT, 200)
     return out
+
+
+def highway(copies: int, workers: int, fast: bool):
+    from tsc.envs.highway import HighwaySharedEnv
+
+    return HighwaySharedEnv(copies, max_steps=30, workers=workers, fast_traffic=fast)
 
 
 def busy(n: int) -> int:
@@ -120,31 +131,37 @@ def main() -> None:
     torch.set_num_threads(1)
     print(f"{args.copies} copies, median of {args.repeats}; decisions/s, CPU ms per decision (all processes), "
           f"start-up; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    print(f"{'domain':8} {'1 process':>27} {f'{args.workers} workers':>27} {'ratio':>6}")
-    first, rates = None, {}
-    for name, (make, allow, episode) in domains(args.domains).items():
-        steps = args.steps or episode
-        runs = {1: [], args.workers: []}
-        for _ in range(args.repeats):
-            for workers, measured in runs.items():
-                measured.append(measure(make, allow, args.copies, workers, steps))
-        first = first or runs[args.workers][0][2]
+    print(f"{'domain':9} {'1 process':>27} {f'{args.workers} workers':>27} {'ratio':>6}")
+    variants = domains(args.domains)
+    runs = {name: {1: [], args.workers: []} for name in variants}
+    for _ in range(args.repeats):  # every variant in turns
+        for name, (make, allow, episode) in variants.items():
+            for workers, measured in runs[name].items():
+                measured.append(measure(make, allow, args.copies, workers, args.steps or episode))
+    first = next(iter(runs.values()))[args.workers][0][2] if runs else 0.0
+    rates = {}
+    for name, measured in runs.items():
         (alone, cpu_alone, built_alone), (split, cpu_split, built_split) = (
-            [statistics.median(column) for column in zip(*measured)] for measured in runs.values())
-        rates[name] = alone
-        print(f"{name:8} {alone:8,.0f} {cpu_alone:7.2f} ms {built_alone:5.1f} s "
+            [statistics.median(column) for column in zip(*m)] for m in measured.values())
+        rates[name] = alone, split, cpu_alone
+        print(f"{name:9} {alone:8,.0f} {cpu_alone:7.2f} ms {built_alone:5.1f} s "
               f"{split:8,.0f} {cpu_split:7.2f} ms {built_split:5.1f} s {split / alone:5.2f}x", flush=True)
     print(f"the first parallel start-up (the forkserver's imports) {first:.1f} s; "
           f"load average at the end {os.getloadavg()[0]:.1f}")
     print(f"control: a Python loop in {args.workers} processes runs {control(args.workers):.2f}x as fast as in one")
     if "highway" in rates:
+        (fast, fast_split, fast_cpu), (plain, plain_split, plain_cpu) = rates["highway"], rates["untouched"]
+        print(f"fast traffic (scenario.fast_traffic=true) against highway-env untouched: {fast / plain:.2f}x the "
+              f"decisions/s in 1 process, {fast_split / plain_split:.2f}x on {args.workers} workers, "
+              f"{plain_cpu / fast_cpu:.2f}x less CPU per decision")
         columns = preset_decisions()
         total = sum(columns.values())
-        alone = rates["highway"]
         print(f"the schedule the learned control needs (+experiment=highway_learned): {total:,} decisions at most "
-              f"({', '.join(f'{c} {n:,}' for c, n in columns.items())}): {total / alone / 60:.1f} min at "
-              f"{alone:,.0f} decisions/s in one process, {total / alone / 60 / args.workers:.1f} min on "
-              f"{args.workers} free cores (a batch per core)")
+              f"({', '.join(f'{c} {n:,}' for c, n in columns.items())}):")
+        for name in ("highway", "untouched"):
+            alone = rates[name][0]
+            print(f"  {name}: {total / alone / 60:.1f} min at {alone:,.0f} decisions/s in one process, "
+                  f"{total / alone / 60 / args.workers:.1f} min on {args.workers} free cores (a batch per core)")
 
 
 if __name__ == "__main__":
