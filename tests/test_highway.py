@@ -244,3 +244,62 @@ def test_highway_learned_preset_composes_its_columns():
             assert dict(cfg.learner.action_weights) == {"restrict": 10} and cfg.num_seeds * cfg.scenario.test_episodes >= 150
         util = compose(config_name="config", overrides=["+highway_learned=util", "+experiment=highway_learned"])
     assert util.heuristic.weighted and util.heuristic.beta == 0.7  # it weighs its doubt by the action weights
+
+
+@pytest.mark.parametrize("field,value,says", [
+    ("vehicles", 100000, r"scenario.vehicles=100000 is outside \[1, 100\]"),
+    ("vehicles", 0, r"scenario.vehicles=0 must be >= 1"),
+    ("lanes", 1000, r"scenario.lanes=1000 is outside \[1, 10\]"),
+    ("simulation_frequency", 10**6, r"scenario.simulation_frequency=1000000 is outside \[1, 30\]"),
+    ("density", 1e9, r"scenario.density=1000000000.0 is outside \[0.0221, 4.08\] for 8 vehicles on 3 lanes"),
+    ("density", 1e-4, r"scenario.density=0.0001 is outside \[0.0221, 4.08\]"),
+    ("density", math.nan, r"scenario.density=nan is outside"),
+    ("min_gap", -5, r"scenario.min_gap=-5 is outside \[0, 200\] m"),
+    ("min_gap", math.inf, r"scenario.min_gap=inf is outside \[0, 200\] m"),
+    ("min_ttc", math.inf, r"scenario.min_ttc=inf must be > 0 s and finite"),
+])
+def test_nonsense_traffic_is_refused_in_one_line(field, value, says):
+    with pytest.raises(ScenarioError, match=says) as refused:
+        DOMAIN.parse({field: value}, name="highway", where="here")
+    assert "\n" not in str(refused.value)
+
+
+def test_the_density_range_is_where_highway_env_starts_its_vehicles_apart_and_on_the_road():
+    """At the top of the range no two vehicles start overlapping in a lane, above it they can;
+    at the bottom the last vehicle starts on the road."""
+    from highway_env.envs.highway_env import HighwayEnvFast  # noqa: F401 (registers highway-fast-v0)
+    from tsc.envs.highway import ROAD_LENGTH, VEHICLE_LENGTH, density_range, road_config
+    import gymnasium as gym
+
+    def closest_and_farthest(lanes, vehicles, density):
+        closest, farthest = math.inf, 0.0
+        env = gym.make("highway-fast-v0", config=road_config(lanes, vehicles, density, 30))
+        for seed in range(12):
+            env.reset(seed=seed)
+            road = env.unwrapped.road.vehicles
+            farthest = max(farthest, max(v.position[0] for v in road))
+            closest = min([closest] + [abs(a.position[0] - b.position[0]) for i, a in enumerate(road)
+                                       for b in road[i + 1:] if a.lane_index == b.lane_index])
+        return closest, farthest
+
+    for lanes in (2, 4):
+        low, high = density_range(lanes, 20)
+        assert closest_and_farthest(lanes, 20, high)[0] >= VEHICLE_LENGTH
+        assert closest_and_farthest(lanes, 20, 1.3 * high)[0] < VEHICLE_LENGTH
+        assert closest_and_farthest(lanes, 20, low)[1] <= ROAD_LENGTH < closest_and_farthest(lanes, 20, 0.75 * low)[1]
+    HighwayTrainer(HighwayScenario(), [RunSpec(seed=0)], Schedule(epochs=1))  # the defaults are in the range
+
+
+def test_a_huge_traffic_is_refused_before_any_work(tmp_path):
+    """It used to hang building the road: now one line and exit code 2, at once."""
+    import subprocess
+    import sys
+    import time
+
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "tsc.train", "scenario=highway", "scenario.vehicles=100000",
+                           f"hydra.run.dir={tmp_path}/run"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and time.perf_counter() - start < 100
+    said = [line for line in (proc.stdout + proc.stderr).splitlines() if line.strip()]
+    assert len(said) == 1 and "scenario.vehicles=100000 is outside [1, 100]" in said[0], said
+    assert not (tmp_path / "run" / "metrics.json").exists()

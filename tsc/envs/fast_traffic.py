@@ -113,7 +113,13 @@ class FastStraightLane(StraightLane):
 
 
 class FastRoadNetwork(RoadNetwork):
-    """A network of :class:`FastStraightLane` only."""
+    """A network of :class:`FastStraightLane` only, not changed after :meth:`prepare`."""
+
+    lanes: list  # (lane index, lane) in highway-env's order (the graph's)
+
+    def prepare(self) -> None:
+        self.lanes = [((_from, _to, _id), lane) for _from, to_dict in self.graph.items()
+                      for _to, lanes in to_dict.items() for _id, lane in enumerate(lanes)]
 
     def get_closest_lane_index(self, position, heading=None):
         """highway-env's loop over every lane, the position read once,
@@ -124,18 +130,15 @@ class FastRoadNetwork(RoadNetwork):
             return super().get_closest_lane_index(position, heading)
         x, y = position.tolist() if type(position) is np.ndarray else (float(position[0]), float(position[1]))
         heading = float(heading)  # the same value: numpy's float64 arithmetic is Python's
-        indexes, distances = [], []
-        for _from, to_dict in self.graph.items():
-            for _to, lanes in to_dict.items():
-                for _id, lane in enumerate(lanes):
-                    dx, dy = x - lane.x0, y - lane.y0  # lane.local_coordinates, inline
-                    s, r = 0.0 + dx * lane.a + dy * lane.b, 0.0 + dx * lane.c + dy * lane.d
-                    angle = abs(((heading - lane.heading_value + PI) % TWO_PI) - PI)  # utils.wrap_to_pi
-                    beyond, before = s - lane.length_value, 0 - s
-                    # abs(r) + max(s - length, 0) + max(0 - s, 0) + heading_weight * angle
-                    distances.append(abs(r) + (0 if 0 > beyond else beyond) + (0 if 0 > before else before) + 1.0 * angle)
-                    indexes.append((_from, _to, _id))
-        return indexes[first_argmin(distances)]
+        distances = []
+        for _, lane in self.lanes:
+            dx, dy = x - lane.x0, y - lane.y0  # lane.local_coordinates, inline
+            s, r = 0.0 + dx * lane.a + dy * lane.b, 0.0 + dx * lane.c + dy * lane.d
+            angle = abs(((heading - lane.heading_value + PI) % TWO_PI) - PI)  # utils.wrap_to_pi
+            beyond, before = s - lane.length_value, 0 - s
+            # abs(r) + max(s - length, 0) + max(0 - s, 0) + heading_weight * angle
+            distances.append(abs(r) + (0 if 0 > beyond else beyond) + (0 if 0 > before else before) + 1.0 * angle)
+        return self.lanes[first_argmin(distances)][0]
 
 
 class FastRoad(Road):
@@ -144,14 +147,15 @@ class FastRoad(Road):
     then: a physics step's ``act`` before its ``step``); the collision loop calls
     ``handle_collisions`` only for the pairs it does not return from at once."""
 
-    lane_rows: dict | None = None  # while the vehicles act: id(lane) -> its vehicles and their s
+    positions: list | None = None  # while the vehicles act: (object, x, y) of every object but landmarks
+    lane_rows: dict | None = None  # ... and id(lane) -> the rows of its objects
 
     def act(self) -> None:
-        self.lane_rows = {}
+        self.positions, self.lane_rows = self.objects_at(), {}
         try:
             super().act()
         finally:
-            self.lane_rows = None
+            self.positions = self.lane_rows = None
 
     def step(self, dt: float) -> None:
         for vehicle in self.vehicles:
@@ -163,18 +167,24 @@ class FastRoad(Road):
             for other in self.objects:
                 vehicle.handle_collisions(other, dt)
 
+    def objects_at(self) -> list:
+        """(object, x, y) of the road's vehicles and objects, in highway-env's order,
+        without the landmarks (which its neighbour search skips)."""
+        return [(o, *o.position.tolist()) for o in self.vehicles + self.objects
+                if type(o) in FAST_VEHICLES or not isinstance(o, Landmark)]  # (ours are not: the ABC's test is slow)
+
     def rows(self, lane: FastStraightLane) -> list:
         """(object, its longitudinal coordinate) of the road's objects on ``lane``
-        (``on_lane`` with margin 1; landmarks never count), in the road's order."""
+        (``on_lane`` with margin 1), in highway-env's order."""
         rows = None if self.lane_rows is None else self.lane_rows.get(id(lane))
         if rows is None:
             rows = []
             lateral_bound = lane.width_at(0) / 2 + 1  # width_at is the width
-            low, high = -lane.VEHICLE_LENGTH, lane.length + lane.VEHICLE_LENGTH
-            for v in self.vehicles + self.objects:
-                if isinstance(v, Landmark):
-                    continue
-                s_v, lat_v = lane.local_coordinates(v.position)
+            low, high = -lane.VEHICLE_LENGTH, lane.length_value + lane.VEHICLE_LENGTH
+            x0, y0, a, b, c, d = lane.x0, lane.y0, lane.a, lane.b, lane.c, lane.d
+            for v, x, y in self.positions if self.positions is not None else self.objects_at():
+                dx, dy = x - x0, y - y0  # lane.local_coordinates, inline
+                s_v, lat_v = 0.0 + dx * a + dy * b, 0.0 + dx * c + dy * d
                 if abs(lat_v) <= lateral_bound and low <= s_v < high:
                     rows.append((v, s_v))
             if self.lane_rows is not None:
@@ -389,6 +399,7 @@ def install(highway) -> None:
             lane.prepare()
     if type(road.network) is RoadNetwork and all(type(lane) is FastStraightLane for lane in lanes):
         road.network.__class__ = FastRoadNetwork
+        road.network.prepare()
     road.__class__ = FastRoad
     for vehicle in road.vehicles:
         fast = FAST_CLASSES.get(type(vehicle))
