@@ -244,6 +244,7 @@ def test_highway_learned_preset_composes_its_columns():
             assert dict(cfg.learner.action_weights) == {"restrict": 10} and cfg.num_seeds * cfg.scenario.test_episodes >= 150
         util = compose(config_name="config", overrides=["+highway_learned=util", "+experiment=highway_learned"])
     assert util.heuristic.weighted and util.heuristic.beta == 0.7  # it weighs its doubt by the action weights
+    assert util.heuristic.budget == 9  # ... and asks at most 9 times an episode
 
 
 @pytest.mark.parametrize("field,value,says", [
