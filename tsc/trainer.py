@@ -19,6 +19,7 @@ import torch
 
 from tsc import engines
 from tsc.config import RLGateConfig, Schedule
+from tsc.contract import check_oracle_tables
 from tsc.core import MAX_MEMBERS, ORACLES, PEOPLE, Execution, RunResult, RunSpec, RunTable, trust_means
 from tsc.learners import LearnerLayout, learner_for
 
@@ -144,6 +145,7 @@ class Trainer:
         """The loop :func:`tsc.engines.choose` picks for this batch, built once."""
         engine = engines.choose(self, on_step)
         if engine.name not in self.loops:
+            check_oracle_tables(self)  # both loops index them, the native one unchecked
             self.loops[engine.name] = engine.build(self)
         return self.loops[engine.name]
 

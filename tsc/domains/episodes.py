@@ -19,6 +19,7 @@ from typing import Any, Callable
 
 import torch
 
+from tsc.contract import require_hooks
 from tsc.domains import Domain
 from tsc.rng import derive_keys, stream_id
 from tsc.scenarios import ScenarioError
@@ -32,10 +33,12 @@ class EpisodeTrainer(Trainer):
     env_class: type  # its EpisodeEnv: the control's actions and the observation's shape
 
     def __init__(self, transform, runs, schedule=None, learner=None, rl=None, env_workers: int = 1, **kwargs):
+        require_hooks(self, EpisodeTrainer, ("episodes", "oracle_tables"))
         self.transform = transform
         self.env_workers = env_workers
         self.num_states = transform.num_states
         self.num_actions = len(self.env_class.control_actions)
+        self.black_box_states = self.env_class.black_box_states  # the oracle tables' third dimension
         self.observation_size = self.env_class.feature_size
         self.frames: list = []
         super().__init__(runs, schedule, learner, rl, **kwargs)
@@ -109,17 +112,18 @@ class EpisodeSteps:
 
     def _seen(self, seen: dict) -> dict[str, torch.Tensor]:
         self.seen = seen
-        return {"control_state": self.control_state(seen), "black_box_state": self.env.black_box_state(seen),
+        return {"control_state": self.control_state(seen, self.batch_size),
+                "black_box_state": self.env.black_box_state_checked(seen),
                 "mask": torch.ones(self.batch_size[0], self.env.num_actions, dtype=torch.bool)}
 
     def reset(self) -> dict[str, torch.Tensor]:
         self.steps = torch.zeros(self.batch_size[0], dtype=torch.long)
-        return self._seen(self.env.start())
+        return self._seen(self.env.start_checked())
 
     def step(self, action: torch.Tensor, active: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """One step of the ``active`` copies (None: all; the others repeat their values)."""
         self.steps = self.steps + 1
-        out = self.env.advance(action, self.seen, self.steps, active)
+        out = self.env.advance_checked(action, self.seen, self.steps, active)
         return {**self._seen(out), "recorded": action, "failure": ~out["success"], "reward": out["reward"],
                 "terminated": out["terminated"], "done": out["terminated"] | out["truncated"],
                 "landed": out.get("landed", torch.zeros_like(out["terminated"]))}

@@ -45,48 +45,62 @@ def _row(values: np.ndarray | None, i: int):
     return None if values is None else values[i]
 
 
+def _chosen(n: int, which: np.ndarray | None):
+    """The indices of the copies of the mask ``which`` (None: all ``n``)."""
+    return range(n) if which is None else np.flatnonzero(which)
+
+
 class Copies:
     """The copies, stepped one after the other in this process. A copy not stepped
     keeps the values of its last step; a copy stepped after its episode ended starts
     another, as gymnasium's ``SyncVectorEnv`` does with ``AutoresetMode.NEXT_STEP``:
     that step resets it (unseeded) and returns reward 0, neither terminated nor
-    truncated."""
+    truncated. The values are kept in one array per key, written where a copy steps."""
 
     def __init__(self, makers: Sequence[Callable[[], gym.Env]]):
         self.envs = []
         for make in makers:
             env = make()
             self.envs.append(env if isinstance(env, SharedCopy) else SharedCopy(env))
-        self.rows: list[dict[str, Any]] = []
+        self.arrays: dict[str, np.ndarray] = {}
         self.ended = np.zeros(len(self.envs), dtype=bool)
 
-    def reset(self, seeds: Sequence[int], draws: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Reset every copy: ``observation``, ``reward``, ``terminated``, ``truncated`` and
-        ``info``'s keys, ``[N, ...]`` each (as every step returns them)."""
-        self.rows = []
-        self.ended[:] = False
-        for i, (env, seed) in enumerate(zip(self.envs, seeds)):
-            observation, info = env.reset(seed=int(seed), options={"draws": _row(draws, i)})
-            self.rows.append({"observation": observation, "reward": 0.0, "terminated": False, "truncated": False,
-                              **info})
-        return self._stacked()
+    def reset(self, seeds: Sequence[int], draws: np.ndarray | None = None,
+              which: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Reset the copies of ``which`` (None: all), copy ``i`` with seed ``seeds[i]``:
+        ``observation``, ``reward``, ``terminated``, ``truncated`` and ``info``'s keys,
+        ``[N, ...]`` each (as every step returns them)."""
+        for i in _chosen(len(self.envs), which):
+            observation, info = self.envs[i].reset(seed=int(seeds[i]), options={"draws": _row(draws, i)})
+            self.ended[i] = False
+            self._write(i, observation, 0.0, False, False, info)
+        return self._copied()
 
     def step(self, actions: np.ndarray, draws: np.ndarray | None = None,
              active: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Step the ``active`` copies (None: all)."""
-        for i in range(len(self.envs)) if active is None else np.flatnonzero(active):
+        actions = actions.tolist()  # Python ints: gymnasium checks them fastest
+        for i in _chosen(len(self.envs), active):
             if self.ended[i]:
                 observation, info = self.envs[i].reset(options={"draws": _row(draws, i)})
                 reward, terminated, truncated = 0.0, False, False
             else:
                 observation, reward, terminated, truncated, info = self.envs[i].step((actions[i], _row(draws, i)))
             self.ended[i] = terminated or truncated
-            self.rows[i] = {"observation": observation, "reward": float(reward), "terminated": bool(terminated),
-                            "truncated": bool(truncated), **info}
-        return self._stacked()
+            self._write(i, observation, reward, terminated, truncated, info)
+        return self._copied()
 
-    def _stacked(self) -> dict[str, np.ndarray]:
-        return {key: np.stack([row[key] for row in self.rows]) for key in self.rows[0]}
+    def _write(self, i: int, observation, reward, terminated, truncated, info: dict) -> None:
+        row = {"observation": observation, "reward": float(reward), "terminated": bool(terminated),
+               "truncated": bool(truncated), **info}
+        if not self.arrays:  # the first reset: an array per key, of its value's type
+            self.arrays = {key: np.zeros((len(self.envs), *np.shape(value)), dtype=np.asarray(value).dtype)
+                           for key, value in row.items()}
+        for key, value in row.items():
+            self.arrays[key][i] = value
+
+    def _copied(self) -> dict[str, np.ndarray]:
+        return {key: values.copy() for key, values in self.arrays.items()}
 
     def render(self, i: int):
         return self.envs[i].render()
@@ -117,10 +131,13 @@ def _work(pipe, makers: CloudpickleWrapper) -> None:
             if command == "close":
                 break
             pipe.send((True, getattr(copies, command)(*args)))
-    except EOFError:  # the main process has gone: nothing to answer
+    except (EOFError, ConnectionError):  # the main process has gone: nothing to answer, nobody to tell
         pass
     except BaseException:
-        pipe.send((False, traceback.format_exc()))
+        try:
+            pipe.send((False, traceback.format_exc()))
+        except ConnectionError:
+            pass
     finally:
         if copies is not None:
             copies.close()
@@ -204,19 +221,22 @@ class CopyWorkers:
     def _joined(self) -> dict[str, np.ndarray]:
         return {key: np.concatenate([part[key] for part in self.last]) for key in self.last[0]}
 
-    def reset(self, seeds: Sequence[int], draws: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        self.last = self._call("reset", self._split(np.asarray(seeds), draws), range(len(self.shares)))
+    def _each(self, command: str, which: np.ndarray | None, *values: np.ndarray | None) -> dict[str, np.ndarray]:
+        """``command`` on the copies of ``which`` (None: all): only the workers holding
+        one are asked; the others' copies keep their values."""
+        which = np.ones(len(self), dtype=bool) if which is None else np.asarray(which)
+        asked = [k for k, (start, stop) in enumerate(self.shares) if which[start:stop].any()]
+        for k, answer in zip(asked, self._call(command, self._split(*values, which), asked)):
+            self.last[k] = answer
         return self._joined()
+
+    def reset(self, seeds: Sequence[int], draws: np.ndarray | None = None,
+              which: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        return self._each("reset", which, np.asarray(seeds), draws)
 
     def step(self, actions: np.ndarray, draws: np.ndarray | None = None,
              active: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Only the workers holding an ``active`` copy step; the others' copies keep their values."""
-        active = np.ones(len(self), dtype=bool) if active is None else np.asarray(active)
-        asked = [k for k, (start, stop) in enumerate(self.shares) if active[start:stop].any()]
-        args = self._split(actions, draws, active)
-        for k, answer in zip(asked, self._call("step", args, asked)):
-            self.last[k] = answer
-        return self._joined()
+        return self._each("step", active, actions, draws)
 
     def render(self, i: int):
         k = next(k for k, (start, stop) in enumerate(self.shares) if start <= i < stop)

@@ -8,26 +8,40 @@ A subclass of :class:`EpisodeEnv` declares what its spec needs —
 states the oracles tell apart), ``observation_shape`` and, for keys of its own,
 ``extra_specs()`` — and implements four hooks:
 
-- ``start()``: reset every copy (:meth:`reset_copies`) and return what the control's
-  side sees: a dict with at least ``observation`` (``[N, *observation_shape]``) and
-  ``wanted`` (the black box's chosen action, ``[N]``);
+- ``start(reset)``: reset the copies of ``reset`` (a bool ``[N]`` mask; None: all)
+  with :meth:`reset_copies` and return what the control's side sees: a dict with at
+  least ``observation`` (float32 ``[N, *observation_shape]``) and ``wanted`` (the
+  black box's chosen action, int64 ``[N]``), for every copy (a copy not reset keeps
+  its episode: its values are not read);
 - ``advance(control, seen, steps, active)``: one step of the ``active`` copies (None:
   all; :meth:`step_copies`) from what the last reset or step saw, under the domain's
-  protocol; returns the same keys plus ``executed``, ``success``, ``reward``,
-  ``terminated``, ``truncated`` (``[N]`` each; a copy not stepped repeats its values);
+  protocol; returns the same keys plus ``executed`` (int64), ``success``,
+  ``terminated``, ``truncated`` (bool) and ``reward`` (float32), ``[N]`` each (a copy
+  not stepped repeats its values);
 - ``seen_from(tensordict)``: what a TorchRL step's input says the last step saw
   (the keys ``advance`` reads);
-- ``black_box_state(seen)``: the black box's state as the oracles' tables index it.
+- ``black_box_state(seen)``: the black box's state as the oracles' tables index it,
+  int64 ``[N]`` in ``[0, black_box_states)``.
+
+tsc checks every hook's output where it takes it (:mod:`tsc.contract`): a wrong one
+is a one-line error naming the hook.
 
 What the black box and the teacher read of a copy's simulator is read where the copy
 steps, by its :class:`~tsc.envs.copies.SharedCopy` wrapper (``make`` returns the copy
 wrapped), and comes back in the copies' arrays. The black box draws its random
-numbers from :attr:`rng` (a per-copy counter stream that tsc reseeds per run and
-episode: ``rng.uniform()``, ``rng.choice(mask)``) in this process, and a wrapper that
-needs them gets them with the action, so a run's episodes depend only on its seed, not
-on where its copies step. This class builds the spec and turns the hooks into TorchRL
-resets and steps; a TorchRL step steps only the copies of its ``"_step"`` mask
-(TorchRL's partial steps) when it has one.
+numbers from :attr:`rng` (a per-copy counter stream: ``rng.uniform()``,
+``rng.choice(mask)``) in this process, and a wrapper that needs them gets them with
+the action, so a run's episodes depend only on its seed, not on where its copies step.
+
+This class builds the spec and turns the hooks into TorchRL resets and steps, as
+TorchRL's contract has them: a reset restarts only the copies of its ``"_reset"``
+mask (the others go on with their episode), a step steps only the copies of its
+``"_step"`` mask when it has one, and each copy counts its own steps to
+``max_steps`` (add TorchRL's ``StepCounter`` to see them). Every episode a copy
+starts is seeded from its own counter stream (:meth:`_set_seed`: the env's seed,
+the copy, the episode's number), so copies and successive episodes differ and the
+same seed gives the same episodes; tsc's loops give each execution's episodes their
+own seeds (:meth:`set_episode_seeds`).
 """
 
 from __future__ import annotations
@@ -40,11 +54,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Binary, Bounded, Categorical, Composite, TensorSpec, Unbounded
+from torchrl.data import Binary, Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import EnvBase, Transform
 
+from tsc.contract import expect, expect_keys, require_hooks
 from tsc.envs.copies import make_copies
-from tsc.rng import CounterRNG, derive_keys
+from tsc.rng import CounterRNG, derive_keys, stream_id
 
 
 class EpisodeEnv(EnvBase):
@@ -76,13 +91,15 @@ class EpisodeEnv(EnvBase):
         """``make(render_mode)``: one copy (sent to the workers by cloudpickle);
         ``workers``: the processes that step the copies (1: this one)."""
         super().__init__(batch_size=torch.Size([num_copies]))
-        self.rng = CounterRNG(derive_keys(0, torch.arange(num_copies)))
+        require_hooks(self, EpisodeEnv, ("start", "advance", "seen_from", "black_box_state"))
+        self.rng = CounterRNG(torch.zeros(num_copies, dtype=torch.long))
+        self._set_seed(0)  # keys the streams
+        self.steps = torch.zeros(num_copies, dtype=torch.long)  # each copy's steps in its episode
         render = ["rgb_array" if (i == 0 and render_first) else None for i in range(num_copies)]
         self.copies = make_copies([partial(make, mode) for mode in render], workers,
                                   preload=(type(self).__module__, *self.worker_modules))
         self.black_box = black_box
         self.max_steps = max_steps
-        self.episode_seeds = [0] * num_copies
         self._make_spec()
 
     @property
@@ -105,7 +122,6 @@ class EpisodeEnv(EnvBase):
                 action=Categorical(self.black_box_actions, shape=shape, dtype=torch.long),
                 shape=shape,
             ),
-            step_count=Bounded(0, self.max_steps, shape=shape, dtype=torch.long),
             executed_action=Categorical(self.black_box_actions, shape=shape, dtype=torch.long),
             **self.extra_specs(),
             shape=shape,
@@ -118,20 +134,44 @@ class EpisodeEnv(EnvBase):
         )
         self.action_spec = Categorical(n, shape=shape, dtype=torch.long)
         self.reward_spec = Unbounded(shape=shape + (1,), dtype=torch.float32)
+        # what start and advance return, for the checks: a key's dtype and shape
+        own = {key: (self.observation_spec[key].dtype, self.observation_spec[key].shape)
+               for key in (*self.observation_keys, *self.step_keys)}
+        self.seen_types = {"observation": (torch.float32, shape + tuple(self.observation_shape)),
+                           "wanted": (torch.long, shape), **{k: own[k] for k in self.observation_keys}}
+        self.step_types = {**self.seen_types, "executed": (torch.long, shape), "success": (torch.bool, shape),
+                           "reward": (torch.float32, shape), "terminated": (torch.bool, shape),
+                           "truncated": (torch.bool, shape), **{k: own[k] for k in self.step_keys}}
 
     def set_episode_seeds(self, seeds: list[int]) -> None:
-        """Seeds of the copies' next reset."""
-        self.episode_seeds = [int(s) for s in seeds]
+        """The seeds of the copies' next episodes (tsc's loops seed each execution's
+        this way); the episodes after them are drawn from the copies' streams again."""
+        self.pending = torch.tensor([int(s) for s in seeds], dtype=torch.long)
 
     def set_stream_keys(self, keys: torch.Tensor) -> None:
         """Restart the black box's stream :attr:`rng` from per-copy keys."""
         self.rng.reseed(keys)
 
-    def reset_copies(self, draws: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Reset every copy, seeded from :attr:`episode_seeds`: the copies' arrays
-        (``observation``, the wrappers' ``info`` keys). ``draws``: the black box's
-        numbers for its first wish, a row per copy."""
-        return self.copies.reset(self.episode_seeds, draws)
+    def copies_of(self, mask: torch.Tensor | None) -> torch.Tensor:
+        """The copies of a bool ``[N]`` mask, all of them for None."""
+        return torch.ones(self.batch_size[0], dtype=torch.bool) if mask is None else mask
+
+    def _seeds_for(self, reset: torch.Tensor | None = None) -> list[int]:
+        """The seeds of the episodes the copies of ``reset`` (None: all) start now:
+        the ones :meth:`set_episode_seeds` gave, else the next of each copy's stream."""
+        reset = self.copies_of(reset)
+        drawn = derive_keys(self.episode_keys, self.episodes) & 0x7FFFFFFF
+        seeds = torch.where(self.pending >= 0, self.pending, drawn)
+        self.episodes += reset.long()
+        self.pending = torch.where(reset, -1, self.pending)
+        return seeds.tolist()
+
+    def reset_copies(self, draws: np.ndarray | None = None, reset: torch.Tensor | None = None) -> dict[str, np.ndarray]:
+        """Reset the copies of ``reset`` (None: all), each seeded for its next episode
+        (:meth:`set_episode_seeds`, else its stream): the copies' arrays (``observation``, the wrappers'
+        ``info`` keys), the others' as their last step left them. ``draws``: the black
+        box's numbers for its first wish, a row per copy."""
+        return self.copies.reset(self._seeds_for(reset), draws, None if reset is None else reset.numpy())
 
     def step_copies(self, executed: torch.Tensor, active: torch.Tensor | None,
                     draws: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -146,9 +186,17 @@ class EpisodeEnv(EnvBase):
         return self.copies.simulators()
 
     def _set_seed(self, seed: int | None) -> None:
-        self.episode_seeds = [(0 if seed is None else seed) + i for i in range(self.batch_size[0])]
+        """Restart every copy's streams from ``seed`` (None: one drawn from torch's
+        generator): its episodes' seeds and the black box's numbers, keyed by (seed,
+        copy), so copies differ and the same seed gives the same episodes."""
+        seed = int(torch.randint(2**31, ())) if seed is None else seed
+        copies = torch.arange(self.batch_size[0])
+        self.episode_keys = derive_keys(seed, stream_id("episode"), copies)
+        self.episodes = torch.zeros_like(copies)  # the episodes each copy has started
+        self.pending = torch.full_like(copies, -1)  # seeds set for the next episodes (-1: none)
+        self.rng.reseed(derive_keys(seed, stream_id("black_box"), copies))
 
-    def start(self) -> dict[str, torch.Tensor]:
+    def start(self, reset: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         raise NotImplementedError
 
     def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor,
@@ -165,7 +213,28 @@ class EpisodeEnv(EnvBase):
         """The reset's values of ``executed_action`` and of ``step_keys``."""
         return {"executed_action": torch.zeros(n, dtype=torch.long)}
 
-    def _observation(self, seen: dict, last: torch.Tensor, failure: torch.Tensor, steps: torch.Tensor) -> TensorDict:
+    def start_checked(self, reset: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """:meth:`start`, its output checked."""
+        return self._checked("start", self.start(reset), self.seen_types)
+
+    def advance_checked(self, control: torch.Tensor, seen: dict, steps: torch.Tensor,
+                        active: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """:meth:`advance`, its output checked."""
+        return self._checked("advance", self.advance(control, seen, steps, active), self.step_types)
+
+    def black_box_state_checked(self, seen: dict) -> torch.Tensor:
+        """:meth:`black_box_state`, checked: int64 ``[N]`` in ``[0, black_box_states)``."""
+        return expect(f"{type(self).__name__}.black_box_state", "the state", self.black_box_state(seen), torch.long,
+                      self.batch_size, below=self.black_box_states)
+
+    def _checked(self, hook: str, out, types: dict) -> dict[str, torch.Tensor]:
+        hook = f"{type(self).__name__}.{hook}"
+        expect_keys(hook, out, types)
+        for key, (dtype, shape) in types.items():
+            expect(hook, repr(key), out[key], dtype, shape)
+        return out
+
+    def _observation(self, seen: dict, last: torch.Tensor, failure: torch.Tensor) -> TensorDict:
         n = self.batch_size[0]
         return TensorDict({
             "observation": seen["observation"],
@@ -173,23 +242,28 @@ class EpisodeEnv(EnvBase):
             "last_action": last,
             "failure": failure,
             "action_mask": torch.ones(n, self.num_actions, dtype=torch.bool),
-            "black_box": {"state": self.black_box_state(seen), "action": seen["wanted"]},
-            "step_count": steps,
+            "black_box": {"state": self.black_box_state_checked(seen), "action": seen["wanted"]},
         }, batch_size=self.batch_size)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         n = self.batch_size[0]
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        reset = None if reset is None else reset.reshape(n)
+        seen = self.start_checked(reset)
+        self.steps = torch.where(self.copies_of(reset), 0, self.steps)
         no = torch.zeros(n, 1, dtype=torch.bool)
-        out = self._observation(self.start(), torch.zeros(n, dtype=torch.long), torch.zeros(n, dtype=torch.bool),
-                                torch.zeros(n, dtype=torch.long))
+        out = self._observation(seen, torch.zeros(n, dtype=torch.long), torch.zeros(n, dtype=torch.bool))
         out.update({"done": no, "terminated": no.clone(), "truncated": no.clone(), **self.reset_extras(n)})
         return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         control = tensordict["action"].reshape(-1)
-        steps = tensordict["step_count"] + 1
-        step = self.advance(control, self.seen_from(tensordict), steps, tensordict.get("_step", None))
-        out = self._observation(step, control, ~step["success"], steps)
+        active = tensordict.get("_step", None)
+        active = None if active is None else active.reshape(-1)
+        steps = self.steps + self.copies_of(active).long()
+        step = self.advance_checked(control, self.seen_from(tensordict), steps, active)
+        self.steps = steps
+        out = self._observation(step, control, ~step["success"])
         terminated, truncated = step["terminated"], step["truncated"]
         out.update({"reward": step["reward"].unsqueeze(-1), "terminated": terminated.unsqueeze(-1),
                     "truncated": truncated.unsqueeze(-1), "done": (terminated | truncated).unsqueeze(-1),
@@ -233,19 +307,22 @@ class ControlStateTransform(Transform):
 
     def __init__(self, in_keys: list[str]):
         super().__init__(in_keys=in_keys, out_keys=["control_state"])
+        require_hooks(self, ControlStateTransform, ("state_of",))
 
     def state_of(self, *values: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
-    def of(self, values: Mapping) -> torch.Tensor:
-        """The control state of a TensorDict or a plain dict holding ``in_keys``."""
-        return self.state_of(*(values[key] for key in self.in_keys))
+    def of(self, values: Mapping, shape: torch.Size) -> torch.Tensor:
+        """The control state of a TensorDict or a plain dict holding ``in_keys``,
+        checked: int64 of the batch's ``shape``, in ``[0, num_states)``."""
+        return expect(f"{type(self).__name__}.state_of", "the control state",
+                      self.state_of(*(values[key] for key in self.in_keys)), torch.long, shape, below=self.num_states)
 
     def _apply_transform(self, value: torch.Tensor) -> torch.Tensor:  # TorchRL's hook, for a view of one key
         return self.state_of(value)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        next_tensordict.set("control_state", self.of(next_tensordict))
+        next_tensordict.set("control_state", self.of(next_tensordict, next_tensordict.batch_size))
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:

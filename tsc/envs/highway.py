@@ -283,6 +283,9 @@ class HighwaySharedEnv(EpisodeEnv):
         make = partial(make_highway, config, driver, criterion)
         super().__init__(num_vehicles, make, driver, max_steps, render_first, workers)
         self.driver, self.criterion = driver, criterion
+        self.running = torch.zeros(num_vehicles, dtype=torch.bool)
+        self.lane_changes = torch.zeros(num_vehicles, dtype=torch.long)
+        self.restricted = torch.zeros(num_vehicles, dtype=torch.long)
 
     @property
     def highways(self) -> list:
@@ -292,14 +295,14 @@ class HighwaySharedEnv(EpisodeEnv):
     def extra_specs(self) -> dict:
         return {"signal": Categorical(3, shape=self.batch_size, dtype=torch.long)}  # the turn signal: none, left, right
 
-    def start(self) -> dict[str, torch.Tensor]:
-        """Reset every copy: its observation and the driver's first wish. Clears the
-        episode's lane-change counts."""
-        n = self.batch_size[0]
-        self.running = torch.ones(n, dtype=torch.bool)  # the copy's episode has not ended
-        self.lane_changes = torch.zeros(n, dtype=torch.long)
-        self.restricted = torch.zeros(n, dtype=torch.long)
-        return self._seen(self.reset_copies(self._draws()))
+    def start(self, reset: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Reset the copies of ``reset`` (None: all): their observation and the
+        driver's first wish. Clears their episode's lane-change counts."""
+        reset = self.copies_of(reset)
+        self.running = self.running | reset  # the copy's episode has not ended
+        self.lane_changes = self.lane_changes.masked_fill(reset, 0)
+        self.restricted = self.restricted.masked_fill(reset, 0)
+        return self._seen(self.reset_copies(self._draws(), reset))
 
     def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor,
                 active: torch.Tensor | None = None) -> dict[str, torch.Tensor]:

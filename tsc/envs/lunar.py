@@ -17,6 +17,8 @@ intention stays under ``("black_box", ...)``.
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import torch
@@ -88,18 +90,22 @@ class Operator:
         self.kind = kind
         self.last = torch.zeros(num_landers, dtype=torch.long)
 
-    def reset(self) -> None:
-        self.last = torch.zeros_like(self.last)
+    def reset(self, landers: torch.Tensor | None = None) -> None:
+        """Forget the last action of the ``landers`` (a bool mask; None: all)."""
+        self.last = torch.zeros_like(self.last) if landers is None else self.last.masked_fill(landers, NOOP)
 
-    def __call__(self, pilot: torch.Tensor, rng: CounterRNG) -> torch.Tensor:
-        """The operator's actions, given the heuristic pilot's (``[N]``)."""
+    def __call__(self, pilot: torch.Tensor, rng: CounterRNG, landers: torch.Tensor | None = None) -> torch.Tensor:
+        """The operator's actions, given the heuristic pilot's (``[N]``); it remembers
+        those of the ``landers`` (a bool mask; None: all)."""
         wanted = pilot
-        u, pick = rng.uniform(), rng.choice(torch.ones(len(wanted), 4, dtype=torch.bool))
+        u = rng.uniform()
+        # rng.choice over all 4 actions, as arithmetic: its (1, 4] → 0..3
+        pick = ((rng.uniform() * len(PILOT_ACTIONS)).ceil().long() - 1).clamp(0, len(PILOT_ACTIONS) - 1)
         if self.kind == "laggy":
             wanted = torch.where(u < self.p, self.last, wanted)
         elif self.kind == "noisy":
             wanted = torch.where(u < self.p, pick, wanted)
-        self.last = wanted
+        self.last = wanted if landers is None else torch.where(landers, wanted, self.last)
         return wanted
 
 
@@ -140,11 +146,12 @@ class LunarSharedEnv(EpisodeEnv):
     def extra_specs(self) -> dict:
         return {"landed": Categorical(2, shape=self.batch_size, dtype=torch.bool)}
 
-    def start(self) -> dict[str, torch.Tensor]:
-        """Reset every lander: its observation and the operator's first action."""
-        out = self.reset_copies()
-        self.operator.reset()
-        return self._seen(out)
+    def start(self, reset: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Reset the landers of ``reset`` (None: all): their observation and the
+        operator's first action."""
+        out = self.reset_copies(reset=reset)
+        self.operator.reset(reset)
+        return self._seen(out, reset)
 
     def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor,
                 active: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
@@ -166,9 +173,9 @@ class LunarSharedEnv(EpisodeEnv):
     def seen_from(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         return {"wanted": tensordict["black_box", "action"]}
 
-    def _seen(self, out: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    def _seen(self, out: dict[str, np.ndarray], landers: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         return {"observation": torch.as_tensor(out["observation"], dtype=torch.float32),
-                "wanted": self.operator(torch.as_tensor(out["pilot"], dtype=torch.long), self.rng)}
+                "wanted": self.operator(torch.as_tensor(out["pilot"], dtype=torch.long), self.rng, landers)}
 
     def black_box_state(self, seen: dict) -> torch.Tensor:
         return (seen["wanted"] != NOOP).long()
@@ -210,14 +217,19 @@ class DiscretizeTransform(ControlStateTransform):
         self.edges = [torch.tensor(edges[d], dtype=torch.float32) for d in DIMENSIONS]
         self.bins = [len(e) + 1 for e in self.edges]
         self.num_states = int(np.prod(self.bins))
+        # every coordinate's edges in one row, padded with +inf: one searchsorted bins them all
+        self.edge_rows = torch.full((len(DIMENSIONS), max(self.bins) - 1), math.inf)
+        for i, e in enumerate(self.edges):
+            self.edge_rows[i, :len(e)] = e
+        self.last_bin = torch.tensor(self.bins).unsqueeze(-1) - 1
+        self.radix = torch.tensor([math.prod(self.bins[i + 1:]) for i in range(len(self.bins))])
 
     def bin_indices(self, observation: torch.Tensor) -> torch.Tensor:
-        return torch.stack([torch.bucketize(observation[..., i].contiguous(), e) for i, e in enumerate(self.edges)], -1)
+        """Each coordinate's bin, ``[..., 6]`` (``torch.bucketize`` by its edges)."""
+        coordinates = observation[..., :len(DIMENSIONS)].reshape(-1, len(DIMENSIONS)).T.contiguous()
+        bins = torch.minimum(torch.searchsorted(self.edge_rows, coordinates), self.last_bin)
+        return bins.T.reshape(*observation.shape[:-1], len(DIMENSIONS))
 
     def state_of(self, observation: torch.Tensor) -> torch.Tensor:
         """The control state of each observation (mixed radix over the bins)."""
-        bins = self.bin_indices(observation)
-        index = torch.zeros(observation.shape[:-1], dtype=torch.long)
-        for i, b in enumerate(self.bins):
-            index = index * b + bins[..., i]
-        return index
+        return (self.bin_indices(observation) * self.radix).sum(-1)
