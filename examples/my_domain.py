@@ -72,8 +72,8 @@ class MyEnv(EpisodeEnv):
         observation = torch.as_tensor(out["observation"], dtype=torch.float32)
         return {"observation": observation, "wanted": self.black_box(observation, self.rng)}
 
-    def start(self) -> dict[str, torch.Tensor]:
-        return self._seen(self.reset_copies())
+    def start(self, reset=None) -> dict[str, torch.Tensor]:
+        return self._seen(self.reset_copies(reset=reset))  # the copies of reset (None: all) start an episode
 
     def advance(self, control: torch.Tensor, seen: dict, steps: torch.Tensor, active=None) -> dict[str, torch.Tensor]:
         wanted = seen["wanted"]

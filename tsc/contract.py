@@ -29,9 +29,13 @@ def _shape(shape: Iterable[int]) -> str:
     return "[" + ", ".join(str(s) for s in shape) + "]"
 
 
+def _tensor(dtype: torch.dtype, shape: Iterable[int]) -> str:
+    name = str(dtype).removeprefix("torch.")
+    return f"{'an' if name[0] in 'aeiou' else 'a'} {name} tensor of shape {_shape(shape)}"
+
+
 def _wanted(dtype: torch.dtype, shape: tuple[int, ...], below: int | None) -> str:
-    values = f" with values in [0, {below})" if below is not None else ""
-    return f"a {str(dtype).removeprefix('torch.')} tensor of shape {_shape(shape)}{values}"
+    return _tensor(dtype, shape) + (f" with values in [0, {below})" if below is not None else "")
 
 
 def expect(hook: str, name: str, value, dtype: torch.dtype, shape: tuple[int, ...],
@@ -41,7 +45,7 @@ def expect(hook: str, name: str, value, dtype: torch.dtype, shape: tuple[int, ..
     if not isinstance(value, torch.Tensor):
         got = type(value).__name__
     elif value.dtype != dtype or value.shape != shape:
-        got = f"a {str(value.dtype).removeprefix('torch.')} tensor of shape {_shape(value.shape)}"
+        got = _tensor(value.dtype, value.shape)
     elif below is not None and value.numel():
         low, high = (int(v) for v in torch.aminmax(value))
         if low >= 0 and high < below:
@@ -81,8 +85,7 @@ def check_oracle_tables(trainer) -> torch.Tensor:
     fits = (isinstance(tables, torch.Tensor) and tables.dtype == torch.bool and tables.dim() == 4
             and all(d is None or s == d for s, d in zip(tables.shape, dims)))
     if not fits:
-        got = (f"a {str(tables.dtype).removeprefix('torch.')} tensor of shape {_shape(tables.shape)}"
-               if isinstance(tables, torch.Tensor) else type(tables).__name__)
+        got = _tensor(tables.dtype, tables.shape) if isinstance(tables, torch.Tensor) else type(tables).__name__
         shape = _shape("n" if d is None else d for d in dims)
         raise HookError(f"{type(trainer).__name__}.oracle_tables is {got}; it must be a bool tensor [oracle, "
                         f"control_state, black_box_state, action] of shape {shape}, one answer table per oracle of "

@@ -148,7 +148,13 @@ def _context(preload: Sequence[str]):
     """``forkserver`` where the system has it, else ``spawn``: a fork of this process
     would copy torch's thread pools. The server imports, once, a main script and
     ``preload`` (the copies' modules), so a worker starts as a fork of it instead of
-    importing them again; preloading counts only before the server's first start."""
+    importing them again; preloading counts only before the server's first start.
+
+    A worker takes on this process's default start method as it starts; one that is
+    not the standard library's (``loky`` in a joblib worker: the batched launcher's)
+    is known there once the module defining it is imported, so the server imports it too."""
+    if multiprocessing.get_start_method(allow_none=True) not in (None, *multiprocessing.get_all_start_methods()):
+        preload = (type(multiprocessing.get_context()).__module__, *preload)
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return multiprocessing.get_context("spawn")
     context = multiprocessing.get_context("forkserver")
