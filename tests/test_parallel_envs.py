@@ -1,10 +1,16 @@
 """The gymnasium domains' copies stepped in worker processes (``env_workers``): the same
 numbers as in one process, in every loop; finished copies left alone with the same
-numbers; a worker's failure raised here, and no worker left behind."""
+numbers; a worker's failure raised here, and no worker left behind, even when the
+main process is killed."""
 
 import importlib.util
 import multiprocessing
+import signal
+import subprocess
+import sys
+import time
 from functools import partial
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -121,3 +127,52 @@ def test_copies_in_workers_step_only_the_active_ones():
         for env in envs:
             env.close()
     assert not _workers_alive()
+
+
+STEPPING = """
+import torch
+from tsc.envs.lunar import LunarSharedEnv
+env = LunarSharedEnv(4, workers=2)
+print(*[p.pid for p in env.copies.processes], flush=True)
+td = env.reset()
+while True:
+    td["action"] = torch.ones(4, dtype=torch.long)
+    td = env.step(td)["next"]
+"""
+
+
+def _running(pid: int) -> bool:
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def test_killing_the_main_process_ends_its_workers_quietly():
+    main = subprocess.Popen([sys.executable, "-c", STEPPING], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    workers = [int(pid) for pid in main.stdout.readline().split()]
+    assert len(workers) == 2
+    time.sleep(1)  # the copies step
+    main.send_signal(signal.SIGTERM)  # the main process dies at once, as with SIGKILL: no clean-up
+    _, said = main.communicate(timeout=60)  # the pipes close when the workers, which share them, have ended too
+    assert "Traceback" not in said and "Error" not in said, said[-2000:]
+    assert not any(_running(pid) for pid in workers)
+
+
+def _first_observations() -> list:
+    from tsc.envs.lunar import LunarSharedEnv
+
+    env = LunarSharedEnv(2, workers=2)
+    try:
+        return env.reset()["observation"].tolist()
+    finally:
+        env.close()
+
+
+def test_copy_workers_start_inside_a_joblib_worker():
+    """The batched launcher runs jobs in loky workers, whose start method the copies' workers take on."""
+    from joblib import Parallel, delayed
+
+    from tsc.envs.lunar import LunarSharedEnv
+
+    alone = LunarSharedEnv(2)
+    assert Parallel(n_jobs=2, backend="loky")([delayed(_first_observations)()]) == [alone.reset()["observation"].tolist()]
