@@ -1,64 +1,94 @@
 """Lunar Lander: the whole shared-control pipeline vs raw gymnasium stepping.
 
-    python benchmarks/lunar_pipeline.py [--landers 35] [--epochs 3]
+    python benchmarks/lunar_pipeline.py [--landers 35] [--epochs 5]
 
-The pipeline is a training epoch of the Table II batch (operator, discretisation,
+The pipeline is training epochs of the Table II batch (operator, discretisation,
 oracle, learner forward and update, gate, RL update), one lander per run; the
 baseline steps the same number of gymnasium ``LunarLander-v3`` in a
-``SyncVectorEnv`` with random actions, auto-resetting. Both are measured here, now.
+``SyncVectorEnv`` with random actions, auto-resetting. The two take turns: after
+each training epoch, raw gymnasium steps as many lander-steps as that epoch took,
+so a busy machine slows both alike. Both are timed in wall-clock and in this
+process's CPU seconds (which other processes on the machine disturb less); the
+figures are medians over the epochs, the first (which builds the loop) left out.
+The last line digests the trained numbers, to compare commits.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
+import statistics
 import time
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from tsc.domains.lunar import LunarScenario, LunarTrainer
 from tsc.config import Schedule
 from tsc.core import RunSpec
+from tsc.domains.lunar import LunarScenario, LunarTrainer
 
 COLUMNS = [("none", False), ("random", False), ("always", False), ("always", True), ("entropy", False),
            ("util", False), ("rl", False)]
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 
 
-def raw_gym(landers: int, steps: int) -> float:
-    envs = gym.vector.SyncVectorEnv([lambda: gym.make("LunarLander-v3") for _ in range(landers)])
-    envs.reset(seed=0)
-    rng = np.random.default_rng(0)
-    start = time.perf_counter()
-    for _ in range(steps):
-        envs.step(rng.integers(0, 4, size=landers))
-    seconds = time.perf_counter() - start
-    envs.close()
-    return landers * steps / seconds
+def clocks() -> dict[str, float]:
+    return {name: clock() for name, clock in CLOCKS.items()}
 
 
-def pipeline(landers: int, epochs: int) -> tuple[float, float]:
-    runs = [RunSpec(seed=k, heuristic=COLUMNS[k % 7][0], at_test=COLUMNS[k % 7][1], beta=0.9) for k in range(landers)]
-    trainer = LunarTrainer(LunarScenario(), runs, Schedule(epochs=epochs))
-    start = time.perf_counter()
-    results = trainer.train()
-    seconds = time.perf_counter() - start
-    steps = sum(sum(r.train_steps_per_epoch) for r in results)
-    return steps / seconds, steps / landers / epochs
+def since(start: dict[str, float]) -> dict[str, float]:
+    return {name: clock() - start[name] for name, clock in CLOCKS.items()}
+
+
+class RawGym:
+    """``landers`` gymnasium landers in a ``SyncVectorEnv``, random actions."""
+
+    def __init__(self, landers: int):
+        self.envs = gym.vector.SyncVectorEnv([lambda: gym.make("LunarLander-v3") for _ in range(landers)])
+        self.envs.reset(seed=0)
+        self.rng = np.random.default_rng(0)
+        self.landers = landers
+
+    def seconds(self, lander_steps: int) -> dict[str, float]:
+        actions = [self.rng.integers(0, 4, size=self.landers) for _ in range(max(1, lander_steps // self.landers))]
+        start = clocks()
+        for action in actions:
+            self.envs.step(action)
+        return since(start)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--landers", type=int, default=35)
-    parser.add_argument("--epochs", type=int, default=3)
+    parser.add_argument("--epochs", type=int, default=5)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    ours, mean_steps = pipeline(args.landers, args.epochs)
-    base = raw_gym(args.landers, 600)
-    print(f"landers: {args.landers}  (episodes of {mean_steps:.0f} steps on average)")
-    print(f"pipeline lander-steps/s: {ours:,.0f}")
-    print(f"raw gymnasium lander-steps/s: {base:,.0f}")
-    print(f"pipeline / raw: {100 * ours / base:.0f} %")
+    runs = [RunSpec(seed=k, heuristic=COLUMNS[k % 7][0], at_test=COLUMNS[k % 7][1], beta=0.9)
+            for k in range(args.landers)]
+    trainer = LunarTrainer(LunarScenario(), runs, Schedule(epochs=args.epochs))
+    raw = RawGym(args.landers)
+    measured = []  # per epoch: lander-steps, the pipeline's seconds, raw gymnasium's seconds
+
+    def after_epoch(epoch: int) -> None:
+        steps = int(sum(r.train_steps_per_epoch[epoch] for r in trainer.train_results))
+        measured.append((steps, since(started), raw.seconds(steps)))
+        started.update(clocks())
+
+    started = clocks()
+    results = trainer.train(progress=after_epoch)
+    kept = measured[1:] or measured
+    print(f"landers: {args.landers}, epochs timed: {len(kept)} (episodes of "
+          f"{statistics.mean(s for s, _, _ in kept) / args.landers:.0f} steps on average)")
+    for clock in CLOCKS:
+        ours = statistics.median(s / p[clock] for s, p, _ in kept)
+        base = statistics.median((s // args.landers * args.landers) / r[clock] for s, _, r in kept)
+        ratio = statistics.median((s / p[clock]) / ((s // args.landers * args.landers) / r[clock]) for s, p, r in kept)
+        print(f"{clock:>4}: pipeline {ours:,.0f} lander-steps/s, raw gymnasium {base:,.0f}, "
+              f"pipeline / raw {100 * ratio:.0f} %")
+    numbers = [(r.train_failure_pct_per_epoch, r.train_queries_per_epoch, r.train_steps_per_epoch) for r in results]
+    print(f"trained numbers digest: {hashlib.sha256(json.dumps(numbers).encode()).hexdigest()[:16]}")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ that are never mixed. The highway part runs where the extra is installed.
 """
 
 import importlib.util
+from functools import partial
 
 import pytest
 import torch
@@ -63,7 +64,7 @@ MOVES = {"lunar": 0.1, "highway": 45.0}
 def test_specs_hold_with_torchrl_transforms(make):
     env = make()
     check_env_specs(env)
-    check_env_specs(TransformedEnv(env, Compose(StepCounter(5), RewardSum(), InitTracker())))
+    check_env_specs(env.append_transform(Compose(StepCounter(5), RewardSum(), InitTracker())))
 
 
 def test_step_counter_composes():
@@ -130,7 +131,7 @@ def test_every_reset_starts_a_fresh_episode_and_a_seed_reproduces_them(make):
 def test_set_seed_returns_the_next_seed_and_seeds_sub_envs_apart():
     env = lunar(2)
     assert env.set_seed(5) == seed_generator(5)
-    serial = SerialEnv(2, lambda: lunar(2))
+    serial = SerialEnv(2, partial(lunar, 2))
     serial.set_seed(5)
     first = serial.reset()["observation"]  # [sub-env, copy, 8]
     assert not torch.equal(first[0], first[1])
@@ -196,16 +197,19 @@ def test_a_collector_over_automata_copies_with_a_step_counter():
 
 
 def test_serial_and_parallel_envs_give_the_same_episodes():
+    """Landers crash at different steps: TorchRL resets them one by one, past their ends."""
     rollouts = []
-    for batched in (SerialEnv, ParallelEnv):
-        env = batched(2, lambda: lunar(2, max_steps=20))
+    for batched in (SerialEnv, partial(ParallelEnv, mp_start_method="fork")):
+        env = batched(2, partial(lunar, 2))
         env.set_seed(11)
         torch.manual_seed(0)
-        rollouts.append(env.rollout(30, break_when_any_done=False))  # past the episodes' ends: partial resets
+        rollouts.append(env.rollout(120, break_when_any_done=False))
         env.close()
     serial, parallel = rollouts
+    ended = serial["next", "done"].squeeze(-1).nonzero()  # [sub-env, lander, step] of each end
+    assert len(ended[:, 2].unique()) >= 2  # landers ended at different steps: partial resets
     assert torch.equal(serial["observation"], parallel["observation"])
-    assert max_move(serial.reshape(-1, 30)[:, :19]) < MOVES["lunar"]
+    assert max_move(serial) < MOVES["lunar"]
 
 
 def test_a_replay_buffer_samples_slices_of_one_episode():

@@ -12,7 +12,7 @@ the hook and what it must return.
 
 from __future__ import annotations
 
-from typing import Iterable, Mapping
+from typing import Iterable
 
 import torch
 
@@ -47,7 +47,8 @@ def expect(hook: str, name: str, value, dtype: torch.dtype, shape: tuple[int, ..
     elif value.dtype != dtype or value.shape != shape:
         got = _tensor(value.dtype, value.shape)
     elif below is not None and value.numel():
-        low, high = (int(v) for v in torch.aminmax(value))
+        values = value.numpy(force=True)  # cheaper than torch's reductions on the few values of a step
+        low, high = int(values.min()), int(values.max())
         if low >= 0 and high < below:
             return value
         got = f"values in [{low}, {high}]"
@@ -56,9 +57,9 @@ def expect(hook: str, name: str, value, dtype: torch.dtype, shape: tuple[int, ..
     raise HookError(f"{hook} returned {name} as {got}; it must be {_wanted(dtype, shape, below)} ({DOCS})")
 
 
-def expect_keys(hook: str, out, keys: Iterable[str]) -> Mapping:
-    """``out`` if it is a mapping holding every one of ``keys``."""
-    if not isinstance(out, Mapping):
+def expect_keys(hook: str, out, keys: Iterable[str]) -> dict:
+    """``out`` if it is a dict holding every one of ``keys``."""
+    if not isinstance(out, dict):
         raise HookError(f"{hook} returned a {type(out).__name__}; it must return a dict of tensors ({DOCS})")
     missing = [key for key in keys if key not in out]
     if missing:

@@ -109,12 +109,13 @@ class EpisodeSteps:
         self.batch_size = env.batch_size
         self.set_stream_keys = env.set_stream_keys
         self.set_episode_seeds = env.set_episode_seeds
+        self.mask = torch.ones(self.batch_size[0], env.num_actions, dtype=torch.bool)  # every action, always
 
     def _seen(self, seen: dict) -> dict[str, torch.Tensor]:
         self.seen = seen
         return {"control_state": self.control_state(seen, self.batch_size),
                 "black_box_state": self.env.black_box_state_checked(seen),
-                "mask": torch.ones(self.batch_size[0], self.env.num_actions, dtype=torch.bool)}
+                "mask": self.mask}
 
     def reset(self) -> dict[str, torch.Tensor]:
         self.steps = torch.zeros(self.batch_size[0], dtype=torch.long)

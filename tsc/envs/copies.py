@@ -28,6 +28,10 @@ class SharedCopy(gym.Wrapper):
     floats, or None), drawn in the main process so that a copy's numbers do not
     depend on where it steps."""
 
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.simulator = env.unwrapped  # what read reads, without the walk down the wrappers each step
+
     def read(self, observation: np.ndarray, draws: np.ndarray | None) -> dict[str, Any]:
         return {}
 
@@ -70,36 +74,39 @@ class Copies:
         """Reset the copies of ``which`` (None: all), copy ``i`` with seed ``seeds[i]``:
         ``observation``, ``reward``, ``terminated``, ``truncated`` and ``info``'s keys,
         ``[N, ...]`` each (as every step returns them)."""
+        rows = {}
         for i in _chosen(len(self.envs), which):
             observation, info = self.envs[i].reset(seed=int(seeds[i]), options={"draws": _row(draws, i)})
             self.ended[i] = False
-            self._write(i, observation, 0.0, False, False, info)
-        return self._copied()
+            rows[i] = (observation, 0.0, False, False, info)
+        return self._written(rows)
 
     def step(self, actions: np.ndarray, draws: np.ndarray | None = None,
              active: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Step the ``active`` copies (None: all)."""
-        actions = actions.tolist()  # Python ints: gymnasium checks them fastest
+        rows = {}
         for i in _chosen(len(self.envs), active):
             if self.ended[i]:
                 observation, info = self.envs[i].reset(options={"draws": _row(draws, i)})
-                reward, terminated, truncated = 0.0, False, False
+                rows[i] = (observation, 0.0, False, False, info)
             else:
-                observation, reward, terminated, truncated, info = self.envs[i].step((actions[i], _row(draws, i)))
-            self.ended[i] = terminated or truncated
-            self._write(i, observation, reward, terminated, truncated, info)
-        return self._copied()
+                rows[i] = self.envs[i].step((actions[i], _row(draws, i)))
+            self.ended[i] = rows[i][2] or rows[i][3]
+        return self._written(rows)
 
-    def _write(self, i: int, observation, reward, terminated, truncated, info: dict) -> None:
-        row = {"observation": observation, "reward": float(reward), "terminated": bool(terminated),
-               "truncated": bool(truncated), **info}
-        if not self.arrays:  # the first reset: an array per key, of its value's type
-            self.arrays = {key: np.zeros((len(self.envs), *np.shape(value)), dtype=np.asarray(value).dtype)
-                           for key, value in row.items()}
-        for key, value in row.items():
-            self.arrays[key][i] = value
-
-    def _copied(self) -> dict[str, np.ndarray]:
+    def _written(self, rows: dict[int, tuple]) -> dict[str, np.ndarray]:
+        """The copies' arrays, a copy of each, with the ``rows`` (by copy: observation,
+        reward, terminated, truncated, info) written in, a key at a time."""
+        if rows:
+            observations, rewards, terminated, truncated, infos = zip(*rows.values())
+            columns = {"observation": observations, "reward": rewards, "terminated": terminated,
+                       "truncated": truncated, **{key: [info[key] for info in infos] for key in infos[0]}}
+            if not self.arrays:  # the first reset: an array per key, of its values' type
+                self.arrays = {key: np.zeros((len(self.envs), *np.shape(column[0])), dtype=np.asarray(column[0]).dtype)
+                               for key, column in columns.items()}
+            index = list(rows)
+            for key, column in columns.items():
+                self.arrays[key][index] = column
         return {key: values.copy() for key, values in self.arrays.items()}
 
     def render(self, i: int):

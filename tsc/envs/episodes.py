@@ -173,12 +173,12 @@ class EpisodeEnv(EnvBase):
         box's numbers for its first wish, a row per copy."""
         return self.copies.reset(self._seeds_for(reset), draws, None if reset is None else reset.numpy())
 
-    def step_copies(self, executed: torch.Tensor, active: torch.Tensor | None,
+    def step_copies(self, executed: torch.Tensor | np.ndarray, active: torch.Tensor | None,
                     draws: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Step the ``active`` copies (None: all) with the executed actions: the copies'
         arrays, also ``reward``, ``terminated``, ``truncated``. A copy stepped after
         its episode ended starts another (gymnasium's next-step autoreset)."""
-        return self.copies.step(executed.numpy(), draws, None if active is None else active.numpy())
+        return self.copies.step(np.asarray(executed), draws, None if active is None else np.asarray(active))
 
     @property
     def simulators(self) -> list[gym.Env]:

@@ -17,6 +17,7 @@ intention stays under ``("black_box", ...)``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import gymnasium as gym
@@ -97,14 +98,12 @@ class Operator:
     def __call__(self, pilot: torch.Tensor, rng: CounterRNG, landers: torch.Tensor | None = None) -> torch.Tensor:
         """The operator's actions, given the heuristic pilot's (``[N]``); it remembers
         those of the ``landers`` (a bool mask; None: all)."""
+        u, pick = rng.uniform(), rng.uniform()  # two draws a step whatever the kind, so the stream stays aligned
         wanted = pilot
-        u = rng.uniform()
-        # rng.choice over all 4 actions, as arithmetic: its (1, 4] → 0..3
-        pick = ((rng.uniform() * len(PILOT_ACTIONS)).ceil().long() - 1).clamp(0, len(PILOT_ACTIONS) - 1)
         if self.kind == "laggy":
-            wanted = torch.where(u < self.p, self.last, wanted)
-        elif self.kind == "noisy":
-            wanted = torch.where(u < self.p, pick, wanted)
+            wanted = torch.where(u < self.p, self.last, pilot)
+        elif self.kind == "noisy":  # a uniform action: rng.choice over all four, as arithmetic (u in (0, 1])
+            wanted = torch.where(u < self.p, ((pick * len(PILOT_ACTIONS)).ceil().long() - 1).clamp(min=0), pilot)
         self.last = wanted if landers is None else torch.where(landers, wanted, self.last)
         return wanted
 
@@ -115,12 +114,16 @@ class LanderCopy(SharedCopy):
     ends an episode that landed)."""
 
     def read(self, observation, draws) -> dict:
-        lander = self.unwrapped
-        return {"pilot": heuristic(lander, observation), "resting": not lander.lander.awake}
+        return {"pilot": heuristic(self.simulator, observation), "resting": not self.simulator.lander.awake}
+
+
+# gymnasium's LunarLander-v3 with its time limit, less the wrappers that only check how it is called
+# (the passive env checker, the reset-before-step order): a layer less each per step
+LANDER = dataclasses.replace(gym.spec("LunarLander-v3"), order_enforce=False, disable_env_checker=True)
 
 
 def make_lander(render_mode: str | None) -> LanderCopy:
-    return LanderCopy(gym.make("LunarLander-v3", render_mode=render_mode))
+    return LanderCopy(gym.make(LANDER, render_mode=render_mode))
 
 
 class LunarSharedEnv(EpisodeEnv):
@@ -159,26 +162,27 @@ class LunarSharedEnv(EpisodeEnv):
         the control injects, else noop; success iff the control injects exactly
         when the operator fires. ``steps``: each lander's steps after this one;
         ``active``: the landers to step (None: all)."""
-        wanted = seen["wanted"]
-        executed = torch.where(control == INJECT, wanted, torch.full_like(wanted, NOOP))
-        success = (control == INJECT) == (wanted != NOOP)
+        wanted = seen["wanted"].numpy()
+        inject = control.numpy() == INJECT
+        executed = np.where(inject, wanted, NOOP)
         out = self.step_copies(executed, active)
-        terminated = torch.as_tensor(out["terminated"])
+        terminated = out["terminated"]
         # gymnasium ends an episode at rest (+100, landed) or on a crash / flying off (-100)
-        landed = terminated & torch.as_tensor(out["resting"])
-        return {**self._seen(out), "executed": executed, "success": success,
-                "reward": torch.as_tensor(out["reward"], dtype=torch.float32), "terminated": terminated,
-                "truncated": torch.as_tensor(out["truncated"]) | (steps >= self.max_steps), "landed": landed}
+        return {**self._seen(out), "executed": torch.from_numpy(executed),
+                "success": torch.from_numpy(inject == (wanted != NOOP)),
+                "reward": torch.from_numpy(out["reward"].astype(np.float32)), "terminated": torch.from_numpy(terminated),
+                "truncated": torch.from_numpy(out["truncated"] | (steps.numpy() >= self.max_steps)),
+                "landed": torch.from_numpy(terminated & out["resting"])}
 
     def seen_from(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         return {"wanted": tensordict["black_box", "action"]}
 
     def _seen(self, out: dict[str, np.ndarray], landers: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        return {"observation": torch.as_tensor(out["observation"], dtype=torch.float32),
-                "wanted": self.operator(torch.as_tensor(out["pilot"], dtype=torch.long), self.rng, landers)}
+        return {"observation": torch.from_numpy(out["observation"]),  # float32, as gymnasium's
+                "wanted": self.operator(torch.from_numpy(out["pilot"]), self.rng, landers)}
 
     def black_box_state(self, seen: dict) -> torch.Tensor:
-        return (seen["wanted"] != NOOP).long()
+        return torch.from_numpy((seen["wanted"].numpy() != NOOP).astype(np.int64))
 
     def reset_extras(self, n: int) -> dict[str, torch.Tensor]:
         return {"executed_action": torch.zeros(n, dtype=torch.long), "landed": torch.zeros(n, dtype=torch.bool)}
@@ -217,19 +221,26 @@ class DiscretizeTransform(ControlStateTransform):
         self.edges = [torch.tensor(edges[d], dtype=torch.float32) for d in DIMENSIONS]
         self.bins = [len(e) + 1 for e in self.edges]
         self.num_states = int(np.prod(self.bins))
-        # every coordinate's edges in one row, padded with +inf: one searchsorted bins them all
-        self.edge_rows = torch.full((len(DIMENSIONS), max(self.bins) - 1), math.inf)
+        # every coordinate's edges in one row, padded with NaN (nothing is <= NaN): a state is then a
+        # few array operations over all coordinates at once, in numpy (torch's take longer on arrays this small)
+        self.edge_rows = np.full((len(DIMENSIONS), max(self.bins) - 1), np.nan, dtype=np.float32)
         for i, e in enumerate(self.edges):
-            self.edge_rows[i, :len(e)] = e
-        self.last_bin = torch.tensor(self.bins).unsqueeze(-1) - 1
-        self.radix = torch.tensor([math.prod(self.bins[i + 1:]) for i in range(len(self.bins))])
+            self.edge_rows[i, :len(e)] = e.numpy()
+        self.lengths = np.array([len(e) for e in self.edges])
+        self.radix = np.array([math.prod(self.bins[i + 1:]) for i in range(len(self.bins))]).reshape(-1, 1)
+        self.top = int((self.lengths * self.radix[:, 0]).sum())  # the state of every coordinate's last bin
+
+    def _at_or_above(self, observation: torch.Tensor) -> np.ndarray:
+        """``[..., 6, edges]``: which of each coordinate's edges are at or above it."""
+        return observation.numpy(force=True)[..., :len(DIMENSIONS), None] <= self.edge_rows
 
     def bin_indices(self, observation: torch.Tensor) -> torch.Tensor:
-        """Each coordinate's bin, ``[..., 6]`` (``torch.bucketize`` by its edges)."""
-        coordinates = observation[..., :len(DIMENSIONS)].reshape(-1, len(DIMENSIONS)).T.contiguous()
-        bins = torch.minimum(torch.searchsorted(self.edge_rows, coordinates), self.last_bin)
-        return bins.T.reshape(*observation.shape[:-1], len(DIMENSIONS))
+        """Each coordinate's bin, ``[..., 6]``: ``torch.bucketize`` by its edges, i.e.
+        its edges below the value (all of them for NaN)."""
+        return torch.as_tensor(self.lengths - self._at_or_above(observation).sum(-1))
 
     def state_of(self, observation: torch.Tensor) -> torch.Tensor:
-        """The control state of each observation (mixed radix over the bins)."""
-        return (self.bin_indices(observation) * self.radix).sum(-1)
+        """The control state of each observation (mixed radix over the bins, x most
+        significant): every last bin's state less the edges at or above each coordinate."""
+        state = torch.from_numpy(np.asarray(self.top - (self._at_or_above(observation) * self.radix).sum((-2, -1))))
+        return state if observation.is_cpu else state.to(observation.device)
