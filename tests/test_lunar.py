@@ -55,6 +55,44 @@ def test_discretisation_edges():
         DiscretizeTransform({"z": [0.0]})
 
 
+@pytest.mark.parametrize("edges", [None, {"x": [0.0], "y": [-1.0, 0.0, 1.0, 2.0, 3.0, 4.0]}, {"angle": [0.0, 0.0, 1.0]}])
+def test_the_control_state_is_the_bins_of_torch_bucketize_in_mixed_radix(edges):
+    """The state is computed for all coordinates at once; it must be what binning each
+    with ``torch.bucketize`` gives, on the edges, at the infinities and for NaN too."""
+    d = DiscretizeTransform(edges)
+    obs = torch.randn(3000, 8, generator=torch.Generator().manual_seed(0)) * 3
+    on_edges = torch.tensor([e[0].item() for e in d.edges] + [0.0, 0.0])
+    obs[:100] = on_edges
+    obs[100:200] = torch.nextafter(on_edges, torch.tensor(math.inf))
+    obs[200:300] = torch.nextafter(on_edges, torch.tensor(-math.inf))
+    obs[300:310, :6], obs[310:320, :6], obs[320:330, :3] = math.inf, -math.inf, math.nan
+    bins = torch.stack([torch.bucketize(obs[:, i].contiguous(), e) for i, e in enumerate(d.edges)], -1)
+    expected = torch.zeros(len(obs), dtype=torch.long)
+    for i, b in enumerate(d.bins):
+        expected = expected * b + bins[:, i]
+    assert torch.equal(d.bin_indices(obs), bins)
+    assert torch.equal(d.state_of(obs), expected)
+    assert torch.equal(d.state_of(obs.view(30, 100, 8)), expected.view(30, 100))
+
+
+def test_the_noisy_operators_action_is_rng_choice_over_the_four():
+    keys = derive_keys(0, torch.arange(500))
+    noisy = Operator("noisy", p=1.0, num_landers=500)
+    expected = CounterRNG(keys)
+    expected.uniform()
+    assert torch.equal(noisy(torch.zeros(500, dtype=torch.long), CounterRNG(keys)),
+                       expected.choice(torch.ones(500, 4, dtype=torch.bool)))
+
+
+def test_a_partial_reset_forgets_only_the_reset_landers_last_action():
+    laggy = Operator("laggy", p=0.0, num_landers=3)  # p = 0: it follows the pilot, and remembers
+    laggy.last = torch.tensor([3, 2, 1])
+    laggy.reset(torch.tensor([False, True, False]))
+    assert laggy.last.tolist() == [3, 0, 1]
+    wanted = laggy(torch.tensor([2, 2, 2]), CounterRNG(derive_keys(0, torch.arange(3))), torch.tensor([True, False, False]))
+    assert wanted.tolist() == [2, 2, 2] and laggy.last.tolist() == [2, 0, 1]  # only the lander that started
+
+
 def test_default_edges_are_equal_width_over_the_observation_space():
     low, high = observation_bounds()
     assert low[0] == -2.5 and high[4] == pytest.approx(2 * math.pi)

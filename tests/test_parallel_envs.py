@@ -106,7 +106,7 @@ def test_a_failing_worker_is_raised_here_and_every_worker_ends():
     assert not _workers_alive()
 
 
-def test_copies_in_workers_step_only_the_active_ones():
+def test_copies_in_workers_step_and_reset_only_the_ones_asked():
     from tsc.envs.lunar import LunarSharedEnv
 
     envs = [LunarSharedEnv(3, workers=w) for w in (1, 2)]
@@ -117,12 +117,16 @@ def test_copies_in_workers_step_only_the_active_ones():
             seen = env.start()
             steps = torch.ones(3, dtype=torch.long)
             first = env.advance(torch.ones(3, dtype=torch.long), seen, steps, torch.tensor([True, False, True]))
-            outs.append((seen, first))
-        (seen, first), (seen2, first2) = outs
+            again = env.start(torch.tensor([False, False, True]))  # copy 2 starts another episode
+            outs.append((seen, first, again))
+        (seen, first, again), (seen2, first2, again2) = outs
         for key in first:
             assert torch.equal(first[key], first2[key]), key
+        assert torch.equal(again["observation"], again2["observation"])
         assert torch.equal(first["observation"][1], seen["observation"][1])  # not stepped: as it was
         assert not torch.equal(first["observation"][0], seen["observation"][0])
+        assert torch.equal(again["observation"][:2], first["observation"][:2])  # not reset: as they were
+        assert not torch.equal(again["observation"][2], first["observation"][2])
     finally:
         for env in envs:
             env.close()

@@ -127,7 +127,7 @@ class EpisodeSteps:
         out = self.env.advance_checked(action, self.seen, self.steps, active)
         return {**self._seen(out), "recorded": action, "failure": ~out["success"], "reward": out["reward"],
                 "terminated": out["terminated"], "done": out["terminated"] | out["truncated"],
-                "landed": out.get("landed", torch.zeros_like(out["terminated"]))}
+                "landed": out["landed"] if "landed" in out else torch.zeros_like(out["terminated"])}
 
     def close(self) -> None:
         self.env.close()

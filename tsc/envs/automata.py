@@ -107,7 +107,8 @@ class SharedAutomataEnv(EnvBase):
         control = self.control_initial.clone()
         black_box = self.black_box_initial.clone()
         zeros = torch.zeros(n, dtype=torch.long, device=self.device)
-        # every reset restarts all copies from the initial joint state (executions run in lock-step)
+        # the initial joint state for every copy: in a partial reset TorchRL keeps the values of the copies
+        # outside its "_reset" mask, which are their whole state (the copies share nothing else but the stream)
         out = self._observation(control, black_box, zeros, torch.zeros(n, dtype=torch.bool, device=self.device))
         out.set("done", torch.zeros(n, 1, dtype=torch.bool, device=self.device))
         out.set("terminated", torch.zeros(n, 1, dtype=torch.bool, device=self.device))
