@@ -12,6 +12,7 @@ from tsc import engines
 from tsc.config import Schedule
 from tsc.contract import HookError
 from tsc.core import RunSpec
+from tsc.domains.episodes import EpisodeTrainer
 
 BROKEN = {
     "float_state": r"FloatState.black_box_state returned the state as a float32 tensor of shape \[2\]; it must be "
@@ -59,3 +60,19 @@ def test_a_float_black_box_state_stops_the_run_in_one_line_not_the_process(tmp_p
     assert done.returncode == 2, said[-2000:]
     assert "Traceback" not in said
     assert "[tsc] FloatState.black_box_state returned the state as a float32 tensor" in said
+
+
+def test_a_control_view_or_a_trainer_that_leaves_out_its_hook_is_named():
+    from tsc.envs.episodes import ControlStateTransform
+
+    class Blind(ControlStateTransform):
+        num_states = 1
+
+    with pytest.raises(HookError, match=r"Blind does not define the domain hook\(s\) state_of"):
+        Blind(in_keys=["observation"])
+
+    class NoEpisodes(WalkTrainer):
+        episodes = EpisodeTrainer.episodes
+
+    with pytest.raises(HookError, match=r"NoEpisodes does not define the domain hook\(s\) episodes"):
+        NoEpisodes(WalkScenario(), [RunSpec(seed=0)], Schedule(epochs=1))
