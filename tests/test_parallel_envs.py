@@ -1,10 +1,16 @@
 """The gymnasium domains' copies stepped in worker processes (``env_workers``): the same
 numbers as in one process, in every loop; finished copies left alone with the same
-numbers; a worker's failure raised here, and no worker left behind."""
+numbers; a worker's failure raised here, and no worker left behind, even when the
+main process is killed."""
 
 import importlib.util
 import multiprocessing
+import signal
+import subprocess
+import sys
+import time
 from functools import partial
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -100,7 +106,7 @@ def test_a_failing_worker_is_raised_here_and_every_worker_ends():
     assert not _workers_alive()
 
 
-def test_copies_in_workers_step_only_the_active_ones():
+def test_copies_in_workers_step_and_reset_only_the_ones_asked():
     from tsc.envs.lunar import LunarSharedEnv
 
     envs = [LunarSharedEnv(3, workers=w) for w in (1, 2)]
@@ -111,13 +117,66 @@ def test_copies_in_workers_step_only_the_active_ones():
             seen = env.start()
             steps = torch.ones(3, dtype=torch.long)
             first = env.advance(torch.ones(3, dtype=torch.long), seen, steps, torch.tensor([True, False, True]))
-            outs.append((seen, first))
-        (seen, first), (seen2, first2) = outs
+            again = env.start(torch.tensor([False, False, True]))  # copy 2 starts another episode
+            outs.append((seen, first, again))
+        (seen, first, again), (seen2, first2, again2) = outs
         for key in first:
             assert torch.equal(first[key], first2[key]), key
+        assert torch.equal(again["observation"], again2["observation"])
         assert torch.equal(first["observation"][1], seen["observation"][1])  # not stepped: as it was
         assert not torch.equal(first["observation"][0], seen["observation"][0])
+        assert torch.equal(again["observation"][:2], first["observation"][:2])  # not reset: as they were
+        assert not torch.equal(again["observation"][2], first["observation"][2])
     finally:
         for env in envs:
             env.close()
     assert not _workers_alive()
+
+
+STEPPING = """
+import torch
+from tsc.envs.lunar import LunarSharedEnv
+env = LunarSharedEnv(4, workers=2)
+print(*[p.pid for p in env.copies.processes], flush=True)
+td = env.reset()
+while True:
+    td["action"] = torch.ones(4, dtype=torch.long)
+    td = env.step(td)["next"]
+"""
+
+
+def _running(pid: int) -> bool:
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def test_killing_the_main_process_ends_its_workers_quietly():
+    main = subprocess.Popen([sys.executable, "-c", STEPPING], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    workers = [int(pid) for pid in main.stdout.readline().split()]
+    assert len(workers) == 2
+    time.sleep(1)  # the copies step
+    main.send_signal(signal.SIGTERM)  # the main process dies at once, as with SIGKILL: no clean-up
+    _, said = main.communicate(timeout=60)  # the pipes close when the workers, which share them, have ended too
+    assert "Traceback" not in said and "Error" not in said, said[-2000:]
+    assert not any(_running(pid) for pid in workers)
+
+
+def _first_observations() -> list:
+    from tsc.envs.lunar import LunarSharedEnv
+
+    env = LunarSharedEnv(2, workers=2)
+    try:
+        return env.reset()["observation"].tolist()
+    finally:
+        env.close()
+
+
+def test_copy_workers_start_inside_a_joblib_worker():
+    """The batched launcher runs jobs in loky workers, whose start method the copies' workers take on."""
+    from joblib import Parallel, delayed
+
+    from tsc.envs.lunar import LunarSharedEnv
+
+    alone = LunarSharedEnv(2)
+    assert Parallel(n_jobs=2, backend="loky")([delayed(_first_observations)()]) == [alone.reset()["observation"].tolist()]

@@ -28,6 +28,10 @@ class SharedCopy(gym.Wrapper):
     floats, or None), drawn in the main process so that a copy's numbers do not
     depend on where it steps."""
 
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.simulator = env.unwrapped  # what read reads, without the walk down the wrappers each step
+
     def read(self, observation: np.ndarray, draws: np.ndarray | None) -> dict[str, Any]:
         return {}
 
@@ -45,48 +49,65 @@ def _row(values: np.ndarray | None, i: int):
     return None if values is None else values[i]
 
 
+def _chosen(n: int, which: np.ndarray | None):
+    """The indices of the copies of the mask ``which`` (None: all ``n``)."""
+    return range(n) if which is None else np.flatnonzero(which)
+
+
 class Copies:
     """The copies, stepped one after the other in this process. A copy not stepped
     keeps the values of its last step; a copy stepped after its episode ended starts
     another, as gymnasium's ``SyncVectorEnv`` does with ``AutoresetMode.NEXT_STEP``:
     that step resets it (unseeded) and returns reward 0, neither terminated nor
-    truncated."""
+    truncated. The values are kept in one array per key, written where a copy steps."""
 
     def __init__(self, makers: Sequence[Callable[[], gym.Env]]):
         self.envs = []
         for make in makers:
             env = make()
             self.envs.append(env if isinstance(env, SharedCopy) else SharedCopy(env))
-        self.rows: list[dict[str, Any]] = []
+        self.arrays: dict[str, np.ndarray] = {}
         self.ended = np.zeros(len(self.envs), dtype=bool)
 
-    def reset(self, seeds: Sequence[int], draws: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Reset every copy: ``observation``, ``reward``, ``terminated``, ``truncated`` and
-        ``info``'s keys, ``[N, ...]`` each (as every step returns them)."""
-        self.rows = []
-        self.ended[:] = False
-        for i, (env, seed) in enumerate(zip(self.envs, seeds)):
-            observation, info = env.reset(seed=int(seed), options={"draws": _row(draws, i)})
-            self.rows.append({"observation": observation, "reward": 0.0, "terminated": False, "truncated": False,
-                              **info})
-        return self._stacked()
+    def reset(self, seeds: Sequence[int], draws: np.ndarray | None = None,
+              which: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Reset the copies of ``which`` (None: all), copy ``i`` with seed ``seeds[i]``:
+        ``observation``, ``reward``, ``terminated``, ``truncated`` and ``info``'s keys,
+        ``[N, ...]`` each (as every step returns them)."""
+        rows = {}
+        for i in _chosen(len(self.envs), which):
+            observation, info = self.envs[i].reset(seed=int(seeds[i]), options={"draws": _row(draws, i)})
+            self.ended[i] = False
+            rows[i] = (observation, 0.0, False, False, info)
+        return self._written(rows)
 
     def step(self, actions: np.ndarray, draws: np.ndarray | None = None,
              active: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Step the ``active`` copies (None: all)."""
-        for i in range(len(self.envs)) if active is None else np.flatnonzero(active):
+        rows = {}
+        for i in _chosen(len(self.envs), active):
             if self.ended[i]:
                 observation, info = self.envs[i].reset(options={"draws": _row(draws, i)})
-                reward, terminated, truncated = 0.0, False, False
+                rows[i] = (observation, 0.0, False, False, info)
             else:
-                observation, reward, terminated, truncated, info = self.envs[i].step((actions[i], _row(draws, i)))
-            self.ended[i] = terminated or truncated
-            self.rows[i] = {"observation": observation, "reward": float(reward), "terminated": bool(terminated),
-                            "truncated": bool(truncated), **info}
-        return self._stacked()
+                rows[i] = self.envs[i].step((actions[i], _row(draws, i)))
+            self.ended[i] = rows[i][2] or rows[i][3]
+        return self._written(rows)
 
-    def _stacked(self) -> dict[str, np.ndarray]:
-        return {key: np.stack([row[key] for row in self.rows]) for key in self.rows[0]}
+    def _written(self, rows: dict[int, tuple]) -> dict[str, np.ndarray]:
+        """The copies' arrays, a copy of each, with the ``rows`` (by copy: observation,
+        reward, terminated, truncated, info) written in, a key at a time."""
+        if rows:
+            observations, rewards, terminated, truncated, infos = zip(*rows.values())
+            columns = {"observation": observations, "reward": rewards, "terminated": terminated,
+                       "truncated": truncated, **{key: [info[key] for info in infos] for key in infos[0]}}
+            if not self.arrays:  # the first reset: an array per key, of its values' type
+                self.arrays = {key: np.zeros((len(self.envs), *np.shape(column[0])), dtype=np.asarray(column[0]).dtype)
+                               for key, column in columns.items()}
+            index = list(rows)
+            for key, column in columns.items():
+                self.arrays[key][index] = column
+        return {key: values.copy() for key, values in self.arrays.items()}
 
     def render(self, i: int):
         return self.envs[i].render()
@@ -117,10 +138,13 @@ def _work(pipe, makers: CloudpickleWrapper) -> None:
             if command == "close":
                 break
             pipe.send((True, getattr(copies, command)(*args)))
-    except EOFError:  # the main process has gone: nothing to answer
+    except (EOFError, ConnectionError):  # the main process has gone: nothing to answer, nobody to tell
         pass
     except BaseException:
-        pipe.send((False, traceback.format_exc()))
+        try:
+            pipe.send((False, traceback.format_exc()))
+        except ConnectionError:
+            pass
     finally:
         if copies is not None:
             copies.close()
@@ -131,7 +155,13 @@ def _context(preload: Sequence[str]):
     """``forkserver`` where the system has it, else ``spawn``: a fork of this process
     would copy torch's thread pools. The server imports, once, a main script and
     ``preload`` (the copies' modules), so a worker starts as a fork of it instead of
-    importing them again; preloading counts only before the server's first start."""
+    importing them again; preloading counts only before the server's first start.
+
+    A worker takes on this process's default start method as it starts; one that is
+    not the standard library's (``loky`` in a joblib worker: the batched launcher's)
+    is known there once the module defining it is imported, so the server imports it too."""
+    if multiprocessing.get_start_method(allow_none=True) not in (None, *multiprocessing.get_all_start_methods()):
+        preload = (type(multiprocessing.get_context()).__module__, *preload)
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return multiprocessing.get_context("spawn")
     context = multiprocessing.get_context("forkserver")
@@ -204,19 +234,22 @@ class CopyWorkers:
     def _joined(self) -> dict[str, np.ndarray]:
         return {key: np.concatenate([part[key] for part in self.last]) for key in self.last[0]}
 
-    def reset(self, seeds: Sequence[int], draws: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        self.last = self._call("reset", self._split(np.asarray(seeds), draws), range(len(self.shares)))
+    def _each(self, command: str, which: np.ndarray | None, *values: np.ndarray | None) -> dict[str, np.ndarray]:
+        """``command`` on the copies of ``which`` (None: all): only the workers holding
+        one are asked; the others' copies keep their values."""
+        which = np.ones(len(self), dtype=bool) if which is None else np.asarray(which)
+        asked = [k for k, (start, stop) in enumerate(self.shares) if which[start:stop].any()]
+        for k, answer in zip(asked, self._call(command, self._split(*values, which), asked)):
+            self.last[k] = answer
         return self._joined()
+
+    def reset(self, seeds: Sequence[int], draws: np.ndarray | None = None,
+              which: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        return self._each("reset", which, np.asarray(seeds), draws)
 
     def step(self, actions: np.ndarray, draws: np.ndarray | None = None,
              active: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Only the workers holding an ``active`` copy step; the others' copies keep their values."""
-        active = np.ones(len(self), dtype=bool) if active is None else np.asarray(active)
-        asked = [k for k, (start, stop) in enumerate(self.shares) if active[start:stop].any()]
-        args = self._split(actions, draws, active)
-        for k, answer in zip(asked, self._call("step", args, asked)):
-            self.last[k] = answer
-        return self._joined()
+        return self._each("step", active, actions, draws)
 
     def render(self, i: int):
         k = next(k for k, (start, stop) in enumerate(self.shares) if start <= i < stop)
