@@ -6,6 +6,7 @@ defaults:
   - oracle: teacher
   - heuristic: always
   - learner: iosti
+  - override hydra/sweeper: tsc_batched   # one line naming a sweep's failed jobs, whatever the launcher
   - _self_
 
 seed: 0

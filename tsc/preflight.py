@@ -10,6 +10,7 @@ behind, and the folder is locked before Hydra writes into it.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
@@ -18,6 +19,15 @@ from omegaconf import DictConfig, open_dict, read_write
 
 from tsc.experiment import ConfigError, claim_folder, lock_folder, to_config, validate
 from tsc.scenarios import ScenarioError
+
+
+def written_folder(output_dir: str | None, run_dir: str, chdir: bool | None) -> str:
+    """The folder a run writes into: ``output_dir`` or the run folder; a relative
+    ``output_dir`` is taken in the run folder when Hydra changes into it
+    (``hydra.job.chdir=true``), as the task then writes it."""
+    if not output_dir:
+        return run_dir
+    return str(Path(run_dir) / output_dir) if chdir and not Path(output_dir).is_absolute() else output_dir
 
 
 class Preflight(Callback):
@@ -30,7 +40,7 @@ class Preflight(Callback):
         try:
             cfg = to_config(task)
             validate(cfg)
-            claim_folder(cfg, cfg.output_dir or run_dir)
+            claim_folder(cfg, written_folder(cfg.output_dir, run_dir, config.hydra.job.chdir))
             lock_folder(run_dir)  # Hydra's own folder (.hydra/, train.log), when output_dir is elsewhere
         except (ConfigError, ScenarioError) as err:
             print(f"[tsc] {err}", file=sys.stderr)

@@ -38,6 +38,9 @@ def main(cfg: DictConfig) -> float:
     return metrics["test/failure_pct"]
 
 
+main.__wrapped__.tsc_training = True  # the jobs hydra/launcher=tsc_batched batches (it runs other tasks one by one)
+
+
 def config_dirs(args: list[str]) -> list[str]:
     """The folders given with ``--config-dir``/``-cd`` (Hydra's own option)."""
     folders = [value for flag, value in zip(args, args[1:]) if flag in ("--config-dir", "-cd")]

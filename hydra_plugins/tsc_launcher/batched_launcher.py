@@ -1,40 +1,45 @@
-"""``hydra/launcher=tsc_batched``: a sweep's jobs trained side by side in batches.
+"""``hydra/launcher=tsc_batched``: a sweep's tsc trainings trained side by side in batches.
 
 Jobs that share a learner and schedule, and differ only in use case (automata over
 one action alphabet), seeds, oracle and heuristic settings, become one batched
 computation, split into ``n_jobs`` batches (default: one per core). The batches run
-in local worker processes (``executor: local``, started while the jobs' configs are
-composed), or as submitit jobs (``executor: submitit_local`` or ``slurm``: one
-cluster job per batch). Every job still gets its own Hydra folder and
-``metrics.json``, identical to what the job computes alone. Jobs whose
-``metrics.json`` is already complete are skipped (unless ``force=true``), a folder
-holding another job's results or written by another process is refused, and a job
-that fails (bad config) or a batch that fails (a lost cluster job) fails alone.
+in local worker processes (``executor: local``, forked at launch: they compose the
+jobs' configs with the launcher, then train), or as submitit jobs (``executor:
+submitit_local`` or ``slurm``: one cluster job per batch). Every job still gets its
+own Hydra folder, ``.hydra/`` files and ``metrics.json``, identical to what Hydra and
+the job alone would write (the configs are composed as ``_jobs`` explains). Jobs
+whose ``metrics.json`` is already complete are skipped (unless ``force=true``), a
+folder holding another job's results or written by another process is refused, a
+job that fails (bad config) fails alone, and a batch whose process is lost (killed,
+out of memory, a lost cluster job) loses its own jobs only: each batch writes its
+jobs as soon as it has trained them.
 
-``hydra/sweeper=tsc_batched`` is Hydra's basic sweeper without its pre-pass that
-composes every job once more before launching: this launcher composes and checks
-each job itself. Its ``grids`` add sweeps together instead of crossing them: each
-named grid (a mapping like ``params``) is crossed with ``params`` and the command
-line, and the sweep runs the jobs of every grid (``+experiment=tradeoff``: each
-gate with its own knob's values).
+Any other task function (an app that is not tsc's training) runs one job at a time,
+as Hydra's basic launcher runs it.
 """
 
-
+# (no ``from __future__ import annotations``: Hydra's plugin scan runs this module outside
+# sys.modules, where dataclasses cannot read string annotations)
 import logging
 import os
+import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence
 
-from hydra._internal.core_plugins.basic_sweeper import BasicSweeper, BasicSweeperConf
+from hydra._internal.core_plugins.basic_launcher import BasicLauncher
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
-from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.core.utils import JobReturn, configure_log, filter_overrides, run_job, setup_globals
+from hydra.core.utils import JobReturn, configure_log, filter_overrides, setup_globals
+from hydra.experimental.callback import Callback
 from hydra.plugins.launcher import Launcher
 from hydra.types import HydraContext, TaskFunction
-from omegaconf import DictConfig, OmegaConf, open_dict, read_write
+from omegaconf import DictConfig
+
+from hydra_plugins.tsc_launcher import _jobs, _run
+from hydra_plugins.tsc_launcher._jobs import Job, Planner
+from hydra_plugins.tsc_launcher._pool import ForkPool, SubmititPool
 
 log = logging.getLogger(__name__)
 
@@ -64,62 +69,191 @@ class BatchedLauncherConf:
     submitit: SubmititConf = field(default_factory=SubmititConf)
 
 
-class BatchedSweeper(BasicSweeper):
-    def __init__(self, max_batch_size: Optional[int], params: Optional[Dict[str, str]] = None,
-                 grids: Optional[Dict[str, Dict[str, str]]] = None) -> None:
-        super().__init__(max_batch_size, params)
-        self.grids = grids or {}
-        self.arguments: list[str] = []
-
-    def validate_batch_is_legal(self, batch: Sequence[Sequence[str]]) -> None:
-        """Skipped: the batched launcher composes and checks every job (a bad job fails alone)."""
-
-    def sweep(self, arguments: list[str]) -> Any:
-        self.arguments = list(arguments)  # the command line's, which win over a grid's
-        return super().sweep(arguments)
-
-    def split_arguments(self, overrides: list, max_batch_size: Optional[int]) -> list[list[list[str]]]:
-        """Without grids, Hydra's cartesian product; with grids, the jobs of every grid,
-        each crossed with ``params`` and the command line (a key set in several places:
-        the command line's value, then the grid's, then ``params``'), each job once."""
-        if not self.grids:
-            return BasicSweeper.split_arguments(overrides, max_batch_size)
-        parser = OverridesParser.create(config_loader=self.hydra_context.config_loader)
-        params, command_line = parser.parse_overrides(self._parse_config()), parser.parse_overrides(self.arguments)
-        jobs, seen = [], set()
-        for grid in self.grids.values():
-            mine = parser.parse_overrides([f"{key}={value}" for key, value in grid.items()])
-            for job in BasicSweeper.split_arguments([*params, *mine, *command_line], None)[0]:
-                if tuple(sorted(job)) not in seen:
-                    seen.add(tuple(sorted(job)))
-                    jobs.append(job)
-        return [jobs] if max_batch_size is None else list(self.split_overrides_to_chunks(jobs, max_batch_size))
-
-
-@dataclass
-class BatchedSweeperConf(BasicSweeperConf):
-    _target_: str = "hydra_plugins.tsc_launcher.batched_launcher.BatchedSweeper"
-    # named sweeps whose jobs are added together, each crossed with params and the command line
-    grids: Dict[str, Any] = field(default_factory=dict)
-
-
 ConfigStore.instance().store(group="hydra/launcher", name="tsc_batched", node=BatchedLauncherConf, provider="tsc")
-ConfigStore.instance().store(group="hydra/sweeper", name="tsc_batched", node=BatchedSweeperConf, provider="tsc")
 
 
-def _warm() -> None:
-    """A worker's imports, done while the launcher composes the jobs."""
-    import tsc.experiment  # noqa: F401
-    import tsc.engines.fused  # noqa: F401
+def is_training(task_function: Optional[TaskFunction]) -> bool:
+    """Whether a task function is tsc's training (``tsc.train``), whose jobs are batched."""
+    return bool(getattr(task_function, "tsc_training", False))
 
 
-def _run_group(cfgs: list, progress: Any) -> Any:
-    from tsc.experiment import run_batch
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
-    try:
-        return run_batch(cfgs, progress=progress)
-    except Exception as err:  # noqa: BLE001 - reported per job below
-        return err
+
+def _train_config(task: DictConfig, choices: dict):
+    from tsc.experiment import to_config
+
+    return to_config(task, scenario_file=choices.get("scenario"))
+
+
+def _has_job_hooks(callbacks) -> bool:
+    """Whether a configured callback acts on each job (then each job is composed whole,
+    for its hooks)."""
+    return any(type(c).on_job_start is not Callback.on_job_start or type(c).on_job_end is not Callback.on_job_end
+               for c in getattr(callbacks, "callbacks", []))
+
+
+_planner: Optional[Planner] = None  # the launching planner, inherited by the forked workers
+
+
+def _probe(overrides: list[str], idx: int):
+    return _jobs.probe(_planner, overrides, idx)
+
+
+class BatchedLauncher(Launcher):
+    def __init__(self, n_jobs: int = -1, executor: str = "local", submitit: Optional[DictConfig] = None) -> None:
+        super().__init__()
+        self.n_jobs = n_jobs
+        self.executor = executor
+        self.submitit = submitit
+
+    def setup(self, *, hydra_context: HydraContext, task_function: TaskFunction, config: DictConfig) -> None:
+        self.config = config
+        self.hydra_context = hydra_context
+        self.task_function = task_function
+
+    def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:
+        if not is_training(self.task_function):
+            basic = BasicLauncher()
+            basic.setup(hydra_context=self.hydra_context, task_function=self.task_function, config=self.config)
+            return basic.launch(job_overrides, initial_job_idx)
+        setup_globals()
+        configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
+        start = time.perf_counter()
+        workers = self._workers(len(job_overrides))
+        log.info(f"Launching {len(job_overrides)} jobs as batches (on {workers} workers, {self.executor})")
+        jobs = [Job(initial_job_idx + i, list(o)) for i, o in enumerate(job_overrides)]
+        for job in jobs:
+            log.info(f"\t#{job.idx} : {' '.join(filter_overrides(job.overrides))}")
+        self._check_scenario_files(jobs)
+        global _planner
+        _planner = Planner(self.hydra_context.config_loader, self.config, _train_config,
+                           derive=not _has_job_hooks(self.hydra_context.callbacks))
+        pool = ForkPool(workers) if self.executor == "local" else SubmititPool(self.executor, self.submitit)
+        previous = HydraConfig.instance().cfg
+        try:
+            if isinstance(pool, ForkPool):  # the probes' compositions, beside the bases' here
+                _planner.compose_many = lambda overrides: pool.map([(_probe, (o, jobs[0].idx)) for o in overrides])
+            _planner.plan(jobs)
+            outcomes = self._claim(jobs)
+            steps = {job.idx: _steps(job) for job in jobs if job.idx not in outcomes}  # once each: _split weighs often
+            batches = _split(_groups([job for job in jobs if job.idx in steps]), workers,
+                             lambda batch: sum(steps[job.idx] for job in batch))
+            log.info(f"{len(jobs)} jobs composed and checked in {time.perf_counter() - start:.2f} s: "
+                     f"{len(batches)} batches")
+            tasks = [(_run.train, (self._batch(batch, len(batches)),)) for batch in batches]
+            for batch, result in zip(batches, pool.map(tasks, started=lambda k, pid: _started(batches, k, pid))):
+                for k, job in enumerate(batch):
+                    outcomes[job.idx] = result if isinstance(result, BaseException) else result[k]
+        except BaseException:
+            pool.terminate()
+            raise
+        finally:
+            HydraConfig.instance().cfg = previous
+        pool.close()
+        return [_run.job_return(_planner.bases[job.base] if job.error is None else None, job, outcomes[job.idx])
+                for job in jobs]
+
+    def _workers(self, n: int) -> int:
+        from tsc.core import ConfigError
+
+        if self.executor not in EXECUTORS:
+            raise ConfigError(f"hydra.launcher.executor='{self.executor}' is unknown; choose one of {list(EXECUTORS)}")
+        if self.n_jobs == 0 or self.n_jobs < -1:
+            raise ConfigError(f"hydra.launcher.n_jobs={self.n_jobs}: give the number of batches to run at once "
+                              "(>= 1), or -1 for one per core")
+        workers = _cores() if self.n_jobs == -1 else self.n_jobs
+        if self.executor == "local" and workers > _cores():
+            log.warning(f"hydra.launcher.n_jobs={self.n_jobs}: this machine has {_cores()} cores; "
+                        f"running {_cores()} workers")
+            workers = _cores()
+        return max(1, min(workers, n))
+
+    def _check_scenario_files(self, jobs: list[Job]) -> None:
+        """The scenario files the jobs name, read safely before Hydra reads them (equal
+        keys, an alias bomb): a job whose file is refused fails alone. Swept values
+        (``scenario=glob(du*)``) are known only here."""
+        from tsc.scenarios import ScenarioError, check_scenario_file
+
+        folders = [s.path for s in self.config.hydra.runtime.config_sources if s.schema == "file"]
+        refused: dict[str, Exception] = {}
+        for job in jobs:
+            for line in job.overrides:
+                key, _, name = line.partition("=")
+                if key.lstrip("+") != "scenario" or name in refused:
+                    continue
+                path = next((p for p in (Path(f, "scenario", f"{name}.yaml") for f in folders) if p.is_file()), None)
+                try:
+                    if path is not None:
+                        check_scenario_file(path)
+                except ScenarioError as err:
+                    refused[name] = err
+                if name in refused:
+                    job.error = refused[name]
+
+    def _claim(self, jobs: list[Job]) -> dict[int, Any]:
+        """Each job checked and its folder claimed: the outcomes of those that will not
+        train (refused, or skipped: their metrics.json is complete)."""
+        from tsc.core import PEOPLE, ConfigError
+        from tsc.experiment import claim_folder, say, scenario_of, validate
+
+        outcomes: dict[int, Any] = {}
+        for job in jobs:
+            if job.error is None:
+                base = _planner.bases[job.base]
+                HydraConfig.instance().cfg = base.set_job(job)  # the scenario file a message names
+                try:
+                    validate(job.cfg)
+                    scenario_of(job.cfg)
+                    if job.cfg.oracle.name in PEOPLE:
+                        raise ConfigError(f"oracle={job.cfg.oracle.name}: a person answers one job at a time, in its "
+                                          "own folder: run it with hydra/launcher=basic, not in a batch")
+                    done = claim_folder(job.cfg, job.output_dir)  # this job's results, another job's refused
+                except ValueError as err:  # ConfigError, ScenarioError: this job fails alone
+                    job.error = err
+                else:
+                    if done is not None:
+                        def skip(done=done) -> float:
+                            say(f"[tsc] skipping {job.output_dir}: metrics.json is complete")
+                            return _run.value_of(done)
+
+                        outcomes[job.idx] = _run.write(base, job, skip)
+            if job.error is not None:
+                log.error(f"[tsc] job #{job.idx} fails: {_one_line(job.error)}")
+                outcomes[job.idx] = job.error
+        return outcomes
+
+    def _batch(self, jobs: list[Job], count: int) -> _run.Batch:
+        callbacks = self.hydra_context.callbacks if _has_job_hooks(self.hydra_context.callbacks) else None
+        progress = jobs[0].cfg.progress and ("lines" if count > 1 else True)  # a batch takes its first job's
+        return _run.Batch(jobs, {job.base: _planner.bases[job.base] for job in jobs}, progress, callbacks)
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+def _groups(jobs: list[Job]) -> list[list[Job]]:
+    """The jobs that can train side by side, together (tsc's ``batch_key``)."""
+    from tsc.experiment import batch_key
+
+    groups: dict[str, list[Job]] = defaultdict(list)
+    for job in jobs:
+        groups[batch_key(job.cfg)].append(job)
+    return list(groups.values())
+
+
+def _steps(job: Job) -> int:
+    from tsc.experiment import work_of
+
+    return work_of(job.cfg)
+
+
+def _started(batches: list[list[Job]], k: int, pid: int) -> None:
+    jobs = batches[k]
+    log.info(f"\tbatch {k + 1}/{len(batches)}: {len(jobs)} jobs (#{', #'.join(str(j.idx) for j in jobs)}), "
+             f"{sum(j.cfg.num_seeds for j in jobs)} runs, on worker {pid}")
 
 
 def _halves(group: list, work) -> list[list]:
@@ -162,137 +296,3 @@ def _split(groups: list[list], workers: int, work=len) -> list[list]:
             return groups
 
 
-class _LocalPool:
-    """Worker processes (loky), started at once so their imports overlap the
-    composition of the jobs' configs."""
-
-    def __init__(self, workers: int):
-        from joblib.externals.loky import get_reusable_executor
-
-        self.executor = get_reusable_executor(max_workers=workers)
-        self.warming = [self.executor.submit(_warm) for _ in range(workers)]
-
-    def run(self, tasks: list[list]) -> list:
-        if len(tasks) == 1:
-            return [_run_group(tasks[0], True)]
-        futures = [self.executor.submit(_run_group, t, "lines") for t in tasks]
-        return [f.result() for f in futures]
-
-
-class _SubmititPool:
-    """One submitit job per batch (locally, or on SLURM)."""
-
-    def __init__(self, kind: str, conf: DictConfig):
-        import submitit
-
-        cluster = "local" if kind == "submitit_local" else "slurm"
-        self.executor = submitit.AutoExecutor(folder=str(conf.folder), cluster=cluster)
-        params = {"timeout_min": conf.timeout_min, "cpus_per_task": conf.cpus_per_task, "mem_gb": conf.mem_gb,
-                  "name": "tsc_batch"}
-        if cluster == "slurm":
-            params.update(slurm_partition=conf.partition, slurm_array_parallelism=conf.array_parallelism,
-                          slurm_additional_parameters=OmegaConf.to_container(conf.additional_parameters))
-        self.executor.update_parameters(**params)
-
-    def run(self, tasks: list[list]) -> list:
-        jobs = self.executor.map_array(_run_group, tasks, ["lines"] * len(tasks))
-        log.info(f"submitted {len(jobs)} batches: {', '.join(str(j.job_id) for j in jobs)}")
-        results = []
-        for job in jobs:
-            try:
-                results.append(job.result())
-            except Exception as err:  # noqa: BLE001 - a lost batch fails its jobs alone
-                results.append(err)
-        return results
-
-
-class BatchedLauncher(Launcher):
-    def __init__(self, n_jobs: int = -1, executor: str = "local", submitit: Optional[DictConfig] = None) -> None:
-        super().__init__()
-        if executor not in EXECUTORS:
-            raise ValueError(f"hydra.launcher.executor='{executor}' is unknown; choose one of {list(EXECUTORS)}")
-        self.n_jobs = n_jobs
-        self.executor = executor
-        self.submitit = submitit
-
-    def setup(self, *, hydra_context: HydraContext, task_function: TaskFunction, config: DictConfig) -> None:
-        self.config = config
-        self.hydra_context = hydra_context
-        self.task_function = task_function
-
-    def _task_config(self, overrides: Sequence[str], idx: int) -> DictConfig:
-        sweep_config = self.hydra_context.config_loader.load_sweep_config(self.config, list(overrides))
-        with open_dict(sweep_config):
-            sweep_config.hydra.job.id = idx
-            sweep_config.hydra.job.num = idx
-        return sweep_config
-
-    def _pool(self, workers: int):
-        if self.executor == "local":
-            return _LocalPool(workers)
-        return _SubmititPool(self.executor, self.submitit)
-
-    def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:
-        from tsc.experiment import batch_key, claim_folder, finish, say, scenario_of, to_config, validate, work_of
-
-        setup_globals()
-        configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
-        Path(str(self.config.hydra.sweep.dir)).mkdir(parents=True, exist_ok=True)
-        workers = self.n_jobs if self.n_jobs > 0 else (os.cpu_count() or 1)
-        log.info(f"Launching {len(job_overrides)} jobs as batches (on {workers} workers, {self.executor})")
-        pool = self._pool(min(workers, len(job_overrides)))
-
-        sweep_configs, outcomes, groups = [], {}, defaultdict(list)
-        for i, overrides in enumerate(job_overrides):
-            idx = initial_job_idx + i
-            log.info(f"\t#{idx} : {' '.join(filter_overrides(overrides))}")
-            sweep_config = self._task_config(overrides, idx)
-            sweep_configs.append(sweep_config)
-            HydraConfig.instance().set_config(sweep_config)
-            output_dir = Path(str(sweep_config.hydra.sweep.dir)) / str(sweep_config.hydra.sweep.subdir)
-            task_cfg = sweep_config.copy()
-            with read_write(task_cfg), open_dict(task_cfg):
-                del task_cfg["hydra"]
-            try:
-                cfg = to_config(task_cfg)
-                validate(cfg)
-                scenario_of(cfg)
-                done = claim_folder(cfg, output_dir)  # this job's results, another job's refused
-            except ValueError as err:  # ConfigError, ScenarioError: this job fails alone
-                outcomes[i] = err
-                continue
-            if done is not None:
-                outcomes[i] = ("skipped", done)
-                continue
-            groups[batch_key(cfg)].append((i, cfg))
-
-        steps = {i: work_of(cfg) for group in groups.values() for i, cfg in group}  # once per job: _split sums them often
-        group_list = _split(list(groups.values()), workers, lambda g: sum(steps[i] for i, _ in g)) if groups else []
-        results = pool.run([[cfg for _, cfg in group] for group in group_list]) if group_list else []
-        for group, result in zip(group_list, results):
-            for k, (i, cfg) in enumerate(group):
-                outcomes[i] = result if isinstance(result, BaseException) else ("computed", cfg, result[k])
-
-        returns, errors = [], []
-        for i, sweep_config in enumerate(sweep_configs):
-            outcome = outcomes[i]
-
-            def task(_cfg: DictConfig, outcome=outcome) -> float:
-                if isinstance(outcome, BaseException):
-                    raise outcome
-                if outcome[0] == "skipped":
-                    say(f"[tsc] skipping {HydraConfig.get().runtime.output_dir}: metrics.json is complete")
-                    return outcome[1]["test/failure_pct"]
-                _, cfg, metrics = outcome
-                return finish(cfg, metrics, HydraConfig.get().runtime.output_dir)["test/failure_pct"]
-
-            try:
-                returns.append(run_job(hydra_context=self.hydra_context, task_function=task, config=sweep_config,
-                                       job_dir_key="hydra.sweep.dir", job_subdir_key="hydra.sweep.subdir"))
-            except OSError as err:  # its folder cannot be made: the other jobs still write theirs
-                log.error(f"job #{initial_job_idx + i} could not write its results: {err}")
-                errors.append(err)
-            configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
-        if errors:
-            raise errors[0]
-        return returns
