@@ -72,3 +72,18 @@ def test_each_jobs_config_is_what_hydra_composes(tmp_path, sweep):
             assert base.files(job) == hydras, job.overrides
             theirs = _train_config(ret.cfg, dict(ret.hydra_cfg.hydra.runtime.choices))
             assert job.cfg == theirs and job_of(job.cfg) == job_of(theirs)
+
+
+# Hydra's own launcher suites, as its launcher plugins run them: any app (here Hydra's
+# test apps, which know nothing of tsc) chooses hydra/launcher=tsc_batched, and its jobs
+# run one at a time as the basic launcher runs them.
+@pytest.mark.parametrize("launcher_name, overrides", [("tsc_batched", [])])
+class TestBatchedLauncher(LauncherTestSuite):
+    pass
+
+
+@pytest.mark.parametrize("task_launcher_cfg, extra_flags", [
+    ({"defaults": [{"override hydra/launcher": "tsc_batched"}, {"override hydra/hydra_logging": "hydra_debug"},
+                   {"override hydra/job_logging": "disabled"}]}, ["-m"])])
+class TestBatchedLauncherIntegration(IntegrationTestSuite):
+    pass

@@ -182,27 +182,30 @@ class Planner:
     def _alone(self, job: Job) -> None:
         try:
             config = self.compose(job.overrides, job.idx)
-            self.bases.append(self._base(config, root=config, whole=True))
+            self.bases.append(self._base(container(config), root=config, whole=config))
             job.base, job.parts, job.choices = len(self.bases) - 1, {}, {}
             job.task_overrides = list(config.hydra.overrides.task)
             job.override_dirname = config.hydra.job.override_dirname
-            job.cfg = self._train_config(config)
             self._output_dir(job)
+            job.cfg = self._train_config(config, keep=True)
         except Exception as err:  # noqa: BLE001 - this job fails alone, with Hydra's or the task's message
             job.error = err
 
-    def _base(self, config: DictConfig, root: DictConfig, whole: bool) -> Base:
-        task = container(config)
-        hydra = task.pop("hydra")
+    @staticmethod
+    def _base(tree: dict, root: DictConfig, whole: Optional[DictConfig] = None) -> Base:
+        task = {k: v for k, v in tree.items() if k != "hydra"}
         blocks = {(key, 0): text for key, text in _blocks(task).items()}
-        static = {k: v for k, v in _nested_blocks(hydra, "hydra").items() if k not in PER_JOB}
-        return Base(root, list(task), blocks, static, {}, config=config if whole else None)
+        static = {k: v for k, v in _nested_blocks(tree["hydra"], "hydra").items() if k not in PER_JOB}
+        return Base(root, list(task), blocks, static, {}, config=whole)
 
-    def _train_config(self, config: DictConfig):
-        task = config.copy()
+    def _train_config(self, config: DictConfig, keep: bool = False):
+        """The task's config of a composed job; its ``hydra`` node is dropped (a copy
+        is made where the composed config is ``kept``)."""
+        choices = dict(config.hydra.runtime.choices)
+        task = config.copy() if keep else config
         with read_write(task), open_dict(task):
             del task["hydra"]
-        return self.train_config(task, dict(config.hydra.runtime.choices))
+        return self.train_config(task, choices)
 
     def _output_dir(self, job: Job) -> None:
         """Its folder, as ``run_job`` resolves it (``hydra.sweep.dir``/``subdir``)."""
@@ -237,12 +240,13 @@ class Planner:
         first = group[0]
         try:
             config = self.compose(first.overrides, first.idx)
+            root = OmegaConf.masked_copy(config, "hydra")  # without the task's keys: a setting that reads one fails
+            OmegaConf.copy_cache(from_config=config, to_config=root)  # the same ${now:} as the sweep's
+            base_tree, dirname = container(config), root.hydra.job.config.override_dirname
+            base = self._base(base_tree, root)
             base_cfg = self._train_config(config)
         except Exception:  # noqa: BLE001 - each job is composed alone, and fails with its own message
             return False
-        root = OmegaConf.masked_copy(config, "hydra")  # without the task's keys: a setting that reads one fails
-        OmegaConf.copy_cache(from_config=config, to_config=root)  # the same ${now:} as the sweep's
-        base = self._base(config, root=root, whole=False)
         probes: list[tuple[str, tuple, list[str]]] = []  # (factor, value, overrides)
         for top, positions in factors.items():
             values = {tuple(job.overrides[p] for p in positions) for job in group}
@@ -253,7 +257,6 @@ class Planner:
                     overrides[p] = line
                 probes.append((top, value, overrides))
         composed = self._compose_probes([o for _, _, o in probes], first.idx)
-        base_tree = container(config)
         made: dict[tuple[str, tuple], tuple[int, dict, Any]] = {}
         owner: dict[str, str] = {}  # group choice -> the factor that changes it
         for n, ((top, value, _), result) in enumerate(zip(probes, composed), start=1):
@@ -267,7 +270,6 @@ class Planner:
             base.blocks[top, n] = _blocks({top: tree[top]})[top]
             for g in changes:
                 base.choices.setdefault(g, base_tree["hydra"]["runtime"]["choices"][g])
-        dirname = config.hydra.job.config.override_dirname
         for job in group:  # Hydra's per-job fields, as its composition sets them
             app = [o for o in map(self.parse, job.overrides) if not o.is_hydra_override()]
             job.task_overrides = [o.input_line for o in app]
@@ -316,7 +318,8 @@ def probe(planner: Planner, overrides: Sequence[str], idx: int):
     """A probe's config as a container, and its task config; or the exception."""
     try:
         config = planner.compose(overrides, idx)
-        return container(config), planner._train_config(config)
+        tree = container(config)
+        return tree, planner._train_config(config)
     except Exception as err:  # noqa: BLE001 - the jobs of this value are composed alone
         return err
 
