@@ -2,6 +2,13 @@
 Hydra's own launcher test suites, and any other app's jobs run one at a time."""
 
 import itertools
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -15,7 +22,7 @@ from hydra._internal.callbacks import Callbacks
 
 from hydra_plugins.tsc_launcher._jobs import Job, Planner
 from hydra_plugins.tsc_launcher.batched_launcher import _train_config
-from tests.conftest import ROOT
+from tests.conftest import ROOT, TINY_OVERRIDES
 from tsc.configstore import register_configs
 from tsc.experiment import job_of
 
@@ -87,3 +94,141 @@ class TestBatchedLauncher(LauncherTestSuite):
                    {"override hydra/job_logging": "disabled"}]}, ["-m"])])
 class TestBatchedLauncherIntegration(IntegrationTestSuite):
     pass
+
+
+# -- a sweep's outcome: one line, an exit code ----------------------------------------------
+
+def _train(*args, cwd=ROOT, timeout=600):
+    return subprocess.run([sys.executable, "-m", "tsc.train", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _last_line(stderr: str) -> str:
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    return lines[-1] if lines else ""
+
+
+def _metrics(folder: Path) -> list[Path]:
+    return sorted(folder.glob("*/metrics.json"))
+
+
+@pytest.mark.parametrize("launcher", ["basic", "joblib", "tsc_batched"])
+def test_a_sweeps_failed_jobs_are_named_in_one_line(tmp_path, launcher):
+    proc = _train("-m", "scenario=cases", "heuristic=util", "heuristic.beta=0.5,7", f"hydra/launcher={launcher}",
+                  f"hydra.sweep.dir={tmp_path}", "num_seeds=1", *TINY_OVERRIDES)
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr and "Error executing job" not in proc.stderr, proc.stderr[-3000:]
+    line = _last_line(proc.stderr)
+    assert line.startswith("[tsc] 1 of 2 jobs failed: #1 (") and "heuristic.beta=7" in line, line
+    assert line.endswith(": heuristic.beta=7.0 is outside [0, 1]"), line
+    (done,) = _metrics(tmp_path)  # the good job wrote its results
+    assert json.loads(done.read_text())["config"]["beta"] == 0.5
+
+
+def test_a_batch_refuses_a_person_and_keeps_progress_off(tmp_path):
+    """A person cannot answer inside a batch (their job fails alone); ``progress=false``
+    silences the batches' progress lines; ``n_jobs`` above the cores is clamped."""
+    proc = _train("-m", "scenario=cases", "heuristic=util", "oracle=teacher,human", "heuristic.beta=0.5,0.7",
+                  "progress=false", "hydra/launcher=tsc_batched", "hydra.launcher.n_jobs=100000",
+                  f"hydra.sweep.dir={tmp_path}", "num_seeds=1", *TINY_OVERRIDES)
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr
+    line = _last_line(proc.stderr)
+    assert line.startswith("[tsc] 2 of 4 jobs failed: #2 (") and "; #3 (" in line, line
+    assert line.count("a person answers one job at a time") == 2, line
+    assert len(_metrics(tmp_path)) == 2
+    assert "epoch" not in proc.stdout + proc.stderr
+    assert "hydra.launcher.n_jobs=100000: this machine has" in proc.stdout + proc.stderr
+
+
+def _dup_keys(tmp_path: Path) -> list[str]:
+    (tmp_path / "mine" / "scenario").mkdir(parents=True)
+    (tmp_path / "mine" / "scenario" / "dup.yaml").write_text(
+        (ROOT / "conf" / "scenario" / "cases.yaml").read_text().replace("name: cases\n", "name: a\nname: b\n"))
+    return ["--config-dir", str(tmp_path / "mine"), "scenario=glob(du*)"]
+
+
+@pytest.mark.parametrize("case, message", [
+    ("a folder under /proc", "[tsc] cannot write the run folder /proc/tsc_sweep"),
+    ("equal keys in a globbed scenario", "[tsc] 1 of 1 jobs failed: #0 (scenario=dup"),
+    ("no workers", "[tsc] hydra.launcher.n_jobs=0: give the number of batches to run at once"),
+    ("one output_dir for every job", "[tsc] output_dir=elsewhere: a sweep writes each job into its own folder"),
+])
+def test_batched_sweep_errors_are_one_line(tmp_path, case, message):
+    args = {"a folder under /proc": ["hydra.sweep.dir=/proc/tsc_sweep"],
+            "equal keys in a globbed scenario": _dup_keys(tmp_path),
+            "no workers": ["hydra.launcher.n_jobs=0"],
+            "one output_dir for every job": ["output_dir=elsewhere"]}[case]
+    proc = _train("-m", "heuristic=none,always", "hydra/launcher=tsc_batched", f"hydra.sweep.dir={tmp_path}/s",
+                  *args, "num_seeds=1", *TINY_OVERRIDES, cwd=tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert _last_line(proc.stderr).startswith(message), proc.stderr[-3000:]
+    if case == "equal keys in a globbed scenario":
+        assert "'name' is given twice" in proc.stderr
+    assert not _metrics(tmp_path / "s")
+
+
+# -- lost workers, a killed launcher ----------------------------------------------------------
+
+SLOW = ["learner.engine=forward", "schedule.max_length=19", "schedule.repeats=4", "num_seeds=2"]  # seconds per epoch
+
+
+def _batches(proc, count: int) -> dict[int, int]:
+    """The worker pid of each job, from the launcher's lines, as the batches start."""
+    workers: dict[int, int] = {}
+    deadline = time.time() + 300
+    while len(workers) < count and time.time() < deadline:
+        line = proc.stdout.readline()
+        match = re.search(r"batch \d+/\d+: \d+ jobs \(#(\d+)\), .* on worker (\d+)", line)
+        if match:
+            workers[int(match[1])] = int(match[2])
+    return workers
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_a_lost_worker_loses_only_its_own_batch(tmp_path):
+    """SIGKILL of the worker training one batch: the other batch still finishes and
+    keeps its results, and the lost job is named."""
+    proc = subprocess.Popen([sys.executable, "-m", "tsc.train", "-m", "scenario=cases", "heuristic=none",
+                             "schedule.epochs=3,400", "hydra/launcher=tsc_batched", "hydra.launcher.n_jobs=2",
+                             f"hydra.sweep.dir={tmp_path}", *SLOW, "schedule.test_executions=3",
+                             "schedule.test_steps=10"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    workers = _batches(proc, 2)
+    os.kill(workers[1], signal.SIGKILL)  # the long job's, while the short one still trains
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 1, stderr[-3000:]
+    line = _last_line(stderr)
+    assert line.startswith("[tsc] 1 of 2 jobs failed: #1 (") and f"lost: its worker process (pid {workers[1]}) ended, " \
+        "killed by signal 9" in line, stderr[-3000:]
+    (done,) = _metrics(tmp_path)
+    assert json.loads(done.read_text())["config"]["schedule"]["epochs"] == 3
+
+
+def test_workers_end_with_the_launcher_and_a_busy_folder_is_refused(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "tsc.train", "-m", "scenario=cases", "heuristic=none,always",
+                             "schedule.epochs=400", "hydra/launcher=tsc_batched", "hydra.launcher.n_jobs=2",
+                             f"hydra.sweep.dir={tmp_path}", *SLOW, *TINY_OVERRIDES[3:]],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        workers = _batches(proc, 2)
+        assert len(workers) == 2
+        second = _train("-m", "scenario=cases", "heuristic=none,always", "hydra/launcher=tsc_batched",
+                        f"hydra.sweep.dir={tmp_path}", *TINY_OVERRIDES)
+        assert second.returncode == 2 and "Traceback" not in second.stderr, second.stderr[-3000:]
+        assert _last_line(second.stderr) == f"[tsc] another tsc run is writing into {tmp_path}: wait for it, " \
+            "or use another folder"
+    finally:
+        proc.kill()
+        proc.wait()
+    deadline = time.time() + 30
+    while any(map(_alive, workers.values())) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not any(map(_alive, workers.values())), "the workers outlived their launcher"

@@ -91,6 +91,12 @@ def test_batched_jobs_equal_jobs_alone(tmp_path):
     batched, alone = _jobs(tmp_path / "b"), _jobs(tmp_path / "a")
     assert len(batched) == 8
     assert sorted(batched) == sorted(alone)  # same job folders
+    for name in batched:  # the same stored config as Hydra's own launcher writes (hydra.yaml: tests/test_launcher.py)
+        for stored in ("config.yaml", "overrides.yaml"):
+            assert (tmp_path / "b" / name / ".hydra" / stored).read_text() == \
+                (tmp_path / "a" / name / ".hydra" / stored).read_text(), (name, stored)
+        assert json.loads((tmp_path / "b" / name / "metrics.json").read_text())["job"] == \
+            json.loads((tmp_path / "a" / name / "metrics.json").read_text())["job"]
     for name, metrics in batched.items():
         twin = alone[name]
         assert metrics["time/batched_runs"] == 16 and twin["time/batched_runs"] == 2  # both use cases in one batch
@@ -113,12 +119,16 @@ def test_scenario_files_without_a_name_are_named_by_their_file_in_a_batch(tmp_pa
     assert names == {"mycases": "mycases", "mystrategy": "mystrategy"}
 
 
-def test_a_failing_job_fails_alone(tmp_path):
-    proc = _sweep("scenario=cases", "heuristic.beta=0.5,7", "heuristic=util", "hydra/launcher=tsc_batched",
-                  f"hydra.sweep.dir={tmp_path}", *TINY_OVERRIDES)
-    assert proc.returncode != 0 and "heuristic.beta=7.0 is outside [0, 1]" in proc.stderr
-    jobs = _jobs(tmp_path)
-    assert len(jobs) == 1 and next(iter(jobs.values()))["config"]["beta"] == 0.5
+def test_chdir_with_a_relative_output_dir_locks_the_folder_it_writes(tmp_path):
+    """With hydra.job.chdir=true a relative output_dir is written in the run folder:
+    that folder is the one claimed and locked, not one beside the command."""
+    proc = subprocess.run([sys.executable, "-m", "tsc.train", "hydra.job.chdir=true", "output_dir=rel_out",
+                           f"hydra.run.dir={tmp_path}/run", "logger=none", "num_seeds=1", *TINY_OVERRIDES],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (tmp_path / "run" / "rel_out" / "metrics.json").is_file()
+    assert (tmp_path / "run" / "rel_out" / ".tsc.lock").is_file()
+    assert not (tmp_path / "rel_out").exists()
 
 
 def test_long_overrides_get_short_distinct_job_folders(tmp_path):

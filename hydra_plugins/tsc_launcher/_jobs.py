@@ -238,60 +238,42 @@ class Planner:
         if factors is None:
             return False
         first = group[0]
-        try:
-            config = self.compose(first.overrides, first.idx)
-            root = OmegaConf.masked_copy(config, "hydra")  # without the task's keys: a setting that reads one fails
-            OmegaConf.copy_cache(from_config=config, to_config=root)  # the same ${now:} as the sweep's
-            base_tree, dirname = container(config), root.hydra.job.config.override_dirname
-            base = self._base(base_tree, root)
-            base_cfg = self._train_config(config)
-        except Exception:  # noqa: BLE001 - each job is composed alone, and fails with its own message
+        probes = _probes(group, factors)
+        results = self._compose_all([first.overrides, *(overrides for _, _, overrides in probes)], first.idx)
+        if any(isinstance(result, BaseException) for result in results):
+            return False  # each job is composed alone, and fails with its own message
+        (tree, base_cfg, root), probed = results[0], results[1:]
+        base = self._base(tree, root)
+        made = _take_probes(base, tree, probes, probed)
+        if made is None or not all(hasattr(base_cfg, top) for top in factors):
             return False
-        probes: list[tuple[str, tuple, list[str]]] = []  # (factor, value, overrides)
-        for top, positions in factors.items():
-            values = {tuple(job.overrides[p] for p in positions) for job in group}
-            values.discard(tuple(first.overrides[p] for p in positions))
-            for value in sorted(values):
-                overrides = list(first.overrides)
-                for p, line in zip(positions, value):
-                    overrides[p] = line
-                probes.append((top, value, overrides))
-        composed = self._compose_probes([o for _, _, o in probes], first.idx)
-        made: dict[tuple[str, tuple], tuple[int, dict, Any]] = {}
-        owner: dict[str, str] = {}  # group choice -> the factor that changes it
-        for n, ((top, value, _), result) in enumerate(zip(probes, composed), start=1):
-            if isinstance(result, BaseException):
-                return False
-            tree, cfg = result
-            changes = _local(base_tree, tree, top)
-            if changes is None or any(owner.setdefault(g, top) != top for g in changes):
-                return False
-            made[top, value] = (n, changes, cfg)
-            base.blocks[top, n] = _blocks({top: tree[top]})[top]
-            for g in changes:
-                base.choices.setdefault(g, base_tree["hydra"]["runtime"]["choices"][g])
+        dirname = root.hydra.job.config.override_dirname
         for job in group:  # Hydra's per-job fields, as its composition sets them
             app = [o for o in map(self.parse, job.overrides) if not o.is_hydra_override()]
             job.task_overrides = [o.input_line for o in app]
             job.override_dirname = get_overrides_dirname(overrides=app, exclude_keys=list(dirname.exclude_keys),
                                                          item_sep=dirname.item_sep, kv_sep=dirname.kv_sep)
-        if not all(hasattr(base_cfg, top) for top in factors) or not self._settles(base, first):
+        if not self._settles(base, first):
             return False
         for job in group:
-            job.base, fields = len(self.bases) - 1, {}
-            for top, positions in factors.items():
-                probe = made.get((top, tuple(job.overrides[p] for p in positions)))
-                if probe is not None:
-                    n, changes, cfg = probe
-                    job.parts[top] = n
-                    job.choices.update(changes)
-                    fields[top] = getattr(cfg, top)
-            try:
-                job.cfg = dataclasses.replace(base_cfg, **fields) if fields else base_cfg
-                self._output_dir(job)
-            except Exception as err:  # noqa: BLE001 - the task's check of the combination (__post_init__), or its folder
-                job.error = err
+            self._combine(job, factors, made, base_cfg)
         return True
+
+    def _combine(self, job: Job, factors: dict[str, list[int]], made: dict, base_cfg) -> None:
+        """A derived job: its base with each factor's key from the probe of its value."""
+        job.base, fields = len(self.bases) - 1, {}
+        for top, positions in factors.items():
+            probe = made.get((top, tuple(job.overrides[p] for p in positions)))
+            if probe is not None:
+                n, changes, cfg = probe
+                job.parts[top] = n
+                job.choices.update(changes)
+                fields[top] = getattr(cfg, top)
+        try:
+            job.cfg = dataclasses.replace(base_cfg, **fields) if fields else base_cfg
+            self._output_dir(job)
+        except Exception as err:  # noqa: BLE001 - the task's check of the combination (__post_init__), or its folder
+            job.error = err
 
     def _settles(self, base: Base, first: Job) -> bool:
         """Adds a derived group's base if what ``run_job`` resolves (the folder, the
@@ -308,20 +290,54 @@ class Planner:
             return False
         return True
 
-    def _compose_probes(self, overrides: list[list[str]], idx: int) -> list:
-        if self.compose_many is not None and overrides:
+    def _compose_all(self, overrides: list[list[str]], idx: int) -> list:
+        if self.compose_many is not None:
             return self.compose_many(overrides)
-        return [probe(self, o, idx) for o in overrides]
+        return [composed(self, o, idx) for o in overrides]
 
 
-def probe(planner: Planner, overrides: Sequence[str], idx: int):
-    """A probe's config as a container, and its task config; or the exception."""
+def composed(planner: Planner, overrides: Sequence[str], idx: int):
+    """A composed job as (its container, its task config, its ``{hydra: ...}`` root);
+    or the exception."""
     try:
         config = planner.compose(overrides, idx)
+        root = OmegaConf.masked_copy(config, "hydra")  # without the task's keys: a setting that reads one fails
+        OmegaConf.copy_cache(from_config=config, to_config=root)  # the same ${now:} as the sweep's
         tree = container(config)
-        return tree, planner._train_config(config)
+        return tree, planner._train_config(config), root
     except Exception as err:  # noqa: BLE001 - the jobs of this value are composed alone
         return err
+
+
+def _probes(group: list[Job], factors: dict[str, list[int]]) -> list[tuple[str, tuple, list[str]]]:
+    """(factor, value, overrides) of each probe: the first job's overrides with each
+    other value of each factor."""
+    first, probes = group[0], []
+    for top, positions in factors.items():
+        values = {tuple(job.overrides[p] for p in positions) for job in group}
+        values.discard(tuple(first.overrides[p] for p in positions))
+        for value in sorted(values):
+            overrides = list(first.overrides)
+            for p, line in zip(positions, value):
+                overrides[p] = line
+            probes.append((top, value, overrides))
+    return probes
+
+
+def _take_probes(base: Base, base_tree: dict, probes: list, results: list) -> dict | None:
+    """Each probe's (number, group choices it changes, task config), by (factor, value),
+    its factor's YAML block added to the base; None if a probe is not local to its
+    factor, or two factors change the same group choice."""
+    made, owner = {}, {}  # owner: group choice -> the factor that changes it
+    for n, ((top, value, _), (tree, cfg, _)) in enumerate(zip(probes, results), start=1):
+        changes = _local(base_tree, tree, top)
+        if changes is None or any(owner.setdefault(g, top) != top for g in changes):
+            return None
+        made[top, value] = (n, changes, cfg)
+        base.blocks[top, n] = _blocks({top: tree[top]})[top]
+        for g in changes:
+            base.choices.setdefault(g, base_tree["hydra"]["runtime"]["choices"][g])
+    return made
 
 
 def _per_job_free(hydra: dict) -> dict:

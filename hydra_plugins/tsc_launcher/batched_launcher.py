@@ -97,8 +97,8 @@ def _has_job_hooks(callbacks) -> bool:
 _planner: Optional[Planner] = None  # the launching planner, inherited by the forked workers
 
 
-def _probe(overrides: list[str], idx: int):
-    return _jobs.probe(_planner, overrides, idx)
+def _compose(overrides: list[str], idx: int):
+    return _jobs.composed(_planner, overrides, idx)
 
 
 class BatchedLauncher(Launcher):
@@ -133,8 +133,8 @@ class BatchedLauncher(Launcher):
         pool = ForkPool(workers) if self.executor == "local" else SubmititPool(self.executor, self.submitit)
         previous = HydraConfig.instance().cfg
         try:
-            if isinstance(pool, ForkPool):  # the probes' compositions, beside the bases' here
-                _planner.compose_many = lambda overrides: pool.map([(_probe, (o, jobs[0].idx)) for o in overrides])
+            if isinstance(pool, ForkPool):  # the workers compose the bases and probes, then train
+                _planner.compose_many = lambda overrides: pool.map([(_compose, (o, jobs[0].idx)) for o in overrides])
             _planner.plan(jobs)
             outcomes = self._claim(jobs)
             steps = {job.idx: _steps(job) for job in jobs if job.idx not in outcomes}  # once each: _split weighs often
