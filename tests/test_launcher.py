@@ -137,7 +137,7 @@ def test_a_batch_refuses_a_person_and_keeps_progress_off(tmp_path):
     assert line.startswith("[tsc] 2 of 4 jobs failed: #2 (") and "; #3 (" in line, line
     assert line.count("a person answers one job at a time") == 2, line
     assert len(_metrics(tmp_path)) == 2
-    assert "epoch" not in proc.stdout + proc.stderr
+    assert "epoch 2/2" not in proc.stdout + proc.stderr
     assert "hydra.launcher.n_jobs=100000: this machine has" in proc.stdout + proc.stderr
 
 

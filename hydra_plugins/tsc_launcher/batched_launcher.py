@@ -177,20 +177,19 @@ class BatchedLauncher(Launcher):
         from tsc.scenarios import ScenarioError, check_scenario_file
 
         folders = [s.path for s in self.config.hydra.runtime.config_sources if s.schema == "file"]
-        refused: dict[str, Exception] = {}
+        checked: dict[str, Optional[Exception]] = {}  # scenario name -> why its file is refused (None: it is not)
         for job in jobs:
             for line in job.overrides:
                 key, _, name = line.partition("=")
-                if key.lstrip("+") != "scenario" or name in refused:
+                if key.lstrip("+") != "scenario":
                     continue
-                path = next((p for p in (Path(f, "scenario", f"{name}.yaml") for f in folders) if p.is_file()), None)
-                try:
-                    if path is not None:
-                        check_scenario_file(path)
-                except ScenarioError as err:
-                    refused[name] = err
-                if name in refused:
-                    job.error = refused[name]
+                if name not in checked:
+                    path = next((p for p in (Path(f, "scenario", f"{name}.yaml") for f in folders) if p.is_file()), None)
+                    try:
+                        checked[name] = check_scenario_file(path) if path is not None else None
+                    except ScenarioError as err:
+                        checked[name] = err
+                job.error = job.error or checked[name]
 
     def _claim(self, jobs: list[Job]) -> dict[int, Any]:
         """Each job checked and its folder claimed: the outcomes of those that will not
