@@ -87,8 +87,7 @@ class Base:
     blocks: dict[tuple[str, int], str]  # config.yaml's lines per (key, probe); probe 0: the base itself
     hydra_blocks: dict[str, str]  # hydra.yaml's lines per key of Hydra's config but PER_JOB
     choices: dict[str, str]  # the group choices its probes change, with the base's values
-    # the composition's hooks: run_job's callbacks get the job's whole config (a job composed alone)
-    config: Optional[DictConfig] = None
+    config: Optional[DictConfig] = None  # a job composed alone: its whole config (for callbacks, JobReturn)
 
     def set_job(self, job: "Job") -> DictConfig:
         """Its root with the job's per-job fields (as Hydra's composition, the launcher
@@ -129,7 +128,7 @@ class Job:
     error: Optional[BaseException] = None
 
 
-Compose = Callable[[Sequence[Sequence[str]]], list]  # job overrides -> composed configs (or exceptions), in order
+Compose = Callable[[Sequence[Sequence[str]]], list]  # jobs' overrides -> what `composed` gives for each, in order
 
 
 class Planner:
@@ -138,9 +137,9 @@ class Planner:
     ``train_config(task, choices)``: the task's own config of a composed job (its
     config without ``hydra``), e.g. tsc's TrainConfig, or raises; the derived jobs'
     are made of their base's and probes' with ``dataclasses.replace``, so it must be
-    a dataclass whose fields are the config's top-level keys. ``compose_many``
-    composes probes (in worker processes, say), giving containers; the bases are
-    composed here."""
+    a dataclass whose fields are the config's top-level keys. ``compose_many``, if
+    set, composes a derived group's base and probes at once (in worker processes,
+    say); jobs composed alone are composed here."""
 
     def __init__(self, config_loader, master: DictConfig, train_config: Callable, derive: bool = True):
         self.loader = config_loader

@@ -48,8 +48,12 @@ class ForkPool:
         todo = list(range(len(tasks)))
         busy: dict[int, int] = {}  # worker index -> task index
         while todo or busy:
-            for w, (process, conn) in enumerate(self.workers):
+            for w in range(len(self.workers)):
                 if w not in busy and todo:
+                    if not self.workers[w][0].is_alive():  # ended while idle (killed): a fresh one takes the task
+                        self.workers[w][0].join()
+                        self.workers[w] = self._start()
+                    process, conn = self.workers[w]
                     busy[w] = todo.pop(0)
                     conn.send(tasks[busy[w]])
                     if started is not None:
