@@ -18,6 +18,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.core.utils import run_job
 from hydra.test_utils.launcher_common_tests import IntegrationTestSuite, LauncherTestSuite
 from hydra.types import HydraContext, RunMode
+from hydra.version import VersionBase
 from hydra._internal.callbacks import Callbacks
 
 from hydra_plugins.tsc_launcher._jobs import Job, Planner
@@ -47,6 +48,7 @@ SWEEPS = {
 }
 
 
+@pytest.mark.usefixtures("hydra_restore_singletons")
 @pytest.mark.parametrize("sweep", SWEEPS)
 def test_each_jobs_config_is_what_hydra_composes(tmp_path, sweep):
     """Every job's stored files (.hydra/config.yaml, hydra.yaml, overrides.yaml), folder,
@@ -84,11 +86,20 @@ def test_each_jobs_config_is_what_hydra_composes(tmp_path, sweep):
 # Hydra's own launcher suites, as its launcher plugins run them: any app (here Hydra's
 # test apps, which know nothing of tsc) chooses hydra/launcher=tsc_batched, and its jobs
 # run one at a time as the basic launcher runs them.
+@pytest.fixture
+def hydras_defaults():
+    """Hydra's suites expect a fresh process's version base (their apps name none);
+    tsc's own tests set 1.3 in this process."""
+    VersionBase.set_instance(VersionBase())
+
+
+@pytest.mark.usefixtures("hydras_defaults")
 @pytest.mark.parametrize("launcher_name, overrides", [("tsc_batched", [])])
 class TestBatchedLauncher(LauncherTestSuite):
     pass
 
 
+@pytest.mark.usefixtures("hydras_defaults")
 @pytest.mark.parametrize("task_launcher_cfg, extra_flags", [
     ({"defaults": [{"override hydra/launcher": "tsc_batched"}, {"override hydra/hydra_logging": "hydra_debug"},
                    {"override hydra/job_logging": "disabled"}]}, ["-m"])])
@@ -150,7 +161,7 @@ def _dup_keys(tmp_path: Path) -> list[str]:
 
 @pytest.mark.parametrize("case, message", [
     ("a folder under /proc", "[tsc] cannot write the run folder /proc/tsc_sweep"),
-    ("equal keys in a globbed scenario", "[tsc] 1 of 1 jobs failed: #0 (scenario=dup"),
+    ("equal keys in a globbed scenario", "[tsc] 2 of 2 jobs failed: #0 (scenario=dup"),
     ("no workers", "[tsc] hydra.launcher.n_jobs=0: give the number of batches to run at once"),
     ("one output_dir for every job", "[tsc] output_dir=elsewhere: a sweep writes each job into its own folder"),
 ])
@@ -159,8 +170,8 @@ def test_batched_sweep_errors_are_one_line(tmp_path, case, message):
             "equal keys in a globbed scenario": _dup_keys(tmp_path),
             "no workers": ["hydra.launcher.n_jobs=0"],
             "one output_dir for every job": ["output_dir=elsewhere"]}[case]
-    proc = _train("-m", "heuristic=none,always", "hydra/launcher=tsc_batched", f"hydra.sweep.dir={tmp_path}/s",
-                  *args, "num_seeds=1", *TINY_OVERRIDES, cwd=tmp_path)
+    proc = _train("-m", *args, "heuristic=none,always", "hydra/launcher=tsc_batched", f"hydra.sweep.dir={tmp_path}/s",
+                  "num_seeds=1", *TINY_OVERRIDES, cwd=tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
     assert _last_line(proc.stderr).startswith(message), proc.stderr[-3000:]
     if case == "equal keys in a globbed scenario":
