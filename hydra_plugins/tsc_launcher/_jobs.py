@@ -100,8 +100,8 @@ class Base:
                 hydra.runtime.choices[group] = value
             hydra.job.id = job.idx
             hydra.job.num = job.idx
-            if job.output_dir is not None:
-                hydra.runtime.output_dir = os.path.abspath(job.output_dir)
+            # run_job's; missing (???) while the folder itself is resolved, as in Hydra's composition
+            hydra.runtime.output_dir = os.path.abspath(job.output_dir) if job.output_dir is not None else "???"
         return self.root
 
     def files(self, job: "Job") -> dict[str, str]:
@@ -210,7 +210,8 @@ class Planner:
         """Its folder, as ``run_job`` resolves it (``hydra.sweep.dir``/``subdir``)."""
         from hydra.core.hydra_config import HydraConfig
 
-        root = self.bases[job.base].set_job(dataclasses.replace(job, output_dir=None))
+        job.output_dir = None
+        root = self.bases[job.base].set_job(job)
         HydraConfig.instance().cfg = root  # the hydra: resolver reads the job's config, as in run_job
         job.output_dir = os.path.join(str(OmegaConf.select(root, "hydra.sweep.dir")),
                                       str(OmegaConf.select(root, "hydra.sweep.subdir")))

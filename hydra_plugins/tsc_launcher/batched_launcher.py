@@ -133,13 +133,7 @@ class BatchedLauncher(Launcher):
         pool = ForkPool(workers) if self.executor == "local" else SubmititPool(self.executor, self.submitit)
         previous = HydraConfig.instance().cfg
         try:
-            if isinstance(pool, ForkPool):  # the workers compose the bases and probes, then train
-                _planner.compose_many = lambda overrides: pool.map([(_compose, (o, jobs[0].idx)) for o in overrides])
-            _planner.plan(jobs)
-            outcomes = self._claim(jobs)
-            steps = {job.idx: _steps(job) for job in jobs if job.idx not in outcomes}  # once each: _split weighs often
-            batches = _split(_groups([job for job in jobs if job.idx in steps]), workers,
-                             lambda batch: sum(steps[job.idx] for job in batch))
+            outcomes, batches = self._prepare(jobs, pool, workers)
             log.info(f"{len(jobs)} jobs composed and checked in {time.perf_counter() - start:.2f} s: "
                      f"{len(batches)} batches")
             tasks = [(_run.train, (self._batch(batch, len(batches)),)) for batch in batches]
@@ -154,6 +148,18 @@ class BatchedLauncher(Launcher):
         pool.close()
         return [_run.job_return(_planner.bases[job.base] if job.error is None else None, job, outcomes[job.idx])
                 for job in jobs]
+
+    def _prepare(self, jobs: list[Job], pool, workers: int) -> tuple[dict[int, Any], list[list[Job]]]:
+        """The jobs composed, checked and claimed: the outcomes of those that will not
+        train, and the batches of the others."""
+        if isinstance(pool, ForkPool):  # the workers compose the bases and probes, then train
+            _planner.compose_many = lambda overrides: pool.map([(_compose, (o, jobs[0].idx)) for o in overrides])
+        _planner.plan(jobs)
+        outcomes = self._claim(jobs)
+        steps = {job.idx: _steps(job) for job in jobs if job.idx not in outcomes}  # once each: _split weighs often
+        batches = _split(_groups([job for job in jobs if job.idx in steps]), workers,
+                         lambda batch: sum(steps[job.idx] for job in batch))
+        return outcomes, batches
 
     def _workers(self, n: int) -> int:
         from tsc.core import ConfigError
@@ -219,7 +225,7 @@ class BatchedLauncher(Launcher):
 
                         outcomes[job.idx] = _run.write(base, job, skip)
             if job.error is not None:
-                log.error(f"[tsc] job #{job.idx} fails: {_one_line(job.error)}")
+                log.error(f"[tsc] job #{job.idx} fails: {one_line(job.error)}")
                 outcomes[job.idx] = job.error
         return outcomes
 
@@ -229,7 +235,8 @@ class BatchedLauncher(Launcher):
         return _run.Batch(jobs, {job.base: _planner.bases[job.base] for job in jobs}, progress, callbacks)
 
 
-def _one_line(err: BaseException) -> str:
+def one_line(err: BaseException) -> str:
+    """An error's message on one line (Hydra's span several)."""
     return " ".join(str(err).split()) or type(err).__name__
 
 

@@ -36,7 +36,7 @@ from hydra.errors import HydraException
 from hydra.types import HydraContext, TaskFunction
 from omegaconf import DictConfig, OmegaConf
 
-from hydra_plugins.tsc_launcher.batched_launcher import BatchedLauncher, is_training
+from hydra_plugins.tsc_launcher.batched_launcher import BatchedLauncher, is_training, one_line
 
 
 @dataclass
@@ -77,7 +77,7 @@ class BatchedSweeper(BasicSweeper):
             try:
                 super().validate_batch_is_legal([overrides])
             except HydraException as err:
-                raise HydraException(f"job #{self.validated} ({' '.join(overrides)}): {_one_line(err)}") from None
+                raise HydraException(f"job #{self.validated} ({' '.join(overrides)}): {one_line(err)}") from None
             self.validated += 1
 
     def sweep(self, arguments: list[str]) -> Any:
@@ -90,7 +90,7 @@ class BatchedSweeper(BasicSweeper):
             _stop("[tsc] interrupted: the jobs that finished keep their results (running the sweep again "
                   "skips them)", 130)
         except (ValueError, HydraException, OSError) as err:  # ConfigError, a composition error, a folder
-            _stop(f"[tsc] {_one_line(err)}", 1 if isinstance(err, OSError) else 2)
+            _stop(f"[tsc] {one_line(err)}", 1 if isinstance(err, OSError) else 2)
 
     def _sweep_trainings(self, arguments: list[str]) -> list:
         """Hydra's basic sweep, with tsc's checks, every job run, and the failures named."""
@@ -116,7 +116,7 @@ class BatchedSweeper(BasicSweeper):
         if failed:
             user = all(isinstance(err, (ValueError, HydraException)) for _, _, err in failed)
             _stop(f"[tsc] {len(failed)} of {done} jobs failed: "
-                  + "; ".join(f"#{i} ({' '.join(filter_overrides(o))}): {_one_line(err)}" for i, o, err in failed),
+                  + "; ".join(f"#{i} ({' '.join(filter_overrides(o))}): {one_line(err)}" for i, o, err in failed),
                   2 if user else 1)
         return returns
 
@@ -136,10 +136,6 @@ class BatchedSweeper(BasicSweeper):
                     seen.add(tuple(sorted(job)))
                     jobs.append(job)
         return [jobs] if max_batch_size is None else list(self.split_overrides_to_chunks(jobs, max_batch_size))
-
-
-def _one_line(err: BaseException) -> str:
-    return " ".join(str(err).split()) or type(err).__name__
 
 
 def _stop(line: str, code: int) -> None:
