@@ -41,7 +41,9 @@ configs = ["tsc.conf"] + sorted("tsc.conf." + ".".join(p.relative_to("conf").par
                                 for p in Path("conf").rglob("*") if p.is_dir())
 
 setup(
-    packages=find_packages(include=["tsc", "tsc.*"]) + find_namespace_packages(include=["hydra_plugins", "hydra_plugins.*"])
+    # hydra_plugins itself too: an editable install then lists the launcher in that namespace, so that Hydra
+    # finds it from any folder and for any app
+    packages=find_packages(include=["tsc", "tsc.*"]) + find_namespace_packages(include=["hydra_plugins*"])
     + ["tsc.data"] + configs,
     package_dir={"tsc.conf": "conf"},
     include_package_data=False,  # exactly the package_data below (not the C++ source)
