@@ -138,16 +138,17 @@ def test_a_sweeps_failed_jobs_are_named_in_one_line(tmp_path, launcher):
 
 def test_a_batch_refuses_a_person_and_keeps_progress_off(tmp_path):
     """A person cannot answer inside a batch (their job fails alone); ``progress=false``
-    silences the batches' progress lines; ``n_jobs`` above the cores is clamped."""
+    silences the batches' progress lines; ``n_jobs`` above the cores is clamped; with
+    ``hydra.job.chdir=true`` and a relative sweep folder each job still writes its own."""
     proc = _train("-m", "scenario=cases", "heuristic=util", "oracle=teacher,human", "heuristic.beta=0.5,0.7",
                   "progress=false", "hydra/launcher=tsc_batched", "hydra.launcher.n_jobs=100000",
-                  f"hydra.sweep.dir={tmp_path}", "num_seeds=1", *TINY_OVERRIDES)
+                  "hydra.sweep.dir=sweep", "hydra.job.chdir=true", "num_seeds=1", *TINY_OVERRIDES, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr
     line = _last_line(proc.stderr)
     assert line.startswith("[tsc] 2 of 4 jobs failed: #2 (") and "; #3 (" in line, line
     assert line.count("a person answers one job at a time") == 2, line
-    assert len(_metrics(tmp_path)) == 2
+    assert len(_metrics(tmp_path / "sweep")) == 2
     assert "epoch 2/2" not in proc.stdout + proc.stderr
     assert "hydra.launcher.n_jobs=100000: this machine has" in proc.stdout + proc.stderr
 

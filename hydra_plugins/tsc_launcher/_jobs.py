@@ -207,14 +207,15 @@ class Planner:
         return self.train_config(task, choices)
 
     def _output_dir(self, job: Job) -> None:
-        """Its folder, as ``run_job`` resolves it (``hydra.sweep.dir``/``subdir``)."""
+        """Its folder, as ``run_job`` resolves it (``hydra.sweep.dir``/``subdir``), made
+        absolute as ``hydra.runtime.output_dir`` (a job may change into it)."""
         from hydra.core.hydra_config import HydraConfig
 
         job.output_dir = None
         root = self.bases[job.base].set_job(job)
         HydraConfig.instance().cfg = root  # the hydra: resolver reads the job's config, as in run_job
-        job.output_dir = os.path.join(str(OmegaConf.select(root, "hydra.sweep.dir")),
-                                      str(OmegaConf.select(root, "hydra.sweep.subdir")))
+        job.output_dir = os.path.abspath(os.path.join(str(OmegaConf.select(root, "hydra.sweep.dir")),
+                                                      str(OmegaConf.select(root, "hydra.sweep.subdir"))))
 
     # -- jobs derived from a base and probes ------------------------------------
 
