@@ -7,6 +7,7 @@ defaults:
   - heuristic: always
   - learner: iosti
   - logger: none
+  - override hydra/sweeper: tsc_batched   # one line naming a sweep's failed jobs, whatever the launcher
   - _self_
 
 seed: 0
