@@ -20,8 +20,13 @@ rollouts: none       # none | test | all: save rollouts (memory-mapped TensorDic
 
 hydra:
   callbacks:
-    preflight:  # checks the config and the run folder before Hydra writes into it
+    preflight:  # checks the config and the run folder before Hydra writes into it; writes .hydra/
       _target_: tsc.preflight.Preflight
+  output_subdir: null  # .hydra/ is written by tsc.preflight: whole files, never through a link
+  job_logging:
+    handlers:
+      file:  # train.log: whole lines, never through a link
+        class: tsc.files.LogFile
   run:
     dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${tsc_dirname:${hydra.job.override_dirname}}
   sweep:

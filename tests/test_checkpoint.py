@@ -95,7 +95,7 @@ def test_bad_checkpoints_fail_with_what_to_do(tmp_path):
         evaluate(tmp_path / "run", ["num_seeds=3"])
 
 
-def test_a_checkpoint_whose_scenario_file_changed_is_refused(tmp_path):
+def test_a_checkpoint_is_evaluated_on_the_scenario_it_stores(tmp_path):
     conf = tmp_path / "mine" / "scenario"
     conf.mkdir(parents=True)
     text = (ROOT / "conf" / "scenario" / "cases.yaml").read_text()
@@ -105,8 +105,9 @@ def test_a_checkpoint_whose_scenario_file_changed_is_refused(tmp_path):
                           "num_seeds=1", f"hydra.run.dir={tmp_path}/run", *TINY_OVERRIDES], cwd=ROOT,
                          capture_output=True, text=True)
     assert run.returncode == 0, run.stderr[-2000:]
-    assert evaluate(tmp_path / "run")["test/failure_pct_per_seed"] == json.loads(
-        (tmp_path / "run" / "metrics.json").read_text())["test/failure_pct_per_seed"]
-    (conf / "mycase.yaml").write_text(text.replace("e5: {a: e3}", "e5: {a: e3, b: e1}"))
-    with pytest.raises(CheckpointError, match="scenario 'mycase' is not what this checkpoint was trained on"):
-        evaluate(tmp_path / "run")
+    trained = json.loads((tmp_path / "run" / "metrics.json").read_text())["test/failure_pct_per_seed"]
+    assert evaluate(tmp_path / "run")["test/failure_pct_per_seed"] == trained
+    (conf / "mycase.yaml").write_text(text.replace("e5: {a: e3}", "e5: {a: e3, b: e1}"))  # the file is never read
+    assert evaluate(tmp_path / "run", config_dirs=[str(tmp_path / "mine")])["test/failure_pct_per_seed"] == trained
+    with pytest.raises(CheckpointError, match=r"the scenario differs from the trained run's \('mycase'\)"):
+        evaluate(tmp_path / "run", ["scenario.control.initial=g2"])

@@ -195,7 +195,7 @@ def test_a_hostile_answers_jsonl_is_refused_naming_the_file_and_changes_nothing(
     assert listing(tmp_path) == before
 
 
-@pytest.mark.parametrize("content, why", [(None, ": no such file"), ("folder", ": no such file"),
+@pytest.mark.parametrize("content, why", [(None, ": no such file"), ("folder", ": it is a folder, not a regular file"),
                                           (b"\xff\xfe\x00a\n", ": cannot be read as text"),
                                           (b"\n\n", " ran out of answers (add lines)")])
 def test_a_hostile_answers_file_is_refused_naming_it_and_changes_nothing(tmp_path, content, why):

@@ -238,10 +238,8 @@ def test_a_checkpoint_cannot_make_evaluate_import_a_module(runs, tmp_path):
     assert not (folder / "marker").exists()
 
 
-@pytest.mark.parametrize("changes", [{"scenario": {"kind": "this"}},
-                                     {"overrides": ["scenario=cases", "scenario.kind=this"]}])
-def test_stored_kinds_and_overrides_name_only_built_in_domains(runs, tmp_path, capsys, changes):
-    folder = _tampered(runs, tmp_path, **changes)
+def test_stored_kinds_name_only_built_in_domains(runs, tmp_path, capsys):
+    folder = _tampered(runs, tmp_path, scenario={"kind": "this"})
     before = _files(folder)
     code, out = _evaluate_cli(capsys, folder)
     _refused(out, code, "scenario kind 'this'", "--domain this")
@@ -251,7 +249,7 @@ def test_stored_kinds_and_overrides_name_only_built_in_domains(runs, tmp_path, c
 
 def test_a_domain_module_runs_when_the_user_names_it(tmp_path, capsys):
     (tmp_path / "scenario").mkdir()
-    (tmp_path / "scenario" / "pattern.yaml").write_text("kind: tests.toy_domain\npattern: abb\n")
+    (tmp_path / "scenario" / "pattern.yaml").write_text("kind: tests.toy_domain\nname: pattern\npattern: abb\n")
     run_experiment(_compose(["scenario=pattern", "num_seeds=1", *TINY_OVERRIDES], tmp_path), tmp_path / "run")
     code, out = _evaluate_cli(capsys, tmp_path / "run")
     _refused(out, code, "--domain tests.toy_domain")

@@ -1,4 +1,5 @@
-"""Hydra's ConfigStore: every schema a config group's YAML files extend.
+"""Hydra's ConfigStore: every schema a config group's YAML files extend; and how
+Hydra reads config files.
 
 The train schema, the oracle and heuristic schemas, each built-in domain's scenario
 schema (``schema/scenario/<kind>``) and each built-in learner's
@@ -6,18 +7,32 @@ schema (``schema/scenario/<kind>``) and each built-in learner's
 option lists of the groups they type. :func:`register_learner` stores a learner
 named by module path as an option of the ``learner`` group itself, so
 ``learner=my_package.my_learner`` composes like a built-in one.
+
+Every YAML file Hydra reads, whichever override or search path chose it, goes
+through :class:`CheckedFileConfigSource` (Hydra's file source for ``file://``):
+through tsc's YAML guard first (:func:`tsc.scenarios.checked_yaml`: no FIFO, no alias
+bomb, no equal keys, no Python objects), and only the files a command chooses are read.
 """
 
 from __future__ import annotations
 
+import io
+import os
+import sys
 from pathlib import Path
 
+from hydra._internal.core_plugins.file_config_source import FileConfigSource
 from hydra.core.config_store import ConfigStore
+from hydra.plugins.config_source import ConfigLoadError, ConfigResult, ConfigSource
 from omegaconf import OmegaConf
 
-from tsc.config import HeuristicConfig, OracleConfig, TrainConfig, short_dirname
-from tsc.domains import builtin_domains
+from tsc.config import HeuristicConfig, OracleConfig, TrainConfig, config_dir, short_dirname
+from tsc.core import ConfigError
+from tsc.domains import BUILTIN as DOMAINS
+from tsc.domains import builtin_domains, domain_for
+from tsc.learners import BUILTIN as LEARNERS
 from tsc.learners import builtin_learners, learner_for
+from tsc.scenarios import checked_yaml, read_yaml
 
 
 def register_configs() -> None:
@@ -31,6 +46,7 @@ def register_configs() -> None:
     cs.store(group="schema", name="oracle", node=OracleConfig)
     cs.store(group="schema", name="heuristic", node=HeuristicConfig)
     _find_our_plugins()
+    _read_files_checked()
 
 
 def register_learner(plugin) -> None:
@@ -39,55 +55,101 @@ def register_learner(plugin) -> None:
     ConfigStore.instance().store(group="learner", name=plugin.name, node=plugin.schema(name=plugin.name))
 
 
-def register_config_dir(folder: str) -> set[str]:
-    """A config folder of the user's (``--config-dir``): its modules become importable
-    (a ``kind: my_domain`` or ``learner: my_learner`` module beside its YAML files, also
-    in a sweep's worker processes), and the schema of every domain and learner its
-    scenario and learner files name is stored as ``schema/scenario/<kind>`` or
-    ``schema/learner/<name>``, so their files type-check at composition as the
-    built-in ones do (``defaults: [/schema/scenario/<kind>@_here_, _self_]``).
-    Returns the module paths its files name: the user's, so trusted."""
-    import os
-    import sys
+class CheckedFileConfigSource(FileConfigSource):
+    """Hydra's source of config files, reading each through :func:`checked_yaml`.
 
-    import yaml
+    A scenario or learner file that names a domain or a learner of its own
+    (``kind: my_domain``, ``name: my_package.my_learner``) has that schema stored as
+    ``schema/scenario/<kind>`` or ``schema/learner/<name>`` as it is read, before Hydra
+    reads its defaults (``defaults: [/schema/scenario/<kind>@_here_, _self_]``): so its
+    fields type-check at composition as the built-in ones do, and only a file that is
+    chosen imports its module. Every file Hydra reads is one the user pointed it at
+    (tsc's, a ``--config-dir``, a ``hydra.searchpath``): a run folder never names one."""
 
-    from tsc.domains import BUILTIN as DOMAINS
-    from tsc.domains import domain_for
-    from tsc.learners import BUILTIN as LEARNERS
-    from tsc.scenarios import ScenarioError, check_scenario_file
+    def load_config(self, config_path: str) -> ConfigResult:
+        full_path = os.path.realpath(os.path.join(self.path, self._normalize_file_name(config_path)))
+        if not os.path.exists(full_path):
+            raise ConfigLoadError(f"Config not found : {full_path}")
+        group = config_path.split("/", 1)[0] if "/" in config_path else ""
+        text = checked_yaml(full_path, "scenario file" if group == "scenario" else "config file")
+        cfg = OmegaConf.load(io.StringIO(text))
+        _store_schema(group, OmegaConf.to_container(cfg, resolve=False))
+        return ConfigResult(config=cfg, path=f"{self.scheme()}://{self.path}", provider=self.provider,
+                            header=ConfigSource._get_header_dict(text[:512]))
 
-    root = str(Path(folder).resolve())
-    if root not in sys.path:
-        sys.path.insert(0, root)
-        os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+
+def _store_schema(group: str, raw: dict) -> None:
+    """The schema a scenario or learner file names, when it is not a built-in one."""
+    key, builtin = {"scenario": ("kind", DOMAINS), "learner": ("name", LEARNERS)}.get(group, (None, ()))
+    name = raw.get(key) if key and isinstance(raw, dict) else None
+    if not isinstance(name, str) or name in builtin or "${" in name:
+        return
+    plugin = domain_for(name) if group == "scenario" else learner_for(name)
+    ConfigStore.instance().store(group=f"schema/{group}", name=name, node=plugin.schema)
+
+
+def _read_files_checked() -> None:
+    """Hydra's file source is :class:`CheckedFileConfigSource` (Hydra's own sources,
+    plugins included, are registered first)."""
+    from hydra._internal.sources_registry import SourcesRegistry
+    from hydra.core.plugins import Plugins
+
+    Plugins.instance()
+    SourcesRegistry.instance().types["file"] = CheckedFileConfigSource
+
+
+def register_config_dir(folder: str) -> None:
+    """A config folder of the user's (``--config-dir``): it must exist and name no
+    option that tsc has built in (Hydra would take tsc's silently); its modules become
+    importable (a ``kind: my_domain`` or ``learner=my_learner`` module beside its YAML
+    files, also in a sweep's worker processes). Its files are read only when a command
+    chooses them (:class:`CheckedFileConfigSource`)."""
+    root = Path(folder).resolve()
+    if not root.is_dir():
+        raise ConfigError(f"--config-dir {folder}: no such folder")
+    check_no_clash(root)
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+        os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(root), os.environ.get("PYTHONPATH")) if p)
         _find_our_plugins()  # a namespace package recomputes its path when sys.path changes
-    cs, named = ConfigStore.instance(), set()
-    for group, key, builtin in (("scenario", "kind", DOMAINS), ("learner", "name", LEARNERS)):
-        for path in sorted(Path(root, group).glob("*.yaml")):
-            try:
-                check_scenario_file(path)  # read safely: no equal keys, no alias bomb
-            except ScenarioError:
-                continue  # refused with its own line when a command names it
-            name = (yaml.safe_load(path.read_text()) or {}).get(key)
-            if not isinstance(name, str) or name in builtin:
-                continue
-            named.add(name)
-            if group == "scenario":
-                cs.store(group="schema/scenario", name=name, node=domain_for(name).schema)
-            else:
-                cs.store(group="schema/learner", name=name, node=learner_for(name).schema)
-    return named
 
 
-def named_learners(overrides: list[str]) -> list[str]:
-    """The learners named by module path in command-line overrides
-    (``learner=my_package.my_learner``, or a sweep ``learner=iosti,my_package.my_learner``)."""
+def check_no_clash(root: Path) -> None:
+    """Refuse a user's config file with the name of one of tsc's options of its group."""
+    ours = Path(config_dir())
+    for group in sorted(p for p in ours.iterdir() if p.is_dir()):
+        for path in sorted((root / group.name).glob("*.yaml")):
+            if (group / path.name).is_file():
+                raise ConfigError(f"{path} has the name of tsc's own {group.name} '{path.stem}', which Hydra would "
+                                  f"choose instead of yours: rename your file (and {group.name}={path.stem} with it)")
+
+
+def vouched_kinds(folders: list[str], scenarios: list[str]) -> set[str]:
+    """The domain kinds that the user's config folders vouch for: the ``kind`` of each
+    of their files ``scenario/<name>.yaml`` for the ``scenarios`` asked about (only
+    these files are read)."""
+    kinds = set()
+    for folder in folders:
+        register_config_dir(folder)
+        for name in scenarios:
+            path = Path(folder) / "scenario" / f"{name}.yaml"
+            if "/" not in name and path.is_file():
+                kind = read_yaml(path, "scenario file").get("kind")
+                kinds |= {kind} if isinstance(kind, str) else set()
+    return kinds
+
+
+def named_learners(overrides: list[str], folders: list[str] = ()) -> list[str]:
+    """The learners named as modules in command-line overrides
+    (``learner=my_package.my_learner``, a sweep ``learner=iosti,my_package.my_learner``,
+    or a module ``learner=my_learner`` in a ``--config-dir``): every name that is
+    neither built in nor a learner file ``learner/<name>.yaml`` of ``folders``."""
     names = []
     for arg in overrides:
         key, _, value = arg.partition("=")
         if key.lstrip("+~") == "learner":
-            names += [name for name in value.split(",") if "." in name]
+            names += [name for name in value.split(",") if name and name not in LEARNERS
+                      and not any((Path(f) / "learner" / f"{name}.yaml").is_file() for f in folders)]
     return names
 
 

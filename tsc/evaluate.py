@@ -1,19 +1,23 @@
 """``python -m tsc.evaluate <run folder> [overrides]``: re-test a run's trained control
 (``tsc-evaluate``).
 
-Loads ``<run folder>/checkpoint.pt``, composes the run's config again (with the same
-Hydra overrides) plus the overrides given here, and tests the learned control:
-with no overrides, the same seeds give the run's own test numbers back. Overrides
-change the test — ``schedule.test_executions=1000``, ``heuristic.at_test=true``,
-``heuristic.budget=3``, ``oracle.error_rate=0.2``, ``oracle=expert`` — and the results
-go to ``evaluation.json`` beside the checkpoint (never over ``metrics.json``); a
-``--name`` gives ``evaluation_<name>.json``. What was learned (the scenario, the
-learner, the seeds) must stay as trained: a checkpoint whose scenario file changed
-since is refused, and so is one beside another run's ``metrics.json``.
+Loads ``<run folder>/checkpoint.pt`` and composes the run's config again from the
+values the checkpoint stores, with the overrides given here on top, and tests the
+learned control: with no overrides, the same seeds give the run's own test numbers
+back. Overrides change the test — ``schedule.test_executions=1000``,
+``heuristic.at_test=true``, ``heuristic.budget=3``, ``oracle.error_rate=0.2``,
+``oracle=expert`` — and the results go to ``evaluation.json`` beside the checkpoint
+(never over ``metrics.json``); a ``--name`` gives ``evaluation_<name>.json``. Options
+and overrides may come in any order. What was learned (the scenario, the learner, the
+seeds) must stay as trained, and a checkpoint beside another run's ``metrics.json`` is
+refused.
 
-A checkpoint is data, never code: one whose scenario ``kind`` is not a built-in domain
-is evaluated only when you name that module (``--domain my_package.my_domain``, or
-``--config-dir`` with your scenario file naming it); tsc never imports it otherwise.
+A checkpoint is data, never code: its stored values are checked against tsc's
+schemas and never interpolated (a ``${...}`` in them is refused), the overrides and
+config folders it records are never used, and a scenario ``kind`` or a learner that
+is not built in is evaluated only when you name that module (``--domain
+my_package.my_domain``, or ``--config-dir`` with your scenario file naming it;
+``learner=my_package.my_learner``); tsc never imports it otherwise.
 """
 
 from __future__ import annotations
@@ -24,23 +28,17 @@ import time
 from pathlib import Path
 from typing import Any
 
-import yaml
-from omegaconf import OmegaConf, open_dict, read_write
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from tsc import checkpoint
+from tsc.boundary import Parser, run
 from tsc.checkpoint import CheckpointError
 
 # What the checkpoint's learned state depends on: an evaluation may not change these.
 LEARNED = ("scenario", "learner", "seed", "num_seeds")
-GROUPS = ("scenario", "oracle", "heuristic", "experiment")
-
-
-def trusted_kinds(domains: list[str], config_dirs: list[str]) -> set[str]:
-    """The domain modules the user named: with ``--domain``, or as the kind of a
-    scenario file in their own ``--config-dir``."""
-    from tsc.configstore import register_config_dir
-
-    return set(domains).union(*(register_config_dir(folder) for folder in config_dirs))
+GROUPS = ("scenario", "oracle", "heuristic", "learner")  # config groups whose stored values are an option
+STORED = "stored"  # that option's name, and the group of the run's other stored values
 
 
 def check_belongs(folder: Path, data: dict[str, Any]) -> None:
@@ -51,7 +49,7 @@ def check_belongs(folder: Path, data: dict[str, Any]) -> None:
     metrics = completed_metrics(folder)
     if metrics is None:
         return
-    recorded = metrics.get("config", {})
+    recorded = metrics.get("config") if isinstance(metrics.get("config"), dict) else {}
     if "job" in metrics:
         same = metrics["job"] == job_of(data["config"])
     else:  # a run made before metrics.json recorded its job
@@ -63,70 +61,80 @@ def check_belongs(folder: Path, data: dict[str, Any]) -> None:
                               f"of '{recorded.get('scenario')}'); evaluate the folder it came from")
 
 
-def compose(data: dict[str, Any], overrides: list[str], config_dirs: list[str] = (), trusted: set[str] = frozenset()):
-    """The run's config again, with ``overrides`` on top (a TrainConfig); the config
-    folders given replace the run's. A kind that is not built-in must be ``trusted``."""
+def stored_config(data: dict[str, Any], trusted: set[str] = frozenset(), learners: list[str] = ()) -> DictConfig:
+    """The run's config as the checkpoint stores it, checked against the train schema,
+    its scenario against its domain's and its learner against its plug-in's. A kind or
+    a learner that is not built in must be named by the user (``trusted``, ``learners``)."""
+    from tsc.config import TrainConfig
+    from tsc.domains import domain_for
+    from tsc.learners import learner_for
+
+    config = data["config"]
+    base = OmegaConf.structured(TrainConfig)
+    base.scenario = OmegaConf.structured(domain_for(config["scenario"].get("kind"), trusted).schema)
+    base.learner = OmegaConf.structured(learner_for(config["learner"]["name"], learners).schema)
+    try:
+        return OmegaConf.merge(base, config)
+    except OmegaConfBaseException as err:
+        raise CheckpointError(f"the checkpoint's config does not follow tsc's schema: '{err.full_key}': "
+                              f"{str(err.msg).splitlines()[0]}; it is damaged or was edited: re-run the training") from None
+
+
+def compose(stored: DictConfig, overrides: list[str], config_dirs: list[str] = (), trusted: set[str] = frozenset()):
+    """The run's config again (a TrainConfig): its ``stored`` values (:func:`stored_config`)
+    as Hydra options (``scenario=stored``, ..., and ``+stored=run`` for the other
+    fields), with ``overrides`` on top, composed with tsc's configs and the user's
+    ``config_dirs``; a kind the overrides name must be built in or ``trusted``."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
-    from hydra.errors import HydraException
+    from hydra.core.config_store import ConfigStore
+    from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from tsc.config import TrainConfig, config_dir
+    from tsc.config import config_dir
     from tsc.configstore import named_learners, register_configs, register_learner
     from tsc.domains import domain_for
     from tsc.experiment import to_config
     from tsc.learners import learner_for
 
-    if data.get("overrides") is None:  # made without Hydra: the saved config, with field overrides only
-        if any(o.split("=", 1)[0].lstrip("+~") in GROUPS for o in overrides):
-            raise CheckpointError("this run was made without Hydra: only field overrides (a.b=value) apply, not "
-                                  "config groups (oracle=expert); set oracle.name=expert instead")
-        base = OmegaConf.merge(OmegaConf.structured(TrainConfig), data["config"])
-        return to_config(OmegaConf.merge(base, OmegaConf.from_dotlist(overrides)))
     register_configs()
-    for name in named_learners(data["overrides"]):  # a module the run folder names is imported only if you name it
-        if name not in named_learners(overrides):
-            raise CheckpointError(f"this run's learner '{name}' is a module outside tsc; tsc.evaluate imports it only "
-                                  f"when you name it: add learner={name} to the command")
+    cs = ConfigStore.instance()
+    for group in GROUPS:
+        cs.store(group=group, name=STORED, node=stored[group])
+    cs.store(group=STORED, name="run", package="_global_", node={k: v for k, v in stored.items() if k not in GROUPS})
     for name in named_learners(overrides):
         register_learner(learner_for(name))
-    folders = [str(Path(d).resolve()) for d in config_dirs] or data["config_dirs"]
+    own = f"learner={stored.learner.name}"
+    overrides = [o for o in overrides if o != own]  # naming the run's own learner trusts it and changes nothing
+    chosen = {o.key_or_group for o in OverridesParser.create().parse_overrides(overrides)}
+    runs = [f"{group}={STORED}" for group in GROUPS if group not in chosen]
+    folders = [str(Path(d).resolve()) for d in config_dirs]
     dirs = [f"hydra.searchpath=[{','.join('file://' + d for d in folders)}]"] if folders else []
-    try:
-        with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
-            cfg = hydra_compose(config_name="config", overrides=[*data["overrides"], *dirs, *overrides],
-                                return_hydra_config=True)
-    except HydraException as err:
-        raise CheckpointError(f"cannot compose the run's config with {overrides}: {err}") from None
-    scenario_file = cfg.hydra.runtime.choices.get("scenario")  # a file without a name is named by it, as in training
-    with read_write(cfg), open_dict(cfg):
-        del cfg["hydra"]
-    domain_for(OmegaConf.select(cfg, "scenario.kind"), trusted)  # the stored overrides may name another kind
-    return to_config(cfg, scenario_file)
+    with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
+        cfg = hydra_compose(config_name="config", overrides=[*runs, f"+{STORED}=run", *dirs, *overrides])
+    domain_for(OmegaConf.select(cfg, "scenario.kind"), trusted)  # an override may name another kind
+    return to_config(cfg)
 
 
-def check_learned_unchanged(data: dict[str, Any], cfg) -> None:
+def check_learned_unchanged(stored: DictConfig, cfg) -> None:
+    """What the checkpoint learned (:data:`LEARNED`) is as it was trained."""
     now = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
+    trained = OmegaConf.to_container(stored)
     for key in LEARNED:
-        mine, theirs = now[key], data["config"][key]
+        mine, theirs = now[key], trained[key]
         if key == "learner":  # the engine may change: they compute the same
             mine, theirs = ({k: v for k, v in d.items() if k != "engine"} for d in (mine, theirs))
         if mine != theirs:
-            if key == "scenario":
-                raise CheckpointError(f"the scenario '{data['scenario_name']}' is not what this checkpoint was trained "
-                                      "on: its file changed since (or an override changes it); restore the file, or "
-                                      "re-train")
-            raise CheckpointError(f"'{key}' differs from the trained run's ({data['config'][key]} -> {now[key]}): "
-                                  f"an evaluation changes the test, not what was learned ({', '.join(LEARNED)})")
+            what = (f"the scenario differs from the trained run's ('{stored.scenario.name}')" if key == "scenario"
+                    else f"'{key}' differs from the trained run's ({trained[key]} -> {now[key]})")
+            raise CheckpointError(f"{what}: an evaluation changes the test, not what was learned ({', '.join(LEARNED)})")
 
 
 def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None = None, domains: list[str] = (),
              config_dirs: list[str] = ()) -> dict[str, Any]:
     """Re-test the run's checkpoint; write and return ``evaluation.json``'s content.
     ``domains``, ``config_dirs``: what the user trusts, as ``--domain``, ``--config-dir``."""
-    from tsc.configstore import named_learners
-    from tsc.domains import domain_for
+    from tsc.configstore import named_learners, vouched_kinds
     from tsc.experiment import ConfigError, domain_of, raw_scenario, run_specs, summarise, validate
-    from tsc.learners import learner_for
     from tsc.files import write_json_atomic
 
     if name is not None and not name.replace("_", "").replace("-", "").isalnum():
@@ -134,12 +142,11 @@ def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None
     folder = Path(run_folder)
     data = checkpoint.load(folder)
     check_belongs(folder, data)
-    trusted = trusted_kinds(list(domains), list(config_dirs))
-    domain_for((data["config"].get("scenario") or {}).get("kind"), trusted)  # before anything imports it
-    learner_for((data["config"].get("learner") or {}).get("name"), named_learners(list(overrides)))
-    cfg = compose(data, list(overrides), list(config_dirs), trusted)
+    trusted = set(domains) | vouched_kinds(list(config_dirs), [data["scenario_name"]])
+    stored = stored_config(data, trusted, named_learners(list(overrides)))
+    cfg = compose(stored, list(overrides), list(config_dirs), trusted)
+    check_learned_unchanged(stored, cfg)
     validate(cfg)
-    check_learned_unchanged(data, cfg)
     domain = domain_of(cfg)
     scenario = domain.parse(raw_scenario(cfg), name=data["scenario_name"], where=f"scenario '{data['scenario_name']}'")
     runs = run_specs(cfg)
@@ -157,28 +164,25 @@ def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tsc.evaluate", description=__doc__.splitlines()[0])
+    parser = Parser(prog="python -m tsc.evaluate", description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="a run folder (holds checkpoint.pt)")
     parser.add_argument("overrides", nargs="*", help="config overrides for the test, e.g. schedule.test_executions=1000")
     parser.add_argument("--name", default=None, help="write evaluation_<name>.json instead of evaluation.json")
     parser.add_argument("--domain", action="append", default=[], metavar="MODULE",
                         help="a domain module the checkpoint's scenario names, which you trust to import")
     parser.add_argument("--config-dir", "-cd", action="append", default=[], dest="config_dirs",
-                        help="your config folder (its scenario files), instead of the run's")
-    args = parser.parse_args(argv)
-    from tsc.experiment import ConfigError
-    from tsc.scenarios import ScenarioError
+                        help="your config folder: its options for the overrides, and the scenario file that vouches "
+                             "for the run's domain module")
+    args = parser.parse_intermixed_args(argv)  # options before, between or after the folder and the overrides
+    return run("tsc.evaluate:", lambda: said(args.run, evaluate(args.run, args.overrides, args.name, args.domain,
+                                                                 args.config_dirs)))
 
-    try:
-        out = evaluate(args.run, args.overrides, args.name, args.domain, args.config_dirs)
-    except (CheckpointError, ConfigError, ScenarioError) as err:
-        print(f"tsc.evaluate: {err}", file=sys.stderr)
-        return 2
-    print(f"[tsc] {args.run}: test failure {out['test/failure_pct']:.2f} ± {out['test/failure_pct_std']:.2f} % per "
+
+def said(run: Path, out: dict[str, Any]) -> None:
+    print(f"[tsc] {run}: test failure {out['test/failure_pct']:.2f} ± {out['test/failure_pct_std']:.2f} % per "
           f"seed {[round(f, 2) for f in out['test/failure_pct_per_seed']]}, "
           f"{out['test/queries_per_execution']:.1f} queries/execution"
           + (f", reward {out['test/total_reward']:.1f}" if "test/total_reward" in out else ""))
-    return 0
 
 
 if __name__ == "__main__":

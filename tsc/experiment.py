@@ -32,7 +32,7 @@ from tsc.core import (CHOOSERS, COMPOSITE, HEURISTICS, MAX_HORIZON, MAX_MEMBERS,
                       PanelSpec, RunSpec)
 from tsc.domains import domain_for
 from tsc.engines import LOOPS
-from tsc.files import write_gif, write_json_atomic
+from tsc.files import check_folder, not_a_file, open_lock, read_text, write_gif, write_json_atomic
 from tsc.learners import config_of, learner_for
 from tsc.stats import seed_mean, seed_std, seed_summary
 
@@ -137,7 +137,8 @@ def validate(cfg: TrainConfig) -> None:
         _check(h.name != "always" or h.budget >= 0,
                "oracle=human with heuristic=always would ask a person at every step (30,400 times in training); "
                "choose a heuristic that asks less (heuristic=util, entropy or rl) or set heuristic.budget")
-        _check(o.answers is None or Path(o.answers).is_file(), f"oracle.answers={o.answers}: no such file")
+        problem = o.answers and not_a_file(o.answers)
+        _check(not problem, f"oracle.answers={o.answers}: {problem}; name a file of answers, one per line")
     _check(cfg.num_seeds >= 1, f"num_seeds={cfg.num_seeds} must be >= 1")
     _check(cfg.num_threads >= 1, f"num_threads={cfg.num_threads} must be >= 1 (torch threads per process)")
     _check(cfg.env_workers >= 1, f"env_workers={cfg.env_workers} must be >= 1 (processes stepping the copies of a "
@@ -490,11 +491,13 @@ def check_finite(trainer) -> None:
 def completed_metrics(output_dir: Path) -> dict[str, Any] | None:
     """The metrics of a finished job in ``output_dir``, or None (absent, unreadable)."""
     path = Path(output_dir) / "metrics.json"
-    try:
-        metrics = json.loads(path.read_text())
-    except (OSError, ValueError):
+    if not os.path.lexists(path):
         return None
-    return metrics if "test/failure_pct" in metrics else None
+    try:
+        metrics = json.loads(read_text(path))  # a FIFO, a folder there: refused
+    except ValueError:
+        return None
+    return metrics if isinstance(metrics, dict) and "test/failure_pct" in metrics else None
 
 
 # Settings that change how a job runs or what else it writes, not its numbers (the
@@ -529,11 +532,12 @@ def lock_folder(output_dir: str | os.PathLike) -> None:
     folder = Path(output_dir).resolve()
     if folder in _locks:
         return
+    check_folder(folder)  # no link or special file in it: no write lands outside it
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        handle = open(folder / LOCK, "a")
     except OSError as err:
         raise ConfigError(f"cannot write the run folder {folder}: {err.strerror}") from None
+    handle = open_lock(folder / LOCK)
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:

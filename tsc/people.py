@@ -34,6 +34,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from tsc.core import AnswerError, AnswersInterrupted
+from tsc.files import FileError, append_record, excerpt, not_a_file, read_bytes, read_text, truncate
 
 __all__ = ["AnswerError", "AnswersInterrupted", "PersonOracle", "PersonSettings"]
 
@@ -102,11 +103,11 @@ class AnswerFile:
     """Answers from a file, one per line (an action's name or number)."""
 
     def __init__(self, path: str):
-        file = Path(path)
-        if not file.is_file():
-            raise AnswerError(f"oracle.answers={path}: no such file")
+        problem = not_a_file(path)
+        if problem:
+            raise AnswerError(f"oracle.answers={path}: {problem}; name a file of answers, one per line")
         try:
-            text = file.read_text()
+            text = read_text(path)
         except (OSError, UnicodeDecodeError) as err:
             raise AnswerError(f"oracle.answers={path}: cannot be read as text ({err})") from None
         self.path = path
@@ -146,7 +147,7 @@ class PersonOracle(TensorDictModuleBase):
     def _saved(self) -> list[tuple[int, dict]]:
         """The answers saved in the log, ``(line, answer)``, once they are known to belong to this run."""
         path = self.settings.log
-        if not path.is_file():
+        if not os.path.lexists(path):
             return []
         entries = self._read(path)
         if not entries:
@@ -172,7 +173,10 @@ class PersonOracle(TensorDictModuleBase):
     def _read(path: Path) -> list[tuple[int, Any]]:
         """The log's lines as JSON; a torn last line (a crash while it was written:
         never acted on) is dropped from the file, a torn line before it is an error."""
-        data = path.read_bytes()
+        try:
+            data = read_bytes(path)
+        except FileError as err:
+            raise AnswerError(f"{err}") from None
         lines = data.split(b"\n")
         entries, end = [], 0
         for n, line in enumerate(lines, 1):
@@ -187,7 +191,7 @@ class PersonOracle(TensorDictModuleBase):
                                       "file to answer again") from None
                 logging.getLogger("tsc").warning(f"[tsc] {path}: dropped its torn last line {n} (a stop while it was "
                                                  "written; that question is asked again)")
-                os.truncate(path, start)
+                truncate(path, start)
         return entries
 
     def begin(self, copies: int, phase: str, execution: int) -> None:
@@ -246,7 +250,7 @@ class PersonOracle(TensorDictModuleBase):
                               "(hydra.run.dir), or delete the file to answer again")
         action = self._executable(saved["answer"], td, i)
         if action is None:
-            raise AnswerError(f"{path}, line {n}: the saved answer {saved['answer']!r} is not an action the control "
+            raise AnswerError(f"{path}, line {n}: the saved answer {excerpt(saved['answer'])} is not an action the control "
                               f"can execute in control state {self._name('control_states', int(td['control_state'][i]))}"
                               "; restore the line, or delete the file to answer again")
         return action, saved["latency"]
@@ -261,7 +265,7 @@ class PersonOracle(TensorDictModuleBase):
             action = self._executable(reply, td, i)
             if action is not None:
                 return action
-            print(f"[tsc] {self.source.where}: {reply!r} is not an action the control can execute here; answer one "
+            print(f"[tsc] {self.source.where}: {excerpt(reply)} is not an action the control can execute here; answer one "
                   f"of {', '.join(choices)}", file=sys.stderr)
 
     def _stopped(self) -> str:
@@ -272,14 +276,15 @@ class PersonOracle(TensorDictModuleBase):
         return f"stopped at {self.phase}, execution {self.execution}, step {self.step} (query {self.asked + 1}): {saved}"
 
     def _record(self, entry: dict) -> None:
+        """Append the answer to the log, a whole line on disk (the first line says which run the answers belong to)."""
         log = self.settings.log
         if log is None:
             return
-        with open(log, "a") as fh:
-            if fh.tell() == 0:  # the first line says which run the answers belong to
-                fh.write(json.dumps({"run": self.identity}) + "\n")
-            fh.write(json.dumps(entry) + "\n")
-            fh.flush()
+        header = "" if os.path.lexists(log) and log.stat().st_size else json.dumps({"run": self.identity}) + "\n"
+        try:
+            append_record(log, header + json.dumps(entry) + "\n", sync=True)
+        except FileError as err:
+            raise AnswerError(f"{err}; {self._stopped()}") from None
         self.saved += 1
 
     def _answer(self, td: TensorDictBase, i: int) -> tuple[int, float]:

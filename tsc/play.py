@@ -27,6 +27,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tsc.boundary import Parser, run
+from tsc.checkpoint import check_fits
+from tsc.core import ConfigError
+from tsc.files import excerpt, make_folder, not_a_file, read_text, write_atomic
+
 KEYS = {"up": 2, "w": 2, "left": 1, "a": 1, "right": 3, "d": 3}  # LunarLander-v3: 1 left engine, 2 main, 3 right
 
 
@@ -39,7 +44,7 @@ class Keyboard:
         self.pygame = pygame
         self.held: set[str] = set()
         self.quit = False
-        self.script = [line.split() for line in script.read_text().splitlines()] if script else None
+        self.script = read_keys(script) if script else None
 
     def reset(self) -> None:
         self.held = set()
@@ -68,6 +73,23 @@ class Keyboard:
         return 2 if 2 in actions else min(actions, default=0)
 
 
+def read_keys(path: Path) -> list[list[str]]:
+    """A script of key presses, a line per step, each key one that tsc.play reads."""
+    problem = not_a_file(path)
+    if problem:
+        raise ConfigError(f"--keys {path}: {problem}; name a file of key presses, a line per step")
+    try:
+        lines = read_text(path).splitlines()
+    except UnicodeDecodeError:
+        raise ConfigError(f"--keys {path}: not a text file (a line per step: the keys held, e.g. 'up left')") from None
+    for n, line in enumerate(lines, 1):
+        unknown = [key for key in line.split() if key not in KEYS]
+        if unknown:
+            raise ConfigError(f"--keys {path}, line {n}: {excerpt(unknown[0])} is not a key tsc.play reads; use "
+                              f"{', '.join(KEYS)} (or none: a blank line)")
+    return [line.split() for line in lines]
+
+
 class Simulated:
     """A simulated pilot: gymnasium's heuristic lander controller, laggy or noisy."""
 
@@ -89,21 +111,30 @@ class Simulated:
 
 
 def control_of(data: dict, index: int):
-    """The learner of the checkpoint's seed ``index``, and the discretisation it saw."""
+    """The learner of the checkpoint's seed ``index``, the discretisation it saw and
+    the scenario, from the checkpoint's config checked against its schemas (a stored
+    learner name imports no module of its own)."""
+    from omegaconf import OmegaConf
+
+    from tsc.domains import domain_for
     from tsc.envs.lunar import DiscretizeTransform, LunarSharedEnv, checked_edges
+    from tsc.evaluate import stored_config
     from tsc.learners import LearnerLayout, learner_for
 
-    cfg = data["config"]
-    edges = checked_edges(cfg["scenario"].get("edges"))
-    discretize = DiscretizeTransform(edges)
-    plugin = learner_for(cfg["learner"].get("name"), trusted=())  # a stored name imports no module of its own
-    seed = cfg["seed"] + index
+    cfg = stored_config(data)
+    scenario = domain_for("lunar").parse(OmegaConf.to_container(cfg.scenario), name=data["scenario_name"],
+                                         where=f"the checkpoint's scenario '{data['scenario_name']}'")
+    discretize = DiscretizeTransform(checked_edges(scenario.edges))
+    plugin = learner_for(cfg.learner.name, trusted=())
+    seed = cfg.seed + index
     layout = LearnerLayout(seeds=[seed], num_actions=2, num_states=[discretize.num_states], offsets=[0],
                            observation_size=LunarSharedEnv.feature_size,
                            action_names=list(LunarSharedEnv.control_actions))
-    learner = plugin.make(plugin.schema(**cfg["learner"]), layout)
-    learner.load_run_state({name: value[index:index + 1] for name, value in data["learner"].items()})
-    return learner, discretize, seed
+    learner = plugin.make(OmegaConf.to_object(cfg.learner), layout)
+    mine = {name: value[index:index + 1] for name, value in data["learner"].items()}
+    check_fits(mine, learner.run_state(slice(0, 1)), "learner")
+    learner.load_run_state(mine)
+    return learner, discretize, scenario, seed
 
 
 def fly(run: Path, pilot_kind: str, control: str, episodes: int, seed_index: int, keys: Path | None,
@@ -116,15 +147,16 @@ def fly(run: Path, pilot_kind: str, control: str, episodes: int, seed_index: int
     from tsc.rng import derive_keys, stream_id
 
     data = checkpoint.load(run)
-    scenario = data["config"]["scenario"]
-    if scenario.get("kind") != "lunar":
-        raise checkpoint.CheckpointError(f"{run} is a '{scenario.get('kind')}' run: tsc.play flies Lunar Lander runs")
+    kind = data["config"]["scenario"].get("kind")
+    if kind != "lunar":
+        raise checkpoint.CheckpointError(f"{run} is a {excerpt(kind)} run: tsc.play flies Lunar Lander runs")
     if not 0 <= seed_index < data["config"]["num_seeds"]:
         raise checkpoint.CheckpointError(f"--seed-index {seed_index}: the run has {data['config']['num_seeds']} seeds")
-    learner, discretize, seed = control_of(data, seed_index)
-    steps_limit = max_steps or scenario.get("episode_steps", 200)
+    pilot = Keyboard(keys) if pilot_kind == "keyboard" else None  # a bad script fails before the window opens
+    learner, discretize, scenario, seed = control_of(data, seed_index)
+    steps_limit = max_steps or scenario.episode_steps
+    pilot = pilot or Simulated(pilot_kind, scenario.operator_p, seed)
     env = gym.make("LunarLander-v3", render_mode="human")
-    pilot = Keyboard(keys) if pilot_kind == "keyboard" else Simulated(pilot_kind, scenario.get("operator_p"), seed)
     played = []
     for episode in range(episodes):
         obs, _ = env.reset(seed=int(derive_keys(seed, stream_id("play/episode"), episode)) & 0x7FFFFFFF)
@@ -170,24 +202,16 @@ def fly(run: Path, pilot_kind: str, control: str, episodes: int, seed_index: int
             break
     env.close()
     out = {"run": str(run), "pilot": pilot_kind, "control": control, "seed": seed, "episodes": played}
-    folder = Path(run) / "play"
-    folder.mkdir(exist_ok=True)
+    folder = make_folder(Path(run) / "play")
     stamp = time.strftime("%Y-%m-%d_%H-%M-%S")
     path = folder / f"{stamp}.json"
     for n in range(1, 1000):  # two sessions in one second keep their own files
-        if not path.exists():
+        if not os.path.lexists(path):
             break
         path = folder / f"{stamp}_{n}.json"
-    path.write_text(json.dumps(out, indent=1))
+    write_atomic(path, json.dumps(out, indent=1))
     print(f"[tsc] saved {path}")
     return out
-
-
-class Parser(argparse.ArgumentParser):
-    """A bad argument is one line (the usage is what --help is for)."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: {message} (see --help)\n")
 
 
 def at_least_one(text: str) -> int:
@@ -212,20 +236,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--keys", type=Path, default=None, help="scripted keys, a line per step (headless sessions)")
     parser.add_argument("--max-steps", type=at_least_one, default=None, help="steps per episode (default: the scenario's)")
     args = parser.parse_args(argv)
-    from tsc.checkpoint import CheckpointError
-    from tsc.core import ConfigError
-
-    if args.keys is not None and not args.keys.is_file():
-        print(f"tsc.play: --keys {args.keys}: no such file", file=sys.stderr)
-        return 2
     if args.keys is not None:
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    try:
+
+    def play() -> None:
         fly(args.run, args.pilot, args.control, args.episodes, args.seed_index, args.keys, args.max_steps)
-    except (CheckpointError, ConfigError) as err:
-        print(f"tsc.play: {err}", file=sys.stderr)
-        return 2
-    return 0
+
+    return run("tsc.play:", play)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ refused; ``--skip-bad`` reports the others.
 
 from __future__ import annotations
 
-import argparse
+import io
 import json
 import math
 import sys
@@ -23,7 +23,10 @@ from pathlib import Path
 
 import pandas as pd
 
+from tsc.boundary import Parser, run
+from tsc.configstore import register_config_dir, vouched_kinds
 from tsc.domains import Report, domain_for
+from tsc.files import FileError, excerpt, make_folder, read_text, write_atomic
 from tsc.scenarios import ScenarioError
 from tsc.stats import STUCK_PCT, wilson
 
@@ -86,11 +89,21 @@ NUMBERS = ("test/failure_pct", "test/failure_pct_std", "test/queries_per_executi
 LISTS = ("test/failure_pct_per_seed", "train/queries_per_epoch_per_seed")
 
 
+# The types of what the tables read of a job's config (the knobs: older runs lack some)
+CONFIG_TYPES = {"scenario": str, "oracle": str, "heuristic": str, "at_test": bool, "schedule": dict, "num_seeds": int}
+OPTIONAL_TYPES = {"kind": str, "beta": float, "budget": float, "query_cost": float, "weighted": bool, "members": list,
+                  "learner": str}
+
+
 def read_job(path: Path) -> dict:
-    """A job's metrics, checked for what the tables read; a ReportError says what is wrong with the file."""
+    """A job's metrics, checked against what the tables read (types, a value per seed,
+    finite numbers), every string of its config made one printable line; a ReportError
+    says what is wrong with the file."""
     try:
-        m = json.loads(path.read_text())
-    except (OSError, ValueError) as err:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        m = json.loads(read_text(path))
+    except FileError as err:
+        raise ReportError(str(err)) from None
+    except ValueError as err:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
         raise ReportError(f"not readable JSON (truncated or damaged: {err})") from None
     if not isinstance(m, dict):
         raise ReportError(f"holds a JSON {type(m).__name__}, not a job's metrics")
@@ -99,24 +112,68 @@ def read_job(path: Path) -> dict:
         raise ReportError(f"lacks {', '.join(map(repr, missing))} (not a finished tsc job)")
     for key in NUMBERS:
         if not _is_number(m[key]):
-            raise ReportError(f"'{key}' is {m[key]!r:.40}, not a number")
+            raise ReportError(f"'{key}' is {excerpt(m[key])}, not a {'finite ' * isinstance(m[key], float)}number")
     for key in LISTS:
         if not isinstance(m[key], list):
-            raise ReportError(f"'{key}' is {m[key]!r:.40}, not a list")
+            raise ReportError(f"'{key}' is {excerpt(m[key])}, not a list")
     c = m["config"]
     if not isinstance(c, dict):
-        raise ReportError(f"'config' is {c!r:.40}, not a mapping")
+        raise ReportError(f"'config' is {excerpt(c)}, not a mapping")
     missing = [k for k in CONFIG_KEYS if k not in c]
     if missing:
         raise ReportError(f"'config' lacks {', '.join(map(repr, missing))}")
-    for key in ("beta", "budget", "query_cost"):  # the knobs (older runs lack some)
-        if key in c and not _is_number(c[key]):
-            raise ReportError(f"'config.{key}' is {c[key]!r:.40}, not a number")
-    return m
+    for key, kind in [*CONFIG_TYPES.items(), *((k, t) for k, t in OPTIONAL_TYPES.items() if k in c)]:
+        if not (_is_number(c[key]) if kind is float else isinstance(c[key], kind) and (kind is bool or
+                                                                                       not isinstance(c[key], bool))):
+            raise ReportError(f"'config.{key}' is {excerpt(c[key])}, not {TYPE_NAMES[kind]}")
+    if c["num_seeds"] < 1 or not all(isinstance(member, str) for member in c.get("members", [])):
+        raise ReportError(f"'config.num_seeds' is {c['num_seeds']}, not >= 1" if c["num_seeds"] < 1
+                          else "'config.members' holds something other than names")
+    for key in LISTS:
+        if len(m[key]) != c["num_seeds"]:
+            raise ReportError(f"'{key}' holds {len(m[key])} values, not one per seed ({c['num_seeds']})")
+    for key, value in m.items():
+        if key.startswith(("test/", "train/")) and not _numbers(value):
+            raise ReportError(f"'{key}' is {excerpt(value)}, not finite numbers")
+    return {**m, "config": _one_line(c)}
+
+
+TYPE_NAMES = {str: "a name", bool: "true or false", dict: "a mapping", int: "a whole number", float: "a finite number",
+              list: "a list"}
 
 
 def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _numbers(value) -> bool:
+    """A metric's value: a finite number, or lists or mappings of them (per seed, per epoch, per outcome)."""
+    if isinstance(value, list):
+        return all(_numbers(v) for v in value)
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _numbers(v) for k, v in value.items())
+    return _is_number(value)
+
+
+def _one_line(value):
+    """Every string of a stored value as one printable line: a control character (a
+    newline, an escape) shows as its escape (``\\n``), so no stored name starts a line
+    of its own in a report."""
+    if isinstance(value, str):
+        return "".join(c if c.isprintable() else repr(c)[1:-1] for c in value)
+    if isinstance(value, list):
+        return [_one_line(v) for v in value]
+    if isinstance(value, dict):
+        return {_one_line(k): _one_line(v) for k, v in value.items()}
+    return value
+
+
+MARKDOWN = str.maketrans({c: f"\\{c}" for c in "\\`*[]|"} | {"&": "&amp;", "<": "&lt;", ">": "&gt;"})
+
+
+def markdown(text) -> str:
+    """A report's text in Markdown, as plain text: no table cell, link, code or HTML breakout."""
+    return str(text).translate(MARKDOWN)
 
 
 def collect(folder: Path, skip_bad: bool = False) -> pd.DataFrame:
@@ -133,7 +190,7 @@ def collect(folder: Path, skip_bad: bool = False) -> pd.DataFrame:
         kind = c.get("kind") or ("lunar" if c["scenario"] == "lunar" else "automata")  # older runs lack it
         knob, value = knob_of(c)
         rows.append({
-            "job": str(path.parent.relative_to(folder)), "kind": kind, "scenario": c["scenario"], "oracle": c["oracle"],
+            "job": _one_line(str(path.parent.relative_to(folder))), "kind": kind, "scenario": c["scenario"], "oracle": c["oracle"],
             "column": column_of(c["heuristic"], c["at_test"], bool(c.get("weighted", False))), "heuristic": c["heuristic"], "knob": knob, "value": value,
             "at_test": c["at_test"], "schedule": json.dumps(c["schedule"], sort_keys=True),
             "num_seeds": c["num_seeds"], "failure": m["test/failure_pct"], "failure_std": m["test/failure_pct_std"],
@@ -227,14 +284,15 @@ def _inside(value: float, per_seed: list[float] | None) -> str:
 def versus_paper(tables: dict[str, tuple[Report, pd.DataFrame, pd.DataFrame]]) -> str:
     """``tables``: each table with its layout and the jobs it was made of."""
     paper = paper_results()
+    compared = {name: entry for name, entry in tables.items() if entry[0].paper is not None and not entry[1].empty}
+    if not compared:  # a domain of one's own: the paper has no table of it
+        return "# Ours vs the paper\n\nThe paper publishes no table of this sweep's domains: nothing to compare with.\n"
     lines = ["# Ours vs the paper", "",
              "Each cell: ours (mean ± sample std over seeds) / the paper's (mean ± its std), and whether the paper's "
-             "mean lies inside our seeds' spread (between our lowest and our highest seed). Columns are the paper's; "
-             "ours ran " + ", ".join(f"{ours} for its {theirs}" for theirs, ours in PAPER_COLUMNS["table1"].items())
-             + " in Table I.", ""]
-    for name, (report, table, jobs) in tables.items():
-        if report.paper is None or table.empty:
-            continue
+             "mean lies inside our seeds' spread (between our lowest and our highest seed). Columns are the paper's"
+             + ("; ours ran " + ", ".join(f"{ours} for its {theirs}" for theirs, ours in PAPER_COLUMNS["table1"].items())
+                + " in Table I" if any(entry[0].paper == "table1" for entry in compared.values()) else "") + ".", ""]
+    for name, (report, table, jobs) in compared.items():
         published = paper[report.paper]
         cols = published["columns"]
         if report.layout == "cells":
@@ -250,7 +308,7 @@ def versus_paper(tables: dict[str, tuple[Report, pd.DataFrame, pd.DataFrame]]) -
                     seeds = job.failure_per_seed.iloc[0] if len(job) else None
                     theirs = f"{means[i]} ± {spread[i]}{_inside(means[i], seeds)}" if means else "–"
                     cells.append(f"{table.loc[row].get(ours, '–')} / {theirs}")
-                lines.append(f"| {row} | " + " | ".join(cells) + " |")
+                lines.append(f"| {markdown(row)} | " + " | ".join(cells) + " |")
         else:
             lines += [f"## Table II ({report.title})", "", "| metric | " + " | ".join(cols) + " |",
                       "|---|" + "---|" * len(cols)]
@@ -467,25 +525,42 @@ def tradeoff_figure(points: pd.DataFrame, labels: dict[str, str], path: Path) ->
 
 
 def write_table(table: pd.DataFrame, stem: Path) -> list[Path]:
-    table.to_csv(stem.with_suffix(".csv"))
-    stem.with_suffix(".md").write_text(table.to_markdown() + "\n")
-    stem.with_suffix(".tex").write_text(table.to_latex(escape=True))
+    shown = table.rename(index=markdown, columns=markdown).map(lambda v: markdown(v) if isinstance(v, str) else v)
+    write_atomic(stem.with_suffix(".csv"), table.to_csv())
+    write_atomic(stem.with_suffix(".md"), shown.to_markdown() + "\n")
+    write_atomic(stem.with_suffix(".tex"), table.to_latex(escape=True))
     return [stem.with_suffix(e) for e in (".md", ".csv", ".tex")]
 
 
-def report(folder: Path, out: Path | None = None, skip_bad: bool = False, trusted: Collection[str] = ()) -> list[Path]:
+def write_figure(draw, path: Path, *args) -> bool:
+    """``draw(*args, <a file>)`` into ``path``, whole or not at all; stored names drawn
+    as they are (no ``$...$`` read as math). False: nothing to draw."""
+    buffer = io.BytesIO()
+    with _pyplot().rc_context({"text.parse_math": False}):
+        drawn = draw(*args, buffer) is not False
+    if drawn:
+        write_atomic(path, buffer.getvalue())
+    return drawn
+
+
+def report(folder: Path, out: Path | None = None, skip_bad: bool = False, trusted: Collection[str] = (),
+           config_dirs: Collection[str] = ()) -> list[Path]:
     """The tables and figures of a sweep folder; ``trusted``: the domain modules
-    (not built in) that the user named, which the runs' stored kinds may name."""
+    (not built in) that the user named, which the runs' stored kinds may name, and
+    those that the scenario files of the user's ``config_dirs`` name (the sweep's
+    scenarios' files only are read)."""
     folder = Path(folder)
+    for config_folder in config_dirs:
+        register_config_dir(config_folder)
     if not folder.is_dir():
         raise ReportError(f"{folder} is not a folder; pass the sweep folder (hydra.sweep.dir)")
     df = collect(folder, skip_bad)
+    trusted = set(trusted) | vouched_kinds(list(config_dirs), sorted(set(df.scenario)))
     try:  # a stored kind imports a module only if the user named it
         specs = {kind: domain_for(kind, trusted).report for kind in df.kind.unique()}
     except ScenarioError as err:
         raise ReportError(str(err)) from None
-    out = Path(out or folder)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_folder(out or folder, follow=True)
     written, tables = [], {}
     for kind, jobs in df.groupby("kind"):
         spec = specs[kind]
@@ -503,26 +578,27 @@ def report(folder: Path, out: Path | None = None, skip_bad: bool = False, truste
                 else:
                     name = f"{name}_{oracle}"
                 written += write_table(table, out / name)
-                if metrics_figure(group, spec, out / f"{name}.png"):
+                if write_figure(metrics_figure, out / f"{name}.png", group, spec):
                     written.append(out / f"{name}.png")
     for name, draw in (("figure3.png", figure3), ("trust.png", trust_figure)):
-        if draw(df, out / name):
+        if write_figure(draw, out / name, df):
             written.append(out / name)
     points = tradeoff_table(df, specs)
     if not points.empty:
-        points.to_csv(out / "tradeoff.csv", index=False)
-        tradeoff_figure(points, {spec.failure.key: spec.failure.label for spec in specs.values()}, out / "tradeoff.png")
+        write_atomic(out / "tradeoff.csv", points.to_csv(index=False))
+        write_figure(tradeoff_figure, out / "tradeoff.png", points,
+                     {spec.failure.key: spec.failure.label for spec in specs.values()})
         written += [out / "tradeoff.csv", out / "tradeoff.png"]
-    (out / "ours_vs_paper.md").write_text(versus_paper(tables))
+    write_atomic(out / "ours_vs_paper.md", versus_paper(tables))
     written.append(out / "ours_vs_paper.md")
     per_seed = df[["job", "failure", "failure_std", "failure_per_seed", "queries", "reward", "reward_per_seed"]]
-    per_seed.to_csv(out / "jobs.csv", index=False)
+    write_atomic(out / "jobs.csv", per_seed.to_csv(index=False))
     written.append(out / "jobs.csv")
     return written
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tsc.report", description=__doc__.splitlines()[0])
+    parser = Parser(prog="python -m tsc.report", description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path, help="a sweep folder (holds job folders with metrics.json)")
     parser.add_argument("--out", type=Path, default=None, help="where to write (default: the sweep folder)")
     parser.add_argument("--config-dir", action="append", default=[], dest="config_dirs",
@@ -532,16 +608,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip-bad", action="store_true",
                         help="report the jobs that can be read, naming the others (default: refuse)")
     args = parser.parse_args(argv)
-    from tsc.configstore import register_config_dir
 
-    try:
-        trusted = set(args.domain).union(*(register_config_dir(folder) for folder in args.config_dirs))
-        for path in report(args.folder, args.out, args.skip_bad, trusted):
+    def written() -> None:
+        for path in report(args.folder, args.out, args.skip_bad, args.domain, args.config_dirs):
             print(path)
-    except (ReportError, ScenarioError) as err:
-        print(f"tsc.report: {err}", file=sys.stderr)
-        return 2
-    return 0
+
+    return run("tsc.report:", written, errors=(ReportError,))
 
 
 if __name__ == "__main__":

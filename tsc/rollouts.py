@@ -14,6 +14,8 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from tsc.files import make_folder, write_json_atomic
+
 
 class RolloutRecorder:
     """Collects the per-step tensordicts of one phase and stacks them over time."""
@@ -40,10 +42,10 @@ class RolloutRecorder:
 
 def save_rollouts(folder: Path, rollouts: dict[str, TensorDict], names: dict) -> None:
     """Write each phase's rollout under ``folder/<phase>`` and the state/action names."""
-    folder.mkdir(parents=True, exist_ok=True)
+    make_folder(folder)
     for phase, td in rollouts.items():
         td.memmap(folder / phase)
-    (folder / "names.json").write_text(json.dumps(names, indent=2))
+    write_json_atomic(folder / "names.json", names)
 
 
 def load_rollouts(run_folder: str | Path) -> tuple[dict[str, TensorDict], dict]:

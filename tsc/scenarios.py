@@ -15,12 +15,15 @@ from typing import Any, Mapping
 import torch
 import yaml
 
+from tsc.files import read_text
+
 
 class ScenarioError(ValueError):
     """A scenario definition that cannot describe a shared automaton."""
 
 
-MAX_VALUES = 1_000_000  # a scenario file's values with its aliases expanded (2000 states: ~10^4)
+MAX_VALUES = 1_000_000  # a YAML file's values with its aliases expanded (2000 states: ~10^4)
+PLAIN_TAGS = frozenset(yaml.SafeLoader.yaml_constructors)  # what a safe YAML reader makes: no Python objects
 
 
 def _expanded_size(root: yaml.Node) -> int:
@@ -38,15 +41,19 @@ def _expanded_size(root: yaml.Node) -> int:
     return size(root)
 
 
-def _check_keys(root: yaml.Node, where: str) -> None:
-    """Each mapping of a YAML node graph names each key once: YAML readers keep the
-    last of two equal keys, and merge ``1`` with ``"1"``, silently."""
+def _check_nodes(root: yaml.Node, where: str) -> None:
+    """Each mapping of a YAML node graph names each key once (YAML readers keep the
+    last of two equal keys, and merge ``1`` with ``"1"``, silently), and no node is
+    tagged as anything but a plain value (``!!python/object`` and the like)."""
     seen_nodes: set[int] = set()
 
     def walk(node: yaml.Node, entry: str) -> None:
         if id(node) in seen_nodes:
             return
         seen_nodes.add(id(node))
+        if node.tag not in PLAIN_TAGS:
+            raise ScenarioError(f"{where}, line {node.start_mark.line + 1}: {entry or 'the file'} is tagged "
+                                f"{node.tag}, which is not a plain YAML value; tsc's config files hold plain values only")
         if isinstance(node, yaml.SequenceNode):
             for i, child in enumerate(node.value):
                 walk(child, f"{entry}[{i}]")
@@ -54,6 +61,7 @@ def _check_keys(root: yaml.Node, where: str) -> None:
             return
         keys: dict[str, yaml.Node] = {}
         for key, value in node.value:
+            walk(key, entry)
             name = str(key.value)
             at = f"{entry}.{name}" if entry else name
             if name in keys:
@@ -68,27 +76,42 @@ def _check_keys(root: yaml.Node, where: str) -> None:
     walk(root, "")
 
 
-def check_scenario_file(path: str | Path) -> None:
-    """Refuse a scenario file that Hydra would read wrongly or never finish reading:
-    equal keys in one mapping, aliases expanding beyond :data:`MAX_VALUES` values (a
-    "billion laughs"), a file that is not a mapping; one line naming file and entry."""
-    where = f"scenario file '{path}'"
+def checked_yaml(path: str | Path, what: str = "config file") -> str:
+    """The text of a YAML file, once it is known that any YAML reader reads it as
+    written and in bounded time: a regular file (a FIFO would block), valid YAML, a
+    mapping, no equal keys in a mapping, plain values only, aliases expanding to at most
+    :data:`MAX_VALUES` values (a "billion laughs"). Every YAML file tsc or Hydra reads
+    passes here first (:mod:`tsc.configstore`); a refusal is one line naming file and entry."""
+    where = f"{what} '{path}'"
     try:
-        root = yaml.compose(Path(path).read_text(), Loader=yaml.SafeLoader)
+        text = read_text(path)
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as err:
         line = f", line {err.problem_mark.line + 1}" if err.problem_mark else ""
         raise ScenarioError(f"{where}{line}: not valid YAML: {err.problem}") from None
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
         raise ScenarioError(f"{where}: cannot be read: {err}") from None
     if root is None:
-        return
+        return text
     if not isinstance(root, yaml.MappingNode):
         raise ScenarioError(f"{where}: must be a mapping of fields (actions:, control:, black_box:, ...), "
                             f"not a {'list' if isinstance(root, yaml.SequenceNode) else 'single value'}")
     if _expanded_size(root) > MAX_VALUES:
         raise ScenarioError(f"{where}: its aliases (*name) expand to more than {MAX_VALUES:,} values; "
-                            "write the scenario out without nested aliases")
-    _check_keys(root, where)
+                            "write it out without nested aliases")
+    _check_nodes(root, where)
+    return text
+
+
+def read_yaml(path: str | Path, what: str = "config file") -> dict[str, Any]:
+    """A YAML file's mapping, read as :func:`checked_yaml` allows."""
+    return yaml.safe_load(checked_yaml(path, what)) or {}
+
+
+def check_scenario_file(path: str | Path) -> None:
+    """Refuse a scenario file that a YAML reader would read wrongly or never finish
+    reading (:func:`checked_yaml`)."""
+    checked_yaml(path, "scenario file")
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -12,12 +13,13 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
+from tsc.boundary import run
 from tsc.config import config_dir
 from tsc.core import AnswerError
 from tsc.configstore import named_learners, register_config_dir, register_configs, register_learner
 from tsc.experiment import ConfigError, run_experiment
 from tsc.learners import learner_for
-from tsc.scenarios import ScenarioError, check_scenario_file
+from tsc.scenarios import ScenarioError, checked_yaml
 
 register_configs()
 
@@ -44,47 +46,74 @@ def config_dirs(args: list[str]) -> list[str]:
     return folders + [a.split("=", 1)[1] for a in args if a.startswith("--config-dir=")]
 
 
+FLAGS = ("--config-dir", "-cd", "--config-name", "-cn", "--config-path", "-cp")  # Hydra's options that take a value
+
+
+def parsed_overrides(args: list[str]) -> list:
+    """A command line's overrides, as Hydra parses them."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    given = [a for flag, a in zip(["", *args], args) if "=" in a and not a.startswith("-") and flag not in FLAGS]
+    return OverridesParser.create().parse_overrides(given)
+
+
 def _search_path(args: list[str]) -> list[str]:
     """The config folders of a command line: ``--config-dir``/``-cd``, the file
     entries of ``hydra.searchpath=[...]``, then tsc's own."""
     folders = config_dirs(args)
-    for arg in args:
-        if arg.startswith("hydra.searchpath="):
-            folders += [p.strip()[len("file://"):] for p in arg.split("=", 1)[1].strip("[]").split(",")
-                        if p.strip().startswith("file://")]
+    for override in parsed_overrides(args):
+        if override.key_or_group == "hydra.searchpath" and isinstance(override.value(), list):
+            folders += [p[len("file://"):] for p in map(str, override.value()) if p.startswith("file://")]
     return [*folders, config_dir()]
 
 
-def check_scenario_files(args: list[str]) -> None:
-    """The scenario files a command line names (``scenario=a`` or a sweep's ``a,b``),
-    checked before Hydra reads them: Hydra takes equal keys silently or with a long
-    traceback, and expands an alias bomb until memory runs out."""
-    names = [n for a in args if a.startswith("scenario=") for n in a.split("=", 1)[1].split(",")]
-    for folder in _search_path(args):
-        for name in names:
-            path = Path(folder) / "scenario" / f"{name}.yaml"
-            if path.is_file():
-                check_scenario_file(path)
+def chosen_files(args: list[str]) -> list[Path]:
+    """The config files a command line chooses (``group=name``, a sweep's ``a,b``,
+    ``choice(a,b)`` or ``glob(a*)``) in its config folders."""
+    from hydra.core.override_parser.types import Glob
+
+    folders = _search_path(args)
+    files = []
+    for override in parsed_overrides(args):
+        group = override.key_or_group
+        options = {p.stem for folder in folders for p in Path(folder, group).glob("*.yaml")}
+        if not options or override.is_delete():
+            continue
+        value = override.value()
+        names = (value.filter(sorted(options)) if isinstance(value, Glob) else list(override.sweep_string_iterator())
+                 if override.is_sweep_override() else [str(value)])
+        files += [path for name in names for folder in folders if (path := Path(folder, group, f"{name}.yaml")).is_file()]
+    return files
 
 
 def cli() -> None:
-    """The console entry point: ``--version``, else Hydra's command line (a learner
-    named by module path is registered as a ``learner`` option first)."""
+    """The console entry point: ``--version``, else Hydra's command line, inside tsc's
+    error boundary (:mod:`tsc.boundary`: one line and an exit status, never a traceback)."""
     if "--version" in sys.argv[1:]:
         from importlib.metadata import version
 
         print(f"tsc {version('tsc')}")
         return
+    sys.exit(run("[tsc]", lambda: train(sys.argv[1:])))
+
+
+def train(args: list[str]) -> None:
+    """Hydra's ``main`` on ``args`` (``sys.argv[1:]``), its config folders and the
+    learners it names by module registered first, and the files it chooses read
+    through the YAML guard (:func:`tsc.scenarios.checked_yaml`): Hydra reads every
+    file through it too, but a sweep makes its folder before it composes its jobs."""
+    for path in chosen_files(args):
+        checked_yaml(path, "scenario file" if path.parent.name == "scenario" else "config file")
+    for folder in config_dirs(args):
+        register_config_dir(folder)
+    for name in named_learners(args, _search_path(args)):
+        register_learner(learner_for(name))
+    user = os.environ.get("HYDRA_FULL_ERROR")
+    os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra raises to tsc's boundary instead of printing a traceback
     try:
-        check_scenario_files(sys.argv[1:])
-        for folder in config_dirs(sys.argv[1:]):
-            register_config_dir(folder)
-        for name in named_learners(sys.argv[1:]):
-            register_learner(learner_for(name))
-    except (ConfigError, ScenarioError) as err:
-        print(f"[tsc] {err}", file=sys.stderr)
-        sys.exit(2)
-    main()
+        main()
+    finally:
+        os.environ.pop("HYDRA_FULL_ERROR") if user is None else os.environ.update(HYDRA_FULL_ERROR=user)
 
 
 if __name__ == "__main__":
