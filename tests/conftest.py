@@ -25,3 +25,11 @@ def scenario(request):
 
 TINY = dict(epochs=2, max_length=3, repeats=1, test_executions=3, test_steps=10)
 TINY_OVERRIDES = [f"schedule.{k}={v}" for k, v in TINY.items()]
+
+
+@pytest.fixture(scope="session")
+def hostile_folder(tmp_path_factory):
+    """The shared folder of hostile files (tests/hostile.py), built once per process."""
+    from tests import hostile
+
+    return hostile.build(tmp_path_factory.mktemp("hostile"))

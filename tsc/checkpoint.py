@@ -123,7 +123,9 @@ def _layout_problem(data: dict[str, Any]) -> str | None:
     if not isinstance(data.get("scenario_name"), str):
         return "'scenario_name' is not a name"
     learner = data.get("learner")
-    if not isinstance(learner, dict) or not learner:
+    if not isinstance(learner, dict):
+        return f"'learner' is a {type(learner).__name__}, not a mapping of the learner's tensors"
+    if not learner:
         return "'learner' holds no parameters"
     for name, tensors in (("learner", learner), ("q_table", data.get("q_table")), ("dqn", data.get("dqn"))):
         problem = _tensors_problem(tensors, name, config["num_seeds"])

@@ -167,6 +167,15 @@ def write_atomic(path, content: bytes | str) -> None:
         raise
 
 
+def write_all(contents: dict) -> None:
+    """Write several files (path -> content), each as :func:`write_atomic` does, once
+    every target is known to be one a write may replace."""
+    for path in contents:
+        _check_target(Path(path))
+    for path, content in contents.items():
+        write_atomic(path, content)
+
+
 def write_json_atomic(path, data: dict) -> None:
     write_atomic(path, json.dumps(data, indent=2))
 

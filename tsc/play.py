@@ -154,6 +154,7 @@ def fly(run: Path, pilot_kind: str, control: str, episodes: int, seed_index: int
         raise checkpoint.CheckpointError(f"--seed-index {seed_index}: the run has {data['config']['num_seeds']} seeds")
     pilot = Keyboard(keys) if pilot_kind == "keyboard" else None  # a bad script fails before the window opens
     learner, discretize, scenario, seed = control_of(data, seed_index)
+    folder = make_folder(Path(run) / "play")  # and a folder that cannot take the session
     steps_limit = max_steps or scenario.episode_steps
     pilot = pilot or Simulated(pilot_kind, scenario.operator_p, seed)
     env = gym.make("LunarLander-v3", render_mode="human")
@@ -202,7 +203,6 @@ def fly(run: Path, pilot_kind: str, control: str, episodes: int, seed_index: int
             break
     env.close()
     out = {"run": str(run), "pilot": pilot_kind, "control": control, "seed": seed, "episodes": played}
-    folder = make_folder(Path(run) / "play")
     stamp = time.strftime("%Y-%m-%d_%H-%M-%S")
     path = folder / f"{stamp}.json"
     for n in range(1, 1000):  # two sessions in one second keep their own files

@@ -26,7 +26,7 @@ import pandas as pd
 from tsc.boundary import Parser, run
 from tsc.configstore import register_config_dir, vouched_kinds
 from tsc.domains import Report, domain_for
-from tsc.files import FileError, excerpt, make_folder, read_text, write_atomic
+from tsc.files import FileError, excerpt, make_folder, read_text, write_all
 from tsc.scenarios import ScenarioError
 from tsc.stats import STUCK_PCT, wilson
 
@@ -524,31 +524,29 @@ def tradeoff_figure(points: pd.DataFrame, labels: dict[str, str], path: Path) ->
     plt.close(fig)
 
 
-def write_table(table: pd.DataFrame, stem: Path) -> list[Path]:
+def table_files(table: pd.DataFrame, name: str) -> dict[str, str]:
+    """A table as Markdown, CSV and LaTeX, by file name (the Markdown's text escaped)."""
     shown = table.rename(index=markdown, columns=markdown).map(lambda v: markdown(v) if isinstance(v, str) else v)
-    write_atomic(stem.with_suffix(".csv"), table.to_csv())
-    write_atomic(stem.with_suffix(".md"), shown.to_markdown() + "\n")
-    write_atomic(stem.with_suffix(".tex"), table.to_latex(escape=True))
-    return [stem.with_suffix(e) for e in (".md", ".csv", ".tex")]
+    return {f"{name}.md": shown.to_markdown() + "\n", f"{name}.csv": table.to_csv(),
+            f"{name}.tex": table.to_latex(escape=True)}
 
 
-def write_figure(draw, path: Path, *args) -> bool:
-    """``draw(*args, <a file>)`` into ``path``, whole or not at all; stored names drawn
-    as they are (no ``$...$`` read as math). False: nothing to draw."""
+def figure(draw, *args) -> bytes | None:
+    """The PNG that ``draw(*args, <a file>)`` draws (None: nothing to draw); stored
+    names drawn as they are (no ``$...$`` read as math)."""
     buffer = io.BytesIO()
     with _pyplot().rc_context({"text.parse_math": False}):
         drawn = draw(*args, buffer) is not False
-    if drawn:
-        write_atomic(path, buffer.getvalue())
-    return drawn
+    return buffer.getvalue() if drawn else None
 
 
 def report(folder: Path, out: Path | None = None, skip_bad: bool = False, trusted: Collection[str] = (),
            config_dirs: Collection[str] = ()) -> list[Path]:
-    """The tables and figures of a sweep folder; ``trusted``: the domain modules
-    (not built in) that the user named, which the runs' stored kinds may name, and
-    those that the scenario files of the user's ``config_dirs`` name (the sweep's
-    scenarios' files only are read)."""
+    """The tables and figures of a sweep folder, written into ``out`` (default: the
+    folder) once all are made, each whole, none through a link. ``trusted``: the
+    domain modules (not built in) that the user named, which the runs' stored kinds
+    may name, and those that the scenario files of the user's ``config_dirs`` name
+    (the sweep's scenarios' files only are read)."""
     folder = Path(folder)
     for config_folder in config_dirs:
         register_config_dir(config_folder)
@@ -560,14 +558,13 @@ def report(folder: Path, out: Path | None = None, skip_bad: bool = False, truste
         specs = {kind: domain_for(kind, trusted).report for kind in df.kind.unique()}
     except ScenarioError as err:
         raise ReportError(str(err)) from None
-    out = make_folder(out or folder, follow=True)
-    written, tables = [], {}
+    files, tables = {}, {}
     for kind, jobs in df.groupby("kind"):
         spec = specs[kind]
         if spec.layout == "cells":
             tables[spec.name] = (spec, failure_cells(jobs, spec), jobs)
-            written += write_table(tables[spec.name][1], out / spec.name)
-            written += write_table(stuck_cells(jobs, spec), out / f"{spec.name}_stuck")
+            files |= table_files(tables[spec.name][1], spec.name)
+            files |= table_files(stuck_cells(jobs, spec), f"{spec.name}_stuck")
         else:
             # a table per scenario and oracle (its columns are heuristics); the paper's is the teacher's
             for (scenario, oracle), group in jobs.groupby(["scenario", "oracle"]):
@@ -577,24 +574,21 @@ def report(folder: Path, out: Path | None = None, skip_bad: bool = False, truste
                     tables[name] = (spec, table, group)
                 else:
                     name = f"{name}_{oracle}"
-                written += write_table(table, out / name)
-                if write_figure(metrics_figure, out / f"{name}.png", group, spec):
-                    written.append(out / f"{name}.png")
-    for name, draw in (("figure3.png", figure3), ("trust.png", trust_figure)):
-        if write_figure(draw, out / name, df):
-            written.append(out / name)
+                files |= table_files(table, name)
+                files[f"{name}.png"] = figure(metrics_figure, group, spec)
+    files["figure3.png"], files["trust.png"] = figure(figure3, df), figure(trust_figure, df)
     points = tradeoff_table(df, specs)
     if not points.empty:
-        write_atomic(out / "tradeoff.csv", points.to_csv(index=False))
-        write_figure(tradeoff_figure, out / "tradeoff.png", points,
-                     {spec.failure.key: spec.failure.label for spec in specs.values()})
-        written += [out / "tradeoff.csv", out / "tradeoff.png"]
-    write_atomic(out / "ours_vs_paper.md", versus_paper(tables))
-    written.append(out / "ours_vs_paper.md")
+        files["tradeoff.csv"] = points.to_csv(index=False)
+        files["tradeoff.png"] = figure(tradeoff_figure, points,
+                                       {spec.failure.key: spec.failure.label for spec in specs.values()})
+    files["ours_vs_paper.md"] = versus_paper(tables)
     per_seed = df[["job", "failure", "failure_std", "failure_per_seed", "queries", "reward", "reward_per_seed"]]
-    write_atomic(out / "jobs.csv", per_seed.to_csv(index=False))
-    written.append(out / "jobs.csv")
-    return written
+    files["jobs.csv"] = per_seed.to_csv(index=False)
+    out = make_folder(out or folder, follow=True)
+    written = {out / name: content for name, content in files.items() if content is not None}
+    write_all(written)
+    return list(written)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -82,7 +82,7 @@ def chosen_files(args: list[str]) -> list[Path]:
         value = override.value()
         names = (value.filter(sorted(options)) if isinstance(value, Glob) else list(override.sweep_string_iterator())
                  if override.is_sweep_override() else [str(value)])
-        files += [path for name in names for folder in folders if (path := Path(folder, group, f"{name}.yaml")).is_file()]
+        files += [path for name in names for folder in folders if (path := Path(folder, group, f"{name}.yaml")).exists()]
     return files
 
 
