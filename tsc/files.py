@@ -85,7 +85,7 @@ def _open(path, flags: int, doing: str) -> int:
     try:
         fd = os.open(path, flags | os.O_NONBLOCK | os.O_CLOEXEC, 0o644)
     except OSError as err:
-        if err.errno in (errno.ELOOP, errno.ENXIO):  # O_NOFOLLOW met a link; a FIFO with no reader
+        if err.errno in (errno.ELOOP, errno.ENXIO, errno.EISDIR):  # O_NOFOLLOW met a link; a FIFO with no reader
             raise _not_regular(path, os.lstat(path).st_mode) from None
         if err.errno == errno.ENOENT:
             raise FileError(f"{path} does not exist", err.errno) from None

@@ -96,6 +96,7 @@ class Terminal:
         try:  # the answer is checked by the oracle, as every source's is
             return Prompt.ask(Text(f"answer [{'/'.join(choices)}]"), console=self.console).strip()
         except EOFError:
+            self.console.print()  # the prompt's line ends before the message
             raise AnswerError(f"the answers on {self.where} ran out (answer in a terminal, or give more lines)") from None
 
 

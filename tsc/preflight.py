@@ -62,7 +62,10 @@ class Preflight(Callback):
             _refuse(err)
 
     def on_job_start(self, config: DictConfig, **kwargs: Any) -> None:
-        folder = make_folder(Path(config.hydra.runtime.output_dir) / HYDRA_FILES)
-        for name, node in (("config.yaml", _task(config)), ("hydra.yaml", HydraConfig.instance().cfg),
-                           ("overrides.yaml", config.hydra.overrides.task)):
-            write_atomic(folder / name, OmegaConf.to_yaml(node))
+        try:  # Hydra would only warn of an error raised here, and go on
+            folder = make_folder(Path(config.hydra.runtime.output_dir) / HYDRA_FILES)
+            for name, node in (("config.yaml", _task(config)), ("hydra.yaml", HydraConfig.instance().cfg),
+                               ("overrides.yaml", config.hydra.overrides.task)):
+                write_atomic(folder / name, OmegaConf.to_yaml(node))
+        except FileError as err:
+            _refuse(err)

@@ -241,13 +241,14 @@ def stuck(per_seed: list[float]) -> str:
 
 def cells_table(df: pd.DataFrame, report: Report, cell) -> pd.DataFrame:
     """A row per scenario and oracle, a column per heuristic (Table I's layout)."""
-    table = {}
+    table, of = {}, {}
     for (scenario, oracle), group in df.groupby(["scenario", "oracle"]):
         table[f"{scenario}/{oracle}"] = {r.column: cell(r) for r in group.itertuples()}
+        of[f"{scenario}/{oracle}"] = scenario  # a name may hold a "/" itself
     scenarios = [s for s in report.order if s in set(df.scenario)] + sorted(set(df.scenario) - set(report.order))
     order = []
     for scenario in scenarios:  # the paper's oracles first, then any others (panels, ...)
-        rows = sorted(r for r in table if r.rsplit("/", 1)[0] == scenario)
+        rows = sorted(r for r in table if of[r] == scenario)
         order += [f"{scenario}/{o}" for o in ("teacher", "expert") if f"{scenario}/{o}" in rows]
         order += [r for r in rows if r not in order]
     out = pd.DataFrame.from_dict(table, orient="index").reindex(order)
@@ -284,8 +285,9 @@ def _inside(value: float, per_seed: list[float] | None) -> str:
 def versus_paper(tables: dict[str, tuple[Report, pd.DataFrame, pd.DataFrame]]) -> str:
     """``tables``: each table with its layout and the jobs it was made of."""
     paper = paper_results()
-    compared = {name: entry for name, entry in tables.items() if entry[0].paper is not None and not entry[1].empty}
-    if not compared:  # a domain of one's own: the paper has no table of it
+    compared = {name: entry for name, entry in tables.items() if entry[0].paper is not None and not entry[1].empty
+                and (entry[0].layout != "cells" or set(entry[1].index) & set(paper[entry[0].paper]["rows"]))}
+    if not compared:  # a domain or use cases of one's own: the paper has no table of them
         return "# Ours vs the paper\n\nThe paper publishes no table of this sweep's domains: nothing to compare with.\n"
     lines = ["# Ours vs the paper", "",
              "Each cell: ours (mean ± sample std over seeds) / the paper's (mean ± its std), and whether the paper's "
@@ -298,16 +300,15 @@ def versus_paper(tables: dict[str, tuple[Report, pd.DataFrame, pd.DataFrame]]) -
         if report.layout == "cells":
             lines += ["## Table I (failure %)", "", "| case/oracle | " + " | ".join(cols) + " |",
                       "|---|" + "---|" * len(cols)]
-            for row in table.index:
-                means, spread = published["rows"].get(row), published["std"].get(row)
+            for row in (r for r in table.index if r in published["rows"]):  # the rows the paper has
+                means, spread = published["rows"][row], published["std"][row]
                 scenario, oracle = row.rsplit("/", 1)
                 cells = []
                 for i, c in enumerate(cols):
                     ours = PAPER_COLUMNS[report.paper].get(c, c)
                     job = jobs[(jobs.scenario == scenario) & (jobs.oracle == oracle) & (jobs.column == ours)]
                     seeds = job.failure_per_seed.iloc[0] if len(job) else None
-                    theirs = f"{means[i]} ± {spread[i]}{_inside(means[i], seeds)}" if means else "–"
-                    cells.append(f"{table.loc[row].get(ours, '–')} / {theirs}")
+                    cells.append(f"{table.loc[row].get(ours, '–')} / {means[i]} ± {spread[i]}{_inside(means[i], seeds)}")
                 lines.append(f"| {markdown(row)} | " + " | ".join(cells) + " |")
         else:
             lines += [f"## Table II ({report.title})", "", "| metric | " + " | ".join(cols) + " |",

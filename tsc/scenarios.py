@@ -85,7 +85,7 @@ def checked_yaml(path: str | Path, what: str = "config file") -> str:
     where = f"{what} '{path}'"
     try:
         text = read_text(path)
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        root = yaml.compose(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # libyaml's, where built
     except yaml.MarkedYAMLError as err:
         line = f", line {err.problem_mark.line + 1}" if err.problem_mark else ""
         raise ScenarioError(f"{where}{line}: not valid YAML: {err.problem}") from None

@@ -13,7 +13,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from tsc.boundary import run
+from tsc.boundary import exit_code, run, said
 from tsc.config import config_dir
 from tsc.core import AnswerError
 from tsc.configstore import named_learners, register_config_dir, register_configs, register_learner
@@ -37,6 +37,11 @@ def main(cfg: DictConfig) -> float:
     except AnswerError as err:  # a person's run that stopped: where, and how to resume, without a traceback
         logging.getLogger("tsc").error(f"[tsc] {err}")
         sys.exit(err.exit_code)
+    except (OSError, MemoryError) as err:  # a fault (a full disk): one line, not Hydra's "Error executing job" too
+        if HydraConfig.get().mode != RunMode.RUN:
+            raise
+        print(f"[tsc] {said(err)}", file=sys.stderr)
+        sys.exit(exit_code(err))
     return metrics["test/failure_pct"]
 
 
