@@ -269,11 +269,13 @@ def train_in_process(args: list[str]) -> int:
     """``python -m tsc.train <args>``, in this process: the exit status."""
     import logging
 
+    from hydra.core.hydra_config import HydraConfig
+
     from tsc.train import cli
 
     root = logging.getLogger()
     handlers, level = root.handlers[:], root.level
-    argv = sys.argv
+    argv, hydra_config = sys.argv, HydraConfig.instance().cfg
     sys.argv = ["tsc.train", *args]
     try:
         cli()
@@ -281,6 +283,7 @@ def train_in_process(args: list[str]) -> int:
         return stop.code if isinstance(stop.code, int) else 1
     finally:
         sys.argv = argv
+        HydraConfig.instance().cfg = hydra_config  # the run's choices would name the scenarios of later runs
         for handler in root.handlers[:]:  # Hydra's job logging would write into this run's folder from now on
             if handler not in handlers:
                 root.removeHandler(handler)

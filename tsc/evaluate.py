@@ -74,10 +74,13 @@ def stored_config(data: dict[str, Any], trusted: set[str] = frozenset(), learner
     base.scenario = OmegaConf.structured(domain_for(config["scenario"].get("kind"), trusted).schema)
     base.learner = OmegaConf.structured(learner_for(config["learner"]["name"], learners).schema)
     try:
-        return OmegaConf.merge(base, config)
+        stored = OmegaConf.merge(base, config)
     except OmegaConfBaseException as err:
         raise CheckpointError(f"the checkpoint's config does not follow tsc's schema: '{err.full_key}': "
                               f"{str(err.msg).splitlines()[0]}; it is damaged or was edited: re-run the training") from None
+    if "name" in stored.scenario and not stored.scenario.name:  # a run made without Hydra: named as it ran
+        stored.scenario.name = data["scenario_name"]
+    return stored
 
 
 def compose(stored: DictConfig, overrides: list[str], config_dirs: list[str] = (), trusted: set[str] = frozenset()):
