@@ -203,6 +203,8 @@ CASES = [
                                                                                                       "play")}),
     Case("config_a_list", tampered(_set("config", [1])), refused={e: "'config' is list" for e in ("evaluate", "play")}),
     Case("version_text", tampered(_set("version", "2")), refused={e: "format version '2'" for e in ("evaluate", "play")}),
+    Case("kind_a_list", tampered(_set("config.scenario.kind", ["x"])),
+         refused={e: "'config.scenario.kind' is not a name" for e in ("evaluate", "play")}),
     Case("edges_decreasing", tampered(_set("config.scenario.edges", {"x": [3.0, 1.0]})), base="lunar",
          refused={"play": "must be a non-empty increasing list", "evaluate": "is not the checkpoint of the run"}),
     Case("num_seeds_text", tampered(_set("config.num_seeds", "1")), base="lunar",

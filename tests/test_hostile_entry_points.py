@@ -74,5 +74,8 @@ def test_every_entry_point_on_every_hostile_file(hostile_folder, tmp_path, capsy
         assert code == 0 or len(lines) == 1, out
     if code != 0:
         assert listing(folder) == before, "a refusal wrote into the run folder"
-    assert listing(outside) == outside_before and not (outside / MARKER).exists(), "a write or an import escaped"
+    imported = (outside / MARKER).exists()
+    (outside / MARKER).unlink(missing_ok=True)  # the other cases start clean
+    assert not imported, "a module the run folder names was imported"
+    assert listing(outside) == outside_before, "a write escaped the run folder"
     assert all(word not in out for word in case.unsaid), out

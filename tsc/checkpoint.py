@@ -117,6 +117,8 @@ def _layout_problem(data: dict[str, Any]) -> str | None:
         return f"'config.num_seeds' is {config['num_seeds']}, not >= 1"
     if not isinstance(config["learner"].get("name"), str):
         return "'config.learner.name' is not a name"
+    if not isinstance(config["scenario"].get("kind", ""), str):
+        return "'config.scenario.kind' is not a name"
     problem = _plain_problem(config, "config")
     if problem:
         return problem
@@ -202,8 +204,8 @@ def check_fits(stored, expected, name: str) -> None:
     stored_items = stored if isinstance(stored, dict) else {"": stored}
     expected_items = expected if isinstance(expected, dict) else {"": expected}
     if set(stored_items) != set(expected_items):
-        raise CheckpointError(f"the checkpoint's {name} holds {sorted(stored_items)}, this run's {sorted(expected_items)}:"
-                              " keep the run's learner settings, scenario and num_seeds")
+        raise CheckpointError(f"the checkpoint's {name} holds {sorted(stored_items)}, this run's "
+                              f"{sorted(expected_items)}: keep the run's learner settings, scenario and num_seeds")
     for key, tensor in expected_items.items():
         theirs = stored_items[key]
         if theirs.shape != tensor.shape or theirs.dtype != tensor.dtype:

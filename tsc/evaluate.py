@@ -76,8 +76,9 @@ def stored_config(data: dict[str, Any], trusted: set[str] = frozenset(), learner
     try:
         stored = OmegaConf.merge(base, config)
     except OmegaConfBaseException as err:
-        raise CheckpointError(f"the checkpoint's config does not follow tsc's schema: '{err.full_key}': "
-                              f"{str(err.msg).splitlines()[0]}; it is damaged or was edited: re-run the training") from None
+        why = str(err.msg).splitlines()[0]
+        raise CheckpointError(f"the checkpoint's config does not follow tsc's schema: '{err.full_key}': {why}; it is "
+                              "damaged or was edited: re-run the training") from None
     if "name" in stored.scenario and not stored.scenario.name:  # a run made without Hydra: named as it ran
         stored.scenario.name = data["scenario_name"]
     return stored
@@ -111,7 +112,7 @@ def compose(stored: DictConfig, overrides: list[str], config_dirs: list[str] = (
     chosen = {o.key_or_group for o in OverridesParser.create().parse_overrides(overrides)}
     runs = [f"{group}={STORED}" for group in GROUPS if group not in chosen]
     folders = [str(Path(d).resolve()) for d in config_dirs]
-    dirs = [f"hydra.searchpath=[{','.join('file://' + d for d in folders)}]"] if folders else []
+    dirs = [f"hydra.searchpath=[{','.join(repr('file://' + d) for d in folders)}]"] if folders else []
     with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
         cfg = hydra_compose(config_name="config", overrides=[*runs, f"+{STORED}=run", *dirs, *overrides])
     domain_for(OmegaConf.select(cfg, "scenario.kind"), trusted)  # an override may name another kind
@@ -129,7 +130,8 @@ def check_learned_unchanged(stored: DictConfig, cfg) -> None:
         if mine != theirs:
             what = (f"the scenario differs from the trained run's ('{stored.scenario.name}')" if key == "scenario"
                     else f"'{key}' differs from the trained run's ({trained[key]} -> {now[key]})")
-            raise CheckpointError(f"{what}: an evaluation changes the test, not what was learned ({', '.join(LEARNED)})")
+            raise CheckpointError(f"{what}: an evaluation changes the test, not what was learned "
+                                  f"({', '.join(LEARNED)})")
 
 
 def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None = None, domains: list[str] = (),

@@ -251,8 +251,8 @@ class PersonOracle(TensorDictModuleBase):
                               "(hydra.run.dir), or delete the file to answer again")
         action = self._executable(saved["answer"], td, i)
         if action is None:
-            raise AnswerError(f"{path}, line {n}: the saved answer {excerpt(saved['answer'])} is not an action the control "
-                              f"can execute in control state {self._name('control_states', int(td['control_state'][i]))}"
+            raise AnswerError(f"{path}, line {n}: the saved answer {excerpt(saved['answer'])} is not an action the "
+                              f"control can execute in control state {self._name('control_states', int(td['control_state'][i]))}"
                               "; restore the line, or delete the file to answer again")
         return action, saved["latency"]
 
@@ -266,8 +266,8 @@ class PersonOracle(TensorDictModuleBase):
             action = self._executable(reply, td, i)
             if action is not None:
                 return action
-            print(f"[tsc] {self.source.where}: {excerpt(reply)} is not an action the control can execute here; answer one "
-                  f"of {', '.join(choices)}", file=sys.stderr)
+            print(f"[tsc] {self.source.where}: {excerpt(reply)} is not an action the control can execute here; answer "
+                  f"one of {', '.join(choices)}", file=sys.stderr)
 
     def _stopped(self) -> str:
         """Where the run stopped and how to resume it."""

@@ -123,8 +123,7 @@ def read_job(path: Path) -> dict:
     if missing:
         raise ReportError(f"'config' lacks {', '.join(map(repr, missing))}")
     for key, kind in [*CONFIG_TYPES.items(), *((k, t) for k, t in OPTIONAL_TYPES.items() if k in c)]:
-        if not (_is_number(c[key]) if kind is float else isinstance(c[key], kind) and (kind is bool or
-                                                                                       not isinstance(c[key], bool))):
+        if not _of_type(c[key], kind):
             raise ReportError(f"'config.{key}' is {excerpt(c[key])}, not {TYPE_NAMES[kind]}")
     if c["num_seeds"] < 1 or not all(isinstance(member, str) for member in c.get("members", [])):
         raise ReportError(f"'config.num_seeds' is {c['num_seeds']}, not >= 1" if c["num_seeds"] < 1
@@ -144,6 +143,13 @@ TYPE_NAMES = {str: "a name", bool: "true or false", dict: "a mapping", int: "a w
 
 def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _of_type(value, kind: type) -> bool:
+    """``value`` is of ``kind`` as JSON holds it (float: any finite number; true and false are no numbers)."""
+    if kind is float:
+        return _is_number(value)
+    return isinstance(value, kind) and (kind is bool or not isinstance(value, bool))
 
 
 def _numbers(value) -> bool:

@@ -53,7 +53,8 @@ def _check_nodes(root: yaml.Node, where: str) -> None:
         seen_nodes.add(id(node))
         if node.tag not in PLAIN_TAGS:
             raise ScenarioError(f"{where}, line {node.start_mark.line + 1}: {entry or 'the file'} is tagged "
-                                f"{node.tag}, which is not a plain YAML value; tsc's config files hold plain values only")
+                                f"{node.tag}, which is not a plain YAML value; tsc's config files hold plain values "
+                                "only")
         if isinstance(node, yaml.SequenceNode):
             for i, child in enumerate(node.value):
                 walk(child, f"{entry}[{i}]")

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import Glob
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
@@ -56,8 +58,6 @@ FLAGS = ("--config-dir", "-cd", "--config-name", "-cn", "--config-path", "-cp") 
 
 def parsed_overrides(args: list[str]) -> list:
     """A command line's overrides, as Hydra parses them."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
     given = [a for flag, a in zip(["", *args], args) if "=" in a and not a.startswith("-") and flag not in FLAGS]
     return OverridesParser.create().parse_overrides(given)
 
@@ -75,8 +75,6 @@ def _search_path(args: list[str]) -> list[str]:
 def chosen_files(args: list[str]) -> list[Path]:
     """The config files a command line chooses (``group=name``, a sweep's ``a,b``,
     ``choice(a,b)`` or ``glob(a*)``) in its config folders."""
-    from hydra.core.override_parser.types import Glob
-
     folders = _search_path(args)
     files = []
     for override in parsed_overrides(args):
@@ -87,7 +85,8 @@ def chosen_files(args: list[str]) -> list[Path]:
         value = override.value()
         names = (value.filter(sorted(options)) if isinstance(value, Glob) else list(override.sweep_string_iterator())
                  if override.is_sweep_override() else [str(value)])
-        files += [path for name in names for folder in folders if (path := Path(folder, group, f"{name}.yaml")).exists()]
+        files += [Path(folder, group, f"{name}.yaml") for name in names for folder in folders
+                  if Path(folder, group, f"{name}.yaml").exists()]
     return files
 
 
@@ -118,7 +117,10 @@ def train(args: list[str]) -> None:
     try:
         main()
     finally:
-        os.environ.pop("HYDRA_FULL_ERROR") if user is None else os.environ.update(HYDRA_FULL_ERROR=user)
+        if user is None:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
+        else:
+            os.environ["HYDRA_FULL_ERROR"] = user
 
 
 if __name__ == "__main__":
