@@ -186,7 +186,7 @@ def test_a_stored_name_is_drawn_as_it_is_not_as_math(tmp_path):
     from tsc.report import report
 
     job = {**GOOD_JOB, "test/total_reward": 1.0, "test/total_reward_std": 0.0, "test/total_reward_per_seed": [1.0],
-           "config": {**GOOD_JOB["config"], "kind": "lunar", "scenario": "lunar", "heuristic": "$\\frac{"}}
+           "config": {**GOOD_JOB["config"], "kind": "lunar", "scenario": "lunar", "heuristic": "$\\frac{$"}}
     (tmp_path / "0").mkdir()
     (tmp_path / "0" / "metrics.json").write_text(json.dumps(job))
     assert tmp_path / "table2.png" in report(tmp_path)
