@@ -249,8 +249,8 @@ def test_only_the_chosen_scenario_file_of_a_config_folder_is_read(hostile_conf, 
 # --- one error boundary per entry point: Ctrl-C, odd messages (items 12, 18, 21, 22) --
 
 def test_ctrl_c_in_a_training_run_is_one_line_and_exit_130(tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "tsc.train", "scenario=lunar", "num_seeds=1", "schedule.epochs=100000",
-                             "scenario.episode_steps=200", f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path,
+    proc = subprocess.Popen([sys.executable, "-m", "tsc.train", "scenario=cases", "loop=general", "num_seeds=1",
+                             "schedule.epochs=10000000", f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     started = time.monotonic()
     while not (tmp_path / "run" / ".hydra" / "config.yaml").exists() and time.monotonic() - started < 120:
