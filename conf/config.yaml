@@ -6,6 +6,7 @@ defaults:
   - oracle: teacher
   - heuristic: always
   - learner: iosti
+  - override hydra/job_logging: tsc  # train.log: whole lines, never through a link
   - _self_
 
 seed: 0
@@ -23,10 +24,6 @@ hydra:
     preflight:  # checks the config and the run folder before Hydra writes into it; writes .hydra/
       _target_: tsc.preflight.Preflight
   output_subdir: null  # .hydra/ is written by tsc.preflight: whole files, never through a link
-  job_logging:
-    handlers:
-      file:  # train.log: whole lines, never through a link
-        class: tsc.files.LogFile
   run:
     dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${tsc_dirname:${hydra.job.override_dirname}}
   sweep:

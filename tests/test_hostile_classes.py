@@ -403,3 +403,14 @@ def test_ours_vs_paper_of_a_domain_of_one_s_own_compares_nothing(tmp_path):
     report(tmp_path, trusted=["tests.toy_domain"])
     versus = (tmp_path / "ours_vs_paper.md").read_text()
     assert "nothing to compare with" in versus and "Columns are the paper's" not in versus
+
+
+@pytest.mark.parametrize("job_log", ["tsc", "stdout", "disabled"])
+def test_train_log_is_tsc_s_whole_lines_and_hydra_s_other_job_logs_still_run(tmp_path, job_log):
+    run = tmp_path / "run"
+    assert train_in_process([f"hydra/job_logging={job_log}", *BASES["automata"], f"hydra.run.dir={run}"]) == 0
+    if job_log == "tsc":
+        lines = (run / "train.log").read_text().splitlines()
+        assert lines and all(line.startswith("[") and "][tsc][INFO] - [tsc] " in line for line in lines), lines
+    else:
+        assert not (run / "train.log").exists()
