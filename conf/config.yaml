@@ -8,6 +8,7 @@ defaults:
   - learner: iosti
   - logger: none
   - override hydra/sweeper: tsc_batched   # one line naming a sweep's failed jobs, whatever the launcher
+  - override hydra/job_logging: tsc  # train.log: whole lines, never through a link
   - _self_
 
 seed: 0
@@ -27,8 +28,9 @@ hydra:
       tsc-train: trains a control on a scenario with an oracle and a gate, over num_seeds seeds, tests it and
       writes metrics.json into the run folder (also: python -m tsc.train). -m runs a sweep; --version: tsc's version.
   callbacks:
-    preflight:  # checks the config and the run folder before Hydra writes into it
+    preflight:  # checks the config and the run folder before Hydra writes into it; writes .hydra/
       _target_: tsc.preflight.Preflight
+  output_subdir: null  # .hydra/ is written by tsc.preflight: whole files, never through a link
   run:
     dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${tsc_dirname:${hydra.job.override_dirname}}
   sweep:

@@ -62,3 +62,11 @@ def builtin_gate_names() -> list[str]:
     from tsc.gates import BUILTIN
 
     return list(BUILTIN)
+
+
+@pytest.fixture(scope="session")
+def hostile_folder(tmp_path_factory):
+    """The shared folder of hostile files (tests/hostile.py), built once per process."""
+    from tests import hostile
+
+    return hostile.build(tmp_path_factory.mktemp("hostile"))

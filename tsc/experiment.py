@@ -34,7 +34,7 @@ from tsc.config import DEFAULTS, TrainConfig
 from tsc.core import ConfigError, RunResult
 from tsc.domains import domain_for
 from tsc.engines import LOOPS
-from tsc.files import write_gif, write_json_atomic
+from tsc.files import check_folder, open_lock, read_text, write_gif, write_json_atomic
 from tsc.gates import builtin_gates, gate_for
 from tsc.learners import config_of, learner_for
 from tsc.oracles import builtin_oracles, oracle_for
@@ -547,11 +547,13 @@ def check_finite(trainer) -> None:
 def completed_metrics(output_dir: Path) -> dict[str, Any] | None:
     """The metrics of a finished job in ``output_dir``, or None (absent, unreadable)."""
     path = Path(output_dir) / "metrics.json"
-    try:
-        metrics = json.loads(path.read_text())
-    except (OSError, ValueError):
+    if not os.path.lexists(path):
         return None
-    return metrics if "test/failure_pct" in metrics else None
+    try:
+        metrics = json.loads(read_text(path))  # a FIFO, a folder there: refused
+    except ValueError:
+        return None
+    return metrics if isinstance(metrics, dict) and "test/failure_pct" in metrics else None
 
 
 # Settings that change how a job runs or what else it writes, not its numbers (the
@@ -587,11 +589,12 @@ def lock_folder(output_dir: str | os.PathLike) -> None:
     folder = Path(output_dir).resolve()
     if folder in _locks:
         return
+    check_folder(folder)  # no link or special file in it: no write lands outside it
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        handle = open(folder / LOCK, "a")
     except OSError as err:
         raise ConfigError(f"cannot write the run folder {folder}: {err.strerror}") from None
+    handle = open_lock(folder / LOCK)
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:

@@ -13,7 +13,7 @@ refused; ``--skip-bad`` reports the others.
 
 from __future__ import annotations
 
-import argparse
+import io
 import json
 import math
 import sys
@@ -24,8 +24,11 @@ from pathlib import Path
 import pandas as pd
 
 from tsc import __version__
+from tsc.boundary import Parser, run
+from tsc.configstore import register_config_dir, vouched_kinds
 from tsc.core import ConfigError
 from tsc.domains import Report, domain_for
+from tsc.files import FileError, excerpt, make_folder, read_text, write_all
 from tsc.gates import BUILTIN as GATES
 from tsc.gates import Gate, builtin_gates, gate_for
 from tsc.oracles import BUILTIN as ORACLES
@@ -104,11 +107,21 @@ NUMBERS = ("test/failure_pct", "test/failure_pct_std", "test/queries_per_executi
 LISTS = ("test/failure_pct_per_seed", "train/queries_per_epoch_per_seed")
 
 
+# The types of what the tables read of a job's config (the knobs: older runs lack some)
+CONFIG_TYPES = {"scenario": str, "oracle": str, "heuristic": str, "at_test": bool, "schedule": dict, "num_seeds": int}
+OPTIONAL_TYPES = {"kind": str, "beta": float, "budget": float, "query_cost": float, "weighted": bool, "members": list,
+                  "learner": str}
+
+
 def read_job(path: Path) -> dict:
-    """A job's metrics, checked for what the tables read; a ReportError says what is wrong with the file."""
+    """A job's metrics, checked against what the tables read (types, a value per seed,
+    finite numbers), every string of its config made one printable line; a ReportError
+    says what is wrong with the file."""
     try:
-        m = json.loads(path.read_text())
-    except (OSError, ValueError) as err:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        m = json.loads(read_text(path))
+    except FileError as err:
+        raise ReportError(str(err)) from None
+    except ValueError as err:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
         raise ReportError(f"not readable JSON (truncated or damaged: {err})") from None
     if not isinstance(m, dict):
         raise ReportError(f"holds a JSON {type(m).__name__}, not a job's metrics")
@@ -117,24 +130,74 @@ def read_job(path: Path) -> dict:
         raise ReportError(f"lacks {', '.join(map(repr, missing))} (not a finished tsc job)")
     for key in NUMBERS:
         if not _is_number(m[key]):
-            raise ReportError(f"'{key}' is {m[key]!r:.40}, not a number")
+            raise ReportError(f"'{key}' is {excerpt(m[key])}, not a {'finite ' * isinstance(m[key], float)}number")
     for key in LISTS:
         if not isinstance(m[key], list):
-            raise ReportError(f"'{key}' is {m[key]!r:.40}, not a list")
+            raise ReportError(f"'{key}' is {excerpt(m[key])}, not a list")
     c = m["config"]
     if not isinstance(c, dict):
-        raise ReportError(f"'config' is {c!r:.40}, not a mapping")
+        raise ReportError(f"'config' is {excerpt(c)}, not a mapping")
     missing = [k for k in CONFIG_KEYS if k not in c]
     if missing:
         raise ReportError(f"'config' lacks {', '.join(map(repr, missing))}")
-    for key in ("beta", "budget", "query_cost"):  # the knobs (older runs lack some)
-        if key in c and not _is_number(c[key]):
-            raise ReportError(f"'config.{key}' is {c[key]!r:.40}, not a number")
-    return m
+    for key, kind in [*CONFIG_TYPES.items(), *((k, t) for k, t in OPTIONAL_TYPES.items() if k in c)]:
+        if not _of_type(c[key], kind):
+            raise ReportError(f"'config.{key}' is {excerpt(c[key])}, not {TYPE_NAMES[kind]}")
+    if c["num_seeds"] < 1 or not all(isinstance(member, str) for member in c.get("members", [])):
+        raise ReportError(f"'config.num_seeds' is {c['num_seeds']}, not >= 1" if c["num_seeds"] < 1
+                          else "'config.members' holds something other than names")
+    for key in LISTS:
+        if len(m[key]) != c["num_seeds"]:
+            raise ReportError(f"'{key}' holds {len(m[key])} values, not one per seed ({c['num_seeds']})")
+    for key, value in m.items():
+        if key.startswith(("test/", "train/")) and not _numbers(value):
+            raise ReportError(f"'{key}' is {excerpt(value)}, not finite numbers")
+    return {**m, "config": _one_line(c)}
+
+
+TYPE_NAMES = {str: "a name", bool: "true or false", dict: "a mapping", int: "a whole number", float: "a finite number",
+              list: "a list"}
 
 
 def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _of_type(value, kind: type) -> bool:
+    """``value`` is of ``kind`` as JSON holds it (float: any finite number; true and false are no numbers)."""
+    if kind is float:
+        return _is_number(value)
+    return isinstance(value, kind) and (kind is bool or not isinstance(value, bool))
+
+
+def _numbers(value) -> bool:
+    """A metric's value: a finite number, or lists or mappings of them (per seed, per epoch, per outcome)."""
+    if isinstance(value, list):
+        return all(_numbers(v) for v in value)
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _numbers(v) for k, v in value.items())
+    return _is_number(value)
+
+
+def _one_line(value):
+    """Every string of a stored value as one printable line: a control character (a
+    newline, an escape) shows as its escape (``\\n``), so no stored name starts a line
+    of its own in a report."""
+    if isinstance(value, str):
+        return "".join(c if c.isprintable() else repr(c)[1:-1] for c in value)
+    if isinstance(value, list):
+        return [_one_line(v) for v in value]
+    if isinstance(value, dict):
+        return {_one_line(k): _one_line(v) for k, v in value.items()}
+    return value
+
+
+MARKDOWN = str.maketrans({c: f"\\{c}" for c in "\\`*[]|"} | {"&": "&amp;", "<": "&lt;", ">": "&gt;"})
+
+
+def markdown(text) -> str:
+    """A report's text in Markdown, as plain text: no table cell, link, code or HTML breakout."""
+    return str(text).translate(MARKDOWN)
 
 
 def collect(folder: Path, skip_bad: bool = False, trusted: Collection[str] = ()) -> pd.DataFrame:
@@ -151,7 +214,7 @@ def collect(folder: Path, skip_bad: bool = False, trusted: Collection[str] = ())
         kind = c.get("kind") or ("lunar" if c["scenario"] == "lunar" else "automata")  # older runs lack it
         knob, value = knob_of(c, trusted)
         rows.append({
-            "job": str(path.parent.relative_to(folder)), "kind": kind, "scenario": c["scenario"], "oracle": c["oracle"],
+            "job": _one_line(str(path.parent.relative_to(folder))), "kind": kind, "scenario": c["scenario"], "oracle": c["oracle"],
             "column": column_of(c, trusted), "heuristic": c["heuristic"], "knob": knob, "value": value,
             "at_test": c["at_test"], "schedule": json.dumps(c["schedule"], sort_keys=True),
             "num_seeds": c["num_seeds"], "failure": m["test/failure_pct"], "failure_std": m["test/failure_pct_std"],
@@ -203,13 +266,14 @@ def stuck(per_seed: list[float]) -> str:
 
 def cells_table(df: pd.DataFrame, report: Report, cell) -> pd.DataFrame:
     """A row per scenario and oracle, a column per heuristic (Table I's layout)."""
-    table = {}
+    table, of = {}, {}
     for (scenario, oracle), group in df.groupby(["scenario", "oracle"]):
         table[f"{scenario}/{oracle}"] = {r.column: cell(r) for r in group.itertuples()}
+        of[f"{scenario}/{oracle}"] = scenario  # a name may hold a "/" itself
     scenarios = [s for s in report.order if s in set(df.scenario)] + sorted(set(df.scenario) - set(report.order))
     order = []
     for scenario in scenarios:  # the built-in oracles first, in the registry's order, then any others (panels, ...)
-        rows = sorted(r for r in table if r.rsplit("/", 1)[0] == scenario)
+        rows = sorted(r for r in table if of[r] == scenario)
         order += [f"{scenario}/{o}" for o in ORACLES if f"{scenario}/{o}" in rows]
         order += [r for r in rows if r not in order]
     out = pd.DataFrame.from_dict(table, orient="index").reindex(order)
@@ -246,13 +310,15 @@ def _inside(value: float, per_seed: list[float] | None) -> str:
 def versus_paper(tables: dict[str, tuple[Report, pd.DataFrame, pd.DataFrame]]) -> str:
     """``tables``: each table with its layout and the jobs it was made of."""
     paper = paper_results()
+    compared = {name: entry for name, entry in tables.items() if entry[0].paper is not None and not entry[1].empty
+                and (entry[0].layout != "cells" or set(entry[1].index) & set(paper[entry[0].paper]["rows"]))}
+    if not compared:  # a domain or use cases of one's own: the paper has no table of them
+        return "# Ours vs the paper\n\nThe paper publishes no table of this sweep's domains: nothing to compare with.\n"
     lines = ["# Ours vs the paper", "",
              "Each cell: ours (mean ± sample std over seeds) / the paper's (mean ± its std), and whether the paper's "
              "mean lies inside our seeds' spread (between our lowest and our highest seed). Columns are the paper's.",
              ""]
-    for name, (report, table, jobs) in tables.items():
-        if report.paper is None or table.empty:
-            continue
+    for name, (report, table, jobs) in compared.items():
         if report.paper_columns:
             lines += ["Ours ran " + ", ".join(f"{ours} for its {theirs}" for theirs, ours in report.paper_columns.items())
                       + f" ({report.title}).", ""]
@@ -261,17 +327,16 @@ def versus_paper(tables: dict[str, tuple[Report, pd.DataFrame, pd.DataFrame]]) -
         if report.layout == "cells":
             lines += ["## Table I (failure %)", "", "| case/oracle | " + " | ".join(cols) + " |",
                       "|---|" + "---|" * len(cols)]
-            for row in table.index:
-                means, spread = published["rows"].get(row), published["std"].get(row)
+            for row in (r for r in table.index if r in published["rows"]):  # the rows the paper has
+                means, spread = published["rows"][row], published["std"][row]
                 scenario, oracle = row.rsplit("/", 1)
                 cells = []
                 for i, c in enumerate(cols):
                     ours = report.paper_columns.get(c, c)
                     job = jobs[(jobs.scenario == scenario) & (jobs.oracle == oracle) & (jobs.column == ours)]
                     seeds = job.failure_per_seed.iloc[0] if len(job) else None
-                    theirs = f"{means[i]} ± {spread[i]}{_inside(means[i], seeds)}" if means else "–"
-                    cells.append(f"{table.loc[row].get(ours, '–')} / {theirs}")
-                lines.append(f"| {row} | " + " | ".join(cells) + " |")
+                    cells.append(f"{table.loc[row].get(ours, '–')} / {means[i]} ± {spread[i]}{_inside(means[i], seeds)}")
+                lines.append(f"| {markdown(row)} | " + " | ".join(cells) + " |")
         else:
             lines += [f"## Table II ({report.title})", "", "| metric | " + " | ".join(cols) + " |",
                       "|---|" + "---|" * len(cols)]
@@ -519,33 +584,47 @@ def _tradeoff_panel(ax, jobs: pd.DataFrame, phase: str, stuck: bool, legend: dic
     ax.grid(alpha=0.3)
 
 
-def write_table(table: pd.DataFrame, stem: Path) -> list[Path]:
-    table.to_csv(stem.with_suffix(".csv"))
-    stem.with_suffix(".md").write_text(table.to_markdown() + "\n")
-    stem.with_suffix(".tex").write_text(table.to_latex(escape=True))
-    return [stem.with_suffix(e) for e in (".md", ".csv", ".tex")]
+def table_files(table: pd.DataFrame, name: str) -> dict[str, str]:
+    """A table as Markdown, CSV and LaTeX, by file name (the Markdown's text escaped)."""
+    shown = table.rename(index=markdown, columns=markdown).map(lambda v: markdown(v) if isinstance(v, str) else v)
+    return {f"{name}.md": shown.to_markdown() + "\n", f"{name}.csv": table.to_csv(),
+            f"{name}.tex": table.to_latex(escape=True)}
 
 
-def report(folder: Path, out: Path | None = None, skip_bad: bool = False, trusted: Collection[str] = ()) -> list[Path]:
-    """The tables and figures of a sweep folder; ``trusted``: the domain modules
-    (not built in) that the user named, which the runs' stored kinds may name."""
+def figure(draw, *args) -> bytes | None:
+    """The PNG that ``draw(*args, <a file>)`` draws (None: nothing to draw); stored
+    names drawn as they are (no ``$...$`` read as math)."""
+    buffer = io.BytesIO()
+    with _pyplot().rc_context({"text.parse_math": False}):
+        drawn = draw(*args, buffer) is not False
+    return buffer.getvalue() if drawn else None
+
+
+def report(folder: Path, out: Path | None = None, skip_bad: bool = False, trusted: Collection[str] = (),
+           config_dirs: Collection[str] = ()) -> list[Path]:
+    """The tables and figures of a sweep folder, written into ``out`` (default: the
+    folder) once all are made, each whole, none through a link. ``trusted``: the
+    domain modules (not built in) that the user named, which the runs' stored kinds
+    may name, and those that the scenario files of the user's ``config_dirs`` name
+    (the sweep's scenarios' files only are read)."""
     folder = Path(folder)
+    for config_folder in config_dirs:
+        register_config_dir(config_folder)
     if not folder.is_dir():
         raise ReportError(f"{folder} is not a folder; pass the sweep folder (hydra.sweep.dir)")
     df = collect(folder, skip_bad, trusted)
+    trusted = set(trusted) | vouched_kinds(list(config_dirs), sorted(set(df.scenario)))
     try:  # a stored kind imports a module only if the user named it
         specs = {kind: domain_for(kind, trusted).report for kind in df.kind.unique()}
     except ScenarioError as err:
         raise ReportError(str(err)) from None
-    out = Path(out or folder)
-    out.mkdir(parents=True, exist_ok=True)
-    written, tables = [], {}
+    files, tables = {}, {}
     for kind, jobs in df.groupby("kind"):
         spec = specs[kind]
         if spec.layout == "cells":
             tables[spec.name] = (spec, failure_cells(jobs, spec), jobs)
-            written += write_table(tables[spec.name][1], out / spec.name)
-            written += write_table(stuck_cells(jobs, spec), out / f"{spec.name}_stuck")
+            files |= table_files(tables[spec.name][1], spec.name)
+            files |= table_files(stuck_cells(jobs, spec), f"{spec.name}_stuck")
         else:
             # a table per scenario and oracle (its columns are heuristics); the paper's is the teacher's
             for (scenario, oracle), group in jobs.groupby(["scenario", "oracle"]):
@@ -555,28 +634,26 @@ def report(folder: Path, out: Path | None = None, skip_bad: bool = False, truste
                     tables[name] = (spec, table, group)
                 else:
                     name = f"{name}_{oracle}"
-                written += write_table(table, out / name)
-                if metrics_figure(group, spec, out / f"{name}.png"):
-                    written.append(out / f"{name}.png")
-    if figure3(df, out / "figure3.png", trusted=trusted):
-        written.append(out / "figure3.png")
-    if trust_figure(df, out / "trust.png"):
-        written.append(out / "trust.png")
+                files |= table_files(table, name)
+                files[f"{name}.png"] = figure(metrics_figure, group, spec)
+    files["figure3.png"] = figure(lambda jobs, out: figure3(jobs, out, trusted=trusted), df)
+    files["trust.png"] = figure(trust_figure, df)
     points = tradeoff_table(df, specs)
     if not points.empty:
-        points.to_csv(out / "tradeoff.csv", index=False)
-        tradeoff_figure(points, {spec.failure.key: spec.failure.label for spec in specs.values()}, out / "tradeoff.png")
-        written += [out / "tradeoff.csv", out / "tradeoff.png"]
-    (out / "ours_vs_paper.md").write_text(versus_paper(tables))
-    written.append(out / "ours_vs_paper.md")
+        files["tradeoff.csv"] = points.to_csv(index=False)
+        files["tradeoff.png"] = figure(tradeoff_figure, points,
+                                       {spec.failure.key: spec.failure.label for spec in specs.values()})
+    files["ours_vs_paper.md"] = versus_paper(tables)
     per_seed = df[["job", "failure", "failure_std", "failure_per_seed", "queries", "reward", "reward_per_seed"]]
-    per_seed.to_csv(out / "jobs.csv", index=False)
-    written.append(out / "jobs.csv")
-    return written
+    files["jobs.csv"] = per_seed.to_csv(index=False)
+    out = make_folder(out or folder, follow=True)
+    written = {out / name: content for name, content in files.items() if content is not None}
+    write_all(written)
+    return list(written)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="tsc-report", description="Tables and figures from a sweep: every job's metrics.json below the folder, "
         "in the layout of its domain (the paper's Tables I and II, Figure 3, the trade-off curves), as Markdown, CSV "
         "and LaTeX, beside the paper's values (also: python -m tsc.report).")
@@ -590,16 +667,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip-bad", action="store_true",
                         help="report the jobs that can be read, naming the others (default: refuse)")
     args = parser.parse_args(argv)
-    from tsc.configstore import register_config_dir
 
-    try:
-        trusted = set(args.domain).union(*(register_config_dir(folder) for folder in args.config_dirs))
-        for path in report(args.folder, args.out, args.skip_bad, trusted):
+    def written() -> None:
+        for path in report(args.folder, args.out, args.skip_bad, args.domain, args.config_dirs):
             print(path)
-    except (ReportError, ScenarioError) as err:
-        print(f"tsc.report: {err}", file=sys.stderr)
-        return 2
-    return 0
+
+    return run("tsc.report:", written, errors=(ReportError,))
 
 
 if __name__ == "__main__":

@@ -30,8 +30,11 @@ class Human(Oracle):
 
     def check(self, cfg: HumanConfig) -> None:
         super().check(cfg)
-        if cfg.answers is not None and not Path(cfg.answers).is_file():
-            raise ConfigError(f"oracle.answers={cfg.answers}: no such file")
+        from tsc.files import not_a_file
+
+        problem = cfg.answers and not_a_file(cfg.answers)
+        if problem:
+            raise ConfigError(f"oracle.answers={cfg.answers}: {problem}; name a file of answers, one per line")
 
     def module(self, ctx: OracleContext):
         from tsc.people import PersonOracle, PersonSettings
