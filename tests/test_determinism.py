@@ -1,6 +1,6 @@
 import torch
 
-from tests.conftest import every_gate, load_scenario, run
+from tests.conftest import every_gate, load_scenario
 from tsc.domains.automata import AutomataTrainer
 from tsc.config import Schedule
 from tsc.runs import RunSpec

@@ -14,7 +14,6 @@ import sys
 import pytest
 import torch
 
-from tests.conftest import ROOT
 from tsc import checkpoint
 
 

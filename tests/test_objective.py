@@ -12,7 +12,6 @@ import pytest
 import yaml
 
 from tsc.config import Schedule, TrainConfig
-from tsc.gates.none import NoneConfig
 from tsc.gates.util import UtilConfig
 from tsc.experiment import ConfigError, objective_of, run_experiment, validate
 from tests.conftest import ROOT, TINY, TINY_OVERRIDES

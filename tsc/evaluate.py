@@ -23,7 +23,6 @@ scenario file naming it; ``learner=my_package.my_learner``,
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path

@@ -14,7 +14,6 @@ copies, stepped by :attr:`env_workers` processes) and the ``transform`` it passe
 
 from __future__ import annotations
 
-import math
 from typing import Any, Callable
 
 import torch

@@ -34,7 +34,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-from torch import nn
 
 from tsc import native
 from tsc.core import MAX_ACTIONS, MAX_HIDDEN, ConfigError

@@ -4,7 +4,6 @@ queries (:mod:`tsc.people`)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Optional
 
 from tsc.core import ConfigError
