@@ -68,8 +68,9 @@ BAD_VALUES = [
     ("learner.lr=inf", "learner.lr=inf must be a finite number"),
     ("learner.clip_norm=-1", "learner.clip_norm=-1.0 must be >= 0"),
     ("learner.forget_bias=-inf", "learner.forget_bias=-inf must be a finite number"),
-    ("heuristic.reward_success=nan", "heuristic.reward_success=nan must be a finite number"),
-    ("heuristic=entropy heuristic.weighted=true", "heuristic=entropy has no use for it"),
+    ("heuristic=rl heuristic.reward_success=nan", "heuristic.reward_success=nan must be a finite number"),
+    ("heuristic=entropy heuristic.weighted=true", "heuristic.weighted is not a field of heuristic=entropy; it is one "
+     "of heuristic=util"),
     ("heuristic.budget=99999999999999999999", "heuristic.budget=99999999999999999999 is outside the 64-bit"),
     ("seed=1180591620717411303424", "seed=1180591620717411303424 is outside the 64-bit"),
     ("num_seeds=2 seed=9223372036854775807", "seed + num_seeds - 1, exceeds 2^63-1"),

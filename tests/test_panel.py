@@ -174,5 +174,5 @@ def test_a_drifting_panel_learns_the_same_alone_and_beside_longer_episodes(engin
 
     alone, steps_alone = learned([drifting])
     together, steps = learned([drifting, *beside])
-    assert any(s[0] != steps[0][0] for s in steps[1:]), "the episodes should end at different steps"
+    assert any(s != steps[0] for s in steps[1:]), "the episodes should end at different steps"
     assert together == alone

@@ -31,7 +31,7 @@ def _given(answers):
 def test_stdin_answers_are_the_ones_trained_on(tmp_path):
     proc = _train(tmp_path / "run", stdin="\n".join(ANSWERS * 3) + "\n")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "the fused loop cannot run oracle 'human'" in proc.stdout
+    assert "the fused loop cannot run oracle=human" in proc.stdout
     from tsc.rollouts import load_rollouts
 
     rollouts, names = load_rollouts(tmp_path / "run")

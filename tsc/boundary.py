@@ -32,6 +32,9 @@ def one_line(err: BaseException) -> str:
     its listing of the config search path."""
     while isinstance(err, HydraException) and isinstance(err.__cause__, USER_ERRORS):
         err = err.__cause__
+    unknown = _unknown_field(err)
+    if unknown:
+        return unknown
     if isinstance(err, OverrideParseException):
         return (f"cannot read the override {err.override!r}: Hydra reads an unquoted value of letters, digits and "
                 f"-_./: only; quote any other value (key='value')")
@@ -43,6 +46,23 @@ def one_line(err: BaseException) -> str:
             lines.append(line.strip())
     text = " ".join(lines) or type(err).__name__
     return text if len(text) <= MAX_LINE else f"{text[:MAX_LINE]}..."
+
+
+def _unknown_field(err: BaseException) -> str | None:
+    """tsc's message for a key that a plug-in's schema lacks (Hydra's "Key 'x' not in
+    'EntropyConfig'"): the plug-ins that have it, or the closest field."""
+    import dataclasses
+
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError
+
+    schema = getattr(err, "object_type", None)
+    if not isinstance(err, (ConfigAttributeError, ConfigKeyError)) or not dataclasses.is_dataclass(schema):
+        return None
+    if not getattr(err, "full_key", None) or not str(err).startswith("Key '"):
+        return None
+    from tsc.experiment import unknown_field
+
+    return unknown_field(str(err.full_key), schema)
 
 
 def said(err: BaseException) -> str:

@@ -260,18 +260,35 @@ def check_fields(node: Any, schema: type = TrainConfig, path: str = "") -> None:
     for key, value in node.items():
         where = f"{path}{key}"
         if key not in known:
-            group = path.rstrip(".")
-            others = [p.name for p in {"heuristic": builtin_gates, "oracle": builtin_oracles}.get(group, list)()
-                      if key in {f.name for f in dataclasses.fields(p.schema)}]
-            if others:  # a field of another plug-in of the group
-                raise ConfigError(f"{where} is not a field of {group}={node.get('name')}; it is one of "
-                                  f"{', '.join(f'{group}={o}' for o in others)}")
-            close = difflib.get_close_matches(str(key), known, n=1)
-            raise ConfigError(f"{where} is not a known field: did you mean {path}{close[0]}?" if close
-                              else f"{where} is not a known field; the fields there are {known}")
+            raise ConfigError(unknown_field(where, schema, node.get("name")))
         sub = _schema_of(schema, key, value)
         if sub is not None:
             check_fields(value, sub, f"{where}.")
+
+
+def unknown_field(where: str, schema: type, name: Any = None) -> str:
+    """Why the dotted key ``where`` is not a field of ``schema`` (the config of the
+    plug-in ``name`` for a key under ``heuristic`` or ``oracle``): the other plug-ins
+    of its group that have it, or the closest field there is."""
+    group, _, key = where.rpartition(".")
+    known = [f.name for f in dataclasses.fields(schema)]
+    plugins = {"heuristic": builtin_gates, "oracle": builtin_oracles}.get(group, list)()
+    if name is None:
+        name = next((p.name for p in plugins if p.schema is schema), None)
+    others = [p.name for p in plugins if key in {f.name for f in dataclasses.fields(p.schema)}]
+    if others:  # a field of another plug-in of the group
+        return (f"{where} is not a field of {group}={name}; it is one of "
+                f"{', '.join(f'{group}={o}' for o in others)}")
+    close = difflib.get_close_matches(key, known, n=1)
+    if close:
+        return f"{where} is not a known field: did you mean {group + '.' if group else ''}{close[0]}?"
+    fields = sorted({f.name for p in plugins for f in dataclasses.fields(p.schema)})
+    close = difflib.get_close_matches(key, fields, n=1)
+    if close:  # a misspelt field of another plug-in of the group
+        others = [p.name for p in plugins if close[0] in {f.name for f in dataclasses.fields(p.schema)}]
+        return (f"{where} is not a known field: did you mean {group}.{close[0]}? (a field of "
+                f"{', '.join(f'{group}={o}' for o in others)})")
+    return f"{where} is not a known field; the fields there are {known}"
 
 
 def to_config(cfg: DictConfig | TrainConfig, scenario_file: str | None = None) -> TrainConfig:
