@@ -198,7 +198,7 @@ CASES = [
     Case("w_out_nan", tampered(lambda d: d["learner"]["w_out"].fill_(float("nan"))),
          refused={e: "'learner.w_out' holds NaN" for e in ("evaluate", "play")}),
     Case("w_out_missing", tampered(_set("learner.w_out", ...)), refused={"evaluate": "the checkpoint's learner holds"}),
-    Case("q_table_shape", tampered(_set("q_table", torch.zeros(1, 3, 99))), refused={"evaluate": "q_table is"}),
+    Case("q_table_shape", tampered(_set("q_table", torch.zeros(1, 3, 99))), refused={"evaluate": "'q_table' is not part of"}),
     Case("config_empty", tampered(_set("config", {})), refused={e: "'config.scenario' is None" for e in ("evaluate",
                                                                                                       "play")}),
     Case("config_a_list", tampered(_set("config", [1])), refused={e: "'config' is list" for e in ("evaluate", "play")}),

@@ -21,7 +21,7 @@ BROKEN = {
                     r"it must be an int64 tensor of shape \[2\]",
     "no_success": r"NoSuccess.advance returned no 'success' \(it returned \[.*\]\); it must return \[.*'success'",
     "raw_tables": r"WalkTrainer.oracle_tables is a bool tensor of shape \[3, 2\]; it must be a bool tensor \[oracle, "
-                  r"control_state, black_box_state, action\] of shape \[4, 6, 2, 2\]",
+                  r"control_state, black_box_state, action\] of shape \[3, 6, 2, 2\]",
     "control_state": r"Position.state_of returned the control state as values in \[\d, \d\]; it must be an int64 "
                      r"tensor of shape \[2\] with values in \[0, 6\)",
     "no_seen_from": r"Walker does not define the domain hook\(s\) seen_from",

@@ -41,8 +41,8 @@ def _road(highway) -> tuple:
 
 def _row(row: dict) -> tuple:
     """A copy's step as tsc receives it: observation, reward, ends, the driver's wish and the teacher's verdict."""
-    return (row["observation"].tobytes(), _bits(row["reward"]), row["terminated"], row["truncated"],
-            row["wanted"], row["unsafe"])
+    return (row["observation"].tobytes(), _bits(row["reward"]), bool(row["terminated"]), bool(row["truncated"]),
+            int(row["wanted"]), bool(row["unsafe"]))
 
 
 @functools.lru_cache(maxsize=None)
@@ -61,7 +61,8 @@ def _episodes(fast: bool, driver: str, density: float, frequency: int, copies: i
         control = torch.where(torch.rand(copies, generator=coin) < 0.3, RESTRICT, ALLOW)
         seen = env.advance(control, seen, taken)
         taken = torch.where(seen["terminated"] | seen["truncated"], 0, taken)
-        trace.append([(_road(h), _row(row)) for h, row in zip(env.highways, env.copies.rows)])
+        arrays = env.copies.arrays  # the copies' last step, an array per key
+        trace.append([(_road(h), _row({k: v[i] for k, v in arrays.items()})) for i, h in enumerate(env.highways)])
     roads = {type(h.road) for h in env.highways}
     env.close()
     return trace, roads

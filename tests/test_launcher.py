@@ -38,7 +38,7 @@ def _sweep_jobs(params: dict[str, str], fixed: list[str]) -> list[list[str]]:
 
 SWEEPS = {
     # groups and a value of a group's node together (heuristic, heuristic.beta), a top-level value, a preset
-    "preset": ({"heuristic": "util,none", "heuristic.beta": "0.5,0.9", "num_seeds": "1,2"},
+    "preset": ({"heuristic": "util,entropy", "heuristic.beta": "0.5,0.9", "num_seeds": "1,2"},
                ["+experiment=table1", "scenario=cases"], "{tmp}"),
     # tsc's default subfolders (the job's number), ${now:} in the sweep folder
     "default folders": ({"scenario": "cases,strategy", "oracle": "teacher,expert"}, ["schedule.epochs=3"],
@@ -66,7 +66,7 @@ def test_each_jobs_config_is_what_hydra_composes(tmp_path, sweep):
         planner.plan(jobs)
         alone = [job for job in jobs if planner.bases[job.base].config is not None]
         assert len(alone) == (len(jobs) if sweep == "global option" else 0)
-        context = HydraContext(config_loader=loader, callbacks=Callbacks())
+        context = HydraContext(config_loader=loader, callbacks=Callbacks(master))  # tsc.preflight writes .hydra/
         for job in jobs:
             assert job.error is None, job.error
             config = loader.load_sweep_config(master, job.overrides)
@@ -162,7 +162,7 @@ def _dup_keys(tmp_path: Path) -> list[str]:
 
 @pytest.mark.parametrize("case, message", [
     ("a folder under /proc", "[tsc] cannot write the run folder /proc/tsc_sweep"),
-    ("equal keys in a globbed scenario", "[tsc] 2 of 2 jobs failed: #0 (scenario=dup"),
+    ("equal keys in a globbed scenario", "[tsc] scenario file "),  # every chosen file read first, the sweep refused
     ("no workers", "[tsc] hydra.launcher.n_jobs=0: give the number of batches to run at once"),
     ("one output_dir for every job", "[tsc] output_dir=elsewhere: a sweep writes each job into its own folder"),
 ])
@@ -171,7 +171,7 @@ def test_batched_sweep_errors_are_one_line(tmp_path, case, message):
             "equal keys in a globbed scenario": _dup_keys(tmp_path),
             "no workers": ["hydra.launcher.n_jobs=0"],
             "one output_dir for every job": ["output_dir=elsewhere"]}[case]
-    proc = _train("-m", *args, "heuristic=none,always", "hydra/launcher=tsc_batched", f"hydra.sweep.dir={tmp_path}/s",
+    proc = _train("-m", f"hydra.sweep.dir={tmp_path}/s", *args, "heuristic=none,always", "hydra/launcher=tsc_batched",
                   "num_seeds=1", *TINY_OVERRIDES, cwd=tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
     assert _last_line(proc.stderr).startswith(message), proc.stderr[-3000:]

@@ -76,7 +76,7 @@ def test_a_person_is_not_asked_at_every_step(tmp_path):
     sweep = subprocess.run([sys.executable, "-m", "tsc.train", "-m", *HUMAN, "heuristic.beta=0.5,0.9", *SMALL,
                             "hydra/launcher=tsc_batched", f"hydra.sweep.dir={tmp_path}/sweep"], cwd=ROOT,
                            capture_output=True, text=True, input="")
-    assert sweep.returncode != 0 and "runs one job at a time" in sweep.stderr
+    assert sweep.returncode != 0 and "answers one job at a time" in sweep.stderr
 
 
 # --- the person's oracle alone: where answers come from and what they must be -------

@@ -35,6 +35,7 @@ from tsc.files import FileError, read_bytes, write_atomic
 FORMAT = "tsc-checkpoint"
 VERSION = 2
 NAME = "checkpoint.pt"
+KEYS = ("format", "version", "tsc", "config", "scenario_name", "overrides", "config_dirs", "learner", "gates")
 CONFIG_KEYS = {"scenario": dict, "learner": dict, "oracle": dict, "heuristic": dict, "schedule": dict, "seed": int,
                "num_seeds": int}
 
@@ -95,7 +96,7 @@ def load(run_folder: str | os.PathLike) -> dict[str, Any]:
         raise CheckpointError(f"{path} has format version {version}, newer than this tsc reads ({VERSION}); "
                               "upgrade tsc")
     if version < 2:  # the RL gate's state at the top level
-        rl = {k: data.pop(k) for k in ("q_table", "dqn") if data.get(k) is not None}
+        rl = {k: v for k, v in ((k, data.pop(k, None)) for k in ("q_table", "dqn")) if v is not None}
         data["gates"] = {"rl": rl} if rl else {}
     problem = _layout_problem(data)
     if problem:
@@ -109,6 +110,10 @@ def _is_int(value) -> bool:
 
 def _layout_problem(data: dict[str, Any]) -> str | None:
     """What in ``data`` does not follow the checkpoint's layout, or None."""
+    unknown = sorted(str(k) for k in data if k not in KEYS)
+    if unknown:
+        return (f"'{unknown[0]:.40}' is not part of a version {VERSION} checkpoint (what the gates learned is under "
+                "'gates')")
     config = data.get("config")
     if not isinstance(config, dict):
         return f"'config' is {type(config).__name__}, not a mapping" if "config" in data else "it lacks 'config'"

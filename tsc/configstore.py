@@ -10,7 +10,7 @@ as an option of its group itself, so ``heuristic=my_package.my_gate`` composes l
 built-in one.
 
 Every YAML file Hydra reads, whichever override or search path chose it, goes
-through :class:`CheckedFileConfigSource` (Hydra's file source for ``file://``):
+through :func:`checked_load_config` (Hydra's file source for ``file://``):
 through tsc's YAML guard first (:func:`tsc.scenarios.checked_yaml`: no FIFO, no alias
 bomb, no equal keys, no Python objects), and only the files a command chooses are read.
 """
@@ -64,27 +64,25 @@ def register_plugin(group: str, plugin) -> None:
     ConfigStore.instance().store(group=group, name=plugin.name, node=plugin.schema(name=plugin.name))
 
 
-class CheckedFileConfigSource(FileConfigSource):
-    """Hydra's source of config files, reading each through :func:`checked_yaml`.
+def checked_load_config(self: FileConfigSource, config_path: str) -> ConfigResult:
+    """Hydra's ``FileConfigSource.load_config``, reading each file through :func:`checked_yaml`.
 
-    A scenario or learner file that names a domain or a learner of its own
+    A scenario, learner, gate or oracle file that names a plug-in of its own
     (``kind: my_domain``, ``name: my_package.my_learner``) has that schema stored as
-    ``schema/scenario/<kind>`` or ``schema/learner/<name>`` as it is read, before Hydra
-    reads its defaults (``defaults: [/schema/scenario/<kind>@_here_, _self_]``): so its
-    fields type-check at composition as the built-in ones do, and only a file that is
-    chosen imports its module. Every file Hydra reads is one the user pointed it at
-    (tsc's, a ``--config-dir``, a ``hydra.searchpath``): a run folder never names one."""
-
-    def load_config(self, config_path: str) -> ConfigResult:
-        full_path = os.path.realpath(os.path.join(self.path, self._normalize_file_name(config_path)))
-        if not os.path.exists(full_path):
-            raise ConfigLoadError(f"Config not found : {full_path}")
-        group = config_path.split("/", 1)[0] if "/" in config_path else ""
-        text = checked_yaml(full_path, "scenario file" if group == "scenario" else "config file")
-        cfg = OmegaConf.load(io.StringIO(text))
-        _store_schema(group, OmegaConf.to_container(cfg, resolve=False))
-        return ConfigResult(config=cfg, path=f"{self.scheme()}://{self.path}", provider=self.provider,
-                            header=ConfigSource._get_header_dict(text[:512]))
+    ``schema/<group>/<name>`` as it is read, before Hydra reads its defaults
+    (``defaults: [/schema/scenario/<kind>@_here_, _self_]``): so its fields type-check
+    at composition as the built-in ones do, and only a file that is chosen imports its
+    module. Every file Hydra reads is one the user pointed it at (tsc's, a
+    ``--config-dir``, a ``hydra.searchpath``): a run folder never names one."""
+    full_path = os.path.realpath(os.path.join(self.path, self._normalize_file_name(config_path)))
+    if not os.path.exists(full_path):
+        raise ConfigLoadError(f"Config not found : {full_path}")
+    group = config_path.split("/", 1)[0] if "/" in config_path else ""
+    text = checked_yaml(full_path, "scenario file" if group == "scenario" else "config file")
+    cfg = OmegaConf.load(io.StringIO(text))
+    _store_schema(group, OmegaConf.to_container(cfg, resolve=False))
+    return ConfigResult(config=cfg, path=f"{self.scheme()}://{self.path}", provider=self.provider,
+                        header=ConfigSource._get_header_dict(text[:512]))
 
 
 def _store_schema(group: str, raw: dict) -> None:
@@ -99,13 +97,11 @@ def _store_schema(group: str, raw: dict) -> None:
 
 
 def _read_files_checked() -> None:
-    """Hydra's file source is :class:`CheckedFileConfigSource` (Hydra's own sources,
-    plugins included, are registered first)."""
-    from hydra._internal.sources_registry import SourcesRegistry
-    from hydra.core.plugins import Plugins
-
-    Plugins.instance()
-    SourcesRegistry.instance().types["file"] = CheckedFileConfigSource
+    """Hydra's file source reads through :func:`checked_load_config`. The method is
+    replaced on Hydra's own class, not the class in Hydra's registry: Hydra registers
+    its sources again whenever its plug-ins are (a launcher's worker, a restored
+    state), and a subclass there would be refused ("already registered")."""
+    FileConfigSource.load_config = checked_load_config
 
 
 def register_config_dir(folder: str) -> None:
@@ -113,7 +109,7 @@ def register_config_dir(folder: str) -> None:
     option that tsc has built in (Hydra would take tsc's silently); its modules become
     importable (a ``kind: my_domain`` or ``learner=my_learner`` module beside its YAML
     files, also in a sweep's worker processes). Its files are read only when a command
-    chooses them (:class:`CheckedFileConfigSource`)."""
+    chooses them (:func:`checked_load_config`)."""
     root = Path(folder).resolve()
     if not root.is_dir():
         raise ConfigError(f"--config-dir {folder}: no such folder")

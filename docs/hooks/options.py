@@ -195,7 +195,7 @@ def stored_schemas() -> list[tuple[str, type]]:
                 walk(entry, f"{path}/{name}")
             else:
                 cls = OmegaConf.get_type(entry.node)
-                if dataclasses.is_dataclass(cls):
+                if dataclasses.is_dataclass(cls) and cls.__module__.split(".")[0] == "tsc":  # not one stored in passing
                     found.append((f"{path}/{name.removesuffix('.yaml')}", cls))
 
     walk(ConfigStore.instance().repo.get("schema", {}), "schema")

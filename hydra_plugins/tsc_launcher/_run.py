@@ -75,8 +75,8 @@ def write(base: Base, job: Job, task: Callable[[], Any], callbacks: Optional[Any
     cwd = os.getcwd()
     try:
         out.mkdir(parents=True, exist_ok=True)
-        if hydra.output_subdir is not None:
-            _write_files(out / str(hydra.output_subdir), base.files(job))
+        # Hydra's files: where Hydra puts them, or where tsc's preflight does (output_subdir: null)
+        _write_files(out / str(hydra.output_subdir or ".hydra"), base.files(job))
         HydraConfig.instance().cfg = root
         configure_log(hydra.job_logging, hydra.verbose)
         if hydra.job.chdir:
@@ -99,11 +99,11 @@ def write(base: Base, job: Job, task: Callable[[], Any], callbacks: Optional[Any
 
 
 def _write_files(folder: Path, files: dict[str, str]) -> None:
-    from tsc.files import write_atomic
+    """Each file whole, never through a link (:mod:`tsc.files`)."""
+    from tsc.files import make_folder, write_all
 
-    folder.mkdir(parents=True, exist_ok=True)
-    for name, text in files.items():
-        write_atomic(folder / name, lambda tmp, text=text: Path(tmp).write_text(text, encoding="utf-8"))
+    folder = make_folder(folder)
+    write_all({folder / name: text for name, text in files.items()})
 
 
 def job_return(base: Optional[Base], job: Job, outcome: Any) -> JobReturn:

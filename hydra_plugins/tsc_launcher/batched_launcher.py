@@ -90,8 +90,10 @@ def _train_config(task: DictConfig, choices: dict):
 def _has_job_hooks(callbacks) -> bool:
     """Whether a configured callback acts on each job (then each job is composed whole,
     for its hooks)."""
+    from tsc.preflight import Preflight  # its job hook writes .hydra/, as the launcher does for each job
+
     return any(type(c).on_job_start is not Callback.on_job_start or type(c).on_job_end is not Callback.on_job_end
-               for c in getattr(callbacks, "callbacks", []))
+               for c in getattr(callbacks, "callbacks", []) if not isinstance(c, Preflight))
 
 
 _planner: Optional[Planner] = None  # the launching planner, inherited by the forked workers
