@@ -69,7 +69,7 @@ BAD_VALUES = [
     ("learner.clip_norm=-1", "learner.clip_norm=-1.0 must be >= 0"),
     ("learner.forget_bias=-inf", "learner.forget_bias=-inf must be a finite number"),
     ("heuristic=rl heuristic.reward_success=nan", "heuristic.reward_success=nan must be a finite number"),
-    ("heuristic=entropy heuristic.weighted=true", "heuristic.weighted is not a field of heuristic=entropy; it is one "
+    ("heuristic=entropy +heuristic.weighted=true", "heuristic.weighted is not a field of heuristic=entropy; it is one "
      "of heuristic=util"),
     ("heuristic.budget=99999999999999999999", "heuristic.budget=99999999999999999999 is outside the 64-bit"),
     ("seed=1180591620717411303424", "seed=1180591620717411303424 is outside the 64-bit"),
@@ -165,6 +165,8 @@ def test_train_refuses_bad_scenario_files_before_hydra_reads_them(tmp_path):
 @pytest.mark.parametrize("args,named", [
     (["num_threads=0"], "num_threads=0 must be >= 1"),  # item 14: no outputs/runs/<time> folder
     (["+heuristic.betta=0.3"], "heuristic.beta"),
+    (["heuristic=entropy", "heuristic.weighted=true"], "heuristic.weighted is not a field of heuristic=entropy; it is "
+     "one of heuristic=util"),  # Hydra's composition error, said as tsc says it
     (["learner.lr=nan"], "learner.lr=nan"),
     (["heuristic.budget=99999999999999999999"], "heuristic.budget"),
     (["num_seeds=10000000", "schedule.epochs=1"], "GiB"),  # fast: no 10^7 runs built first

@@ -89,8 +89,14 @@ def test_each_jobs_config_is_what_hydra_composes(tmp_path, sweep):
 @pytest.fixture
 def hydras_defaults():
     """Hydra's suites expect a fresh process's version base (their apps name none);
-    tsc's own tests set 1.3 in this process."""
-    VersionBase.set_instance(VersionBase())
+    tsc's own tests set 1.3 in this process (``@hydra.main(version_base="1.3")`` sets it
+    when ``tsc.train`` is imported), restored after."""
+    from hydra.core.singleton import Singleton
+
+    before = Singleton._instances.pop(VersionBase, None)  # VersionBase() alone would return it: a singleton
+    yield
+    if before is not None:
+        VersionBase.set_instance(before)
 
 
 @pytest.mark.usefixtures("hydras_defaults")

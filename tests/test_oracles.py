@@ -162,7 +162,12 @@ def test_a_2000_state_automaton_is_solved_in_seconds_and_says_how_far_it_is(path
         monkeypatch.setattr(native, "available", lambda: False)
     # the native sweeps take well under a second here: a line after every call of them
     monkeypatch.setattr(oracles, "PROGRESS_EVERY", 0.5 if path == "torch" else 0.0)
+    import logging
+
     s = random_scenario(2000, 60)
+    tsc_log = logging.getLogger("tsc")  # as a fresh process has it (a Hydra run in this process may have set it)
+    monkeypatch.setattr(tsc_log, "propagate", True)
+    monkeypatch.setattr(tsc_log, "disabled", False)
     start = time.perf_counter()
     with caplog.at_level("INFO", logger="tsc"):
         q = oracles.teacher_values(s)

@@ -151,7 +151,7 @@ def test_bad_panel_configs_are_refused(tmp_path):
             run_experiment(cfg, tmp_path)
 
 
-@pytest.mark.parametrize("engine", ["autograd", "fused"])
+@pytest.mark.parametrize("engine", ["forward", "fused"])  # the general loop and the native one
 def test_a_drifting_panel_learns_the_same_alone_and_beside_longer_episodes(engine):
     """Lunar Lander episodes end at different steps, and a batch steps on while any copy
     runs: a copy whose episode ended must count no query and no trust, or a drifting

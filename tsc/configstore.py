@@ -55,7 +55,7 @@ def register_configs() -> None:
             cs.store(group=f"schema/{group}", name=plugin.name, node=plugin.schema)
     cs.store(group="schema", name="logger", node=LoggerConfig)
     _find_our_plugins()
-    _read_files_checked()
+    read_files_checked()
 
 
 def register_plugin(group: str, plugin) -> None:
@@ -96,12 +96,18 @@ def _store_schema(group: str, raw: dict) -> None:
     ConfigStore.instance().store(group=f"schema/{group}", name=name, node=plugin.schema)
 
 
-def _read_files_checked() -> None:
-    """Hydra's file source reads through :func:`checked_load_config`. The method is
-    replaced on Hydra's own class, not the class in Hydra's registry: Hydra registers
-    its sources again whenever its plug-ins are (a launcher's worker, a restored
-    state), and a subclass there would be refused ("already registered")."""
-    FileConfigSource.load_config = checked_load_config
+def read_files_checked() -> None:
+    """Hydra's file source reads through :func:`checked_load_config`: the method is
+    replaced on the class in Hydra's registry of sources. Hydra scans its plug-ins
+    again whenever its state is restored (a launcher's worker, a test), executing their
+    modules anew, so the class there may be a new one: each entry point calls this
+    before it composes."""
+    from hydra._internal.sources_registry import SourcesRegistry
+    from hydra.core.plugins import Plugins
+
+    Plugins.instance()  # the sources registered (Hydra's and the plug-ins')
+    for source in {FileConfigSource, SourcesRegistry.instance().types.get("file", FileConfigSource)}:
+        source.load_config = checked_load_config
 
 
 def register_config_dir(folder: str) -> None:

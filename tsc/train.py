@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 from tsc.boundary import exit_code, run, said
 from tsc.config import config_dir
 from tsc.core import AnswerError
-from tsc.configstore import register_config_dir, register_configs, register_named
+from tsc.configstore import read_files_checked, register_config_dir, register_configs, register_named
 from tsc.experiment import ConfigError, objective_of, run_experiment
 from tsc.scenarios import ScenarioError, checked_yaml
 
@@ -109,6 +109,7 @@ def train(args: list[str]) -> None:
     learners it names by module registered first, and the files it chooses read
     through the YAML guard (:func:`tsc.scenarios.checked_yaml`): Hydra reads every
     file through it too, but a sweep makes its folder before it composes its jobs."""
+    read_files_checked()
     for path in chosen_files(args):
         checked_yaml(path, "scenario file" if path.parent.name == "scenario" else "config file")
     for folder in config_dirs(args):
