@@ -97,7 +97,7 @@ def schema_fields() -> list[str]:
     for group, entries in stored.items():
         for entry in entries.values() if isinstance(entries, dict) else [entries]:
             cls = OmegaConf.get_type(entry.node)
-            if dataclasses.is_dataclass(cls):
+            if dataclasses.is_dataclass(cls) and cls.__module__.split(".")[0] == "tsc":  # not a test's, stored in passing
                 walk(cls, f"{group.removesuffix('.yaml')}.")
     return paths
 

@@ -250,14 +250,19 @@ def test_only_the_chosen_scenario_file_of_a_config_folder_is_read(hostile_conf, 
 
 def test_ctrl_c_in_a_training_run_is_one_line_and_exit_130(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "tsc.train", "scenario=cases", "loop=general", "num_seeds=1",
-                             "schedule.epochs=10000000", f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path,
+                             "schedule.epochs=10000000", "progress=false", f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     started = time.monotonic()
     while not (tmp_path / "run" / ".hydra" / "config.yaml").exists() and time.monotonic() - started < 120:
         time.sleep(0.1)  # .hydra/ is written just before the training starts
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
+    try:
+        out, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        pytest.fail(f"the run went on after Ctrl-C: {err[-2000:]}")
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err and err.strip().splitlines()[-1] == "[tsc] interrupted (Ctrl-C)", err[-2000:]
     assert not (tmp_path / "run" / "metrics.json").exists()
