@@ -4,6 +4,7 @@ import pytest
 import torch
 import yaml
 
+from tsc import native
 from tsc.scenarios import parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,3 +71,30 @@ def hostile_folder(tmp_path_factory):
     from tests import hostile
 
     return hostile.build(tmp_path_factory.mktemp("hostile"))
+
+
+def native_expected() -> bool:
+    """Whether this install should have a native module: it has a C++ compiler (as CI does)."""
+    import shutil
+    import sysconfig
+
+    compiler = (sysconfig.get_config_var("CXX") or "c++").split()[0]
+    return shutil.which(compiler) is not None
+
+
+def require_native() -> None:
+    """Inside a test: skip where no native module can be built, fail where one is expected but missing."""
+    if native.module is None:
+        if not native_expected():
+            pytest.skip("no native module, and no C++ compiler to build one")
+        pytest.fail(f"the native module is expected here (a C++ compiler is installed) but missing: {native.MISSING}")
+
+
+@pytest.fixture
+def native_required() -> None:
+    require_native()
+
+
+# a test of the native module: skipped only where no module can be built; where one is
+# expected (a compiler is there, as in CI), a missing module fails the test, saying so
+needs_native = pytest.mark.usefixtures("native_required")

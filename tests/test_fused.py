@@ -7,7 +7,7 @@ import logging
 import pytest
 import torch
 
-from tests.conftest import every_gate, load_scenario, run
+from tests.conftest import every_gate, load_scenario, needs_native, run
 from tsc import engines, native
 from tsc.domains.automata import AutomataTrainer
 from tsc.domains.lunar import LunarScenario, LunarTrainer
@@ -16,7 +16,7 @@ from tsc.learners.iosti import ForwardAccumulationLearner, IostiConfig as Learne
 from tsc.config import Schedule
 from tsc.runs import RunSpec
 
-pytestmark = pytest.mark.skipif(native.module is None, reason="the native module is not built")
+pytestmark = needs_native  # where a native build is expected, a missing module fails here
 
 SCHEDULE = Schedule(epochs=2, max_length=5, repeats=2, test_executions=6, test_steps=30)
 # every gate the native engine implements; the expert among them: case 3 on Cases

@@ -3,8 +3,7 @@ import torch
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from tests.conftest import load_scenario
-from tsc import native as tsc_native
+from tests.conftest import load_scenario, needs_native, require_native
 from tsc.envs import SharedAutomataEnv
 from tsc.envs.oracle import OracleTransform
 from tsc.oracles.tables import expert_answers, teacher_answers
@@ -156,8 +155,8 @@ def test_a_2000_state_automaton_is_solved_in_seconds_and_says_how_far_it_is(path
     from tsc import native
     from tsc.oracles import tables as oracles
 
-    if path == "native" and native.module is None:
-        pytest.skip("the native module is not built")
+    if path == "native":
+        require_native()
     if path == "torch":
         monkeypatch.setattr(native, "available", lambda: False)
     # the native sweeps take well under a second here: a line after every call of them
@@ -178,7 +177,7 @@ def test_a_2000_state_automaton_is_solved_in_seconds_and_says_how_far_it_is(path
 
 # -- the native sweeps (tsc/csrc/fused.cpp): the torch path's numbers ---------------------------
 
-native_only = pytest.mark.skipif(tsc_native.module is None, reason="the native module is not built")
+native_only = needs_native
 
 
 def _both_paths(s, gamma=0.9):

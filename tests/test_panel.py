@@ -5,8 +5,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from tests.conftest import load_scenario
-from tsc import native
+from tests.conftest import load_scenario, needs_native, require_native
 from tsc.domains.automata import AutomataTrainer
 from tsc.learners.iosti import IostiConfig as LearnerConfig
 from tsc.core import MAX_MEMBERS, TABLES, stream, trust_means
@@ -38,7 +37,7 @@ def _run(scenario, runs, engine="fused", general=False):
     return numbers, trainer.trust.clone(), trainer.asked.clone()
 
 
-@pytest.mark.skipif(native.module is None, reason="the native module is not built")
+@needs_native
 def test_panels_fused_equal_the_general_loop_with_autograd(scenario):
     a, trust_a, asked_a = _run(scenario, PANEL_RUNS, "autograd", general=True)
     b, trust_b, asked_b = _run(scenario, PANEL_RUNS)
@@ -158,8 +157,8 @@ def test_a_drifting_panel_learns_the_same_alone_and_beside_longer_episodes(engin
     oracle's switch would depend on what else shares its batch."""
     from tsc.domains.lunar import LunarScenario, LunarTrainer
 
-    if engine == "fused" and native.module is None:
-        pytest.skip("the native module is not built")
+    if engine == "fused":
+        require_native()
     scenario = LunarScenario(episode_steps=200, test_episodes=1)
     drifting = RunSpec(3, "always", "panel", members=["teacher", "drifting"], after=40, memory=0.9)
     beside = [RunSpec(1, "none"), RunSpec(2, "util", beta=0.9)]

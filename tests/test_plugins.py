@@ -20,12 +20,10 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import shutil
-import sysconfig
 
 import pytest
 
-from tests.conftest import load_scenario
+from tests.conftest import load_scenario, needs_native, require_native
 from tsc import engines, native
 from tsc.config import Schedule
 from tsc.domains.automata import AutomataTrainer
@@ -40,16 +38,6 @@ GATES = builtin_gates() + [gate_for("tests.toy_gate")]  # and a gate from outsid
 ORACLES = [o for o in builtin_oracles() if not o.person]  # a person cannot answer a generated test
 SCHEDULE = Schedule(epochs=2, max_length=6, repeats=1, test_executions=4, test_steps=20)
 PROBE_SCHEDULE = Schedule(epochs=3, max_length=8, repeats=2, test_executions=5, test_steps=30)
-
-
-def native_expected() -> bool:
-    """Whether this install should have a native module: it has a C++ compiler (as CI does)."""
-    compiler = (sysconfig.get_config_var("CXX") or "c++").split()[0]
-    return shutil.which(compiler) is not None
-
-
-needs_native = pytest.mark.skipif(native.module is None and not native_expected(),
-                                  reason="no native module, and no C++ compiler to build one")
 
 
 # -- what the native module claims --------------------------------------------------------
@@ -145,9 +133,9 @@ def test_every_engine_gives_the_reference_numbers_for_every_gate_and_oracle(doma
     claims a (gate, oracle) pair must give its per-seed numbers exactly."""
     make, engine = DOMAINS[domain]
     reference = dict(zip(PAIRS, _numbers(make(_runs(PAIRS), "autograd"))))
-    claimed = [pair for pair in PAIRS if native.module is not None and _claimed(*pair)]
-    if not claimed:
-        pytest.skip("no native module: the general loop is the only engine")
+    require_native()  # where no native module can be built, the general loop is the only engine
+    claimed = [pair for pair in PAIRS if _claimed(*pair)]
+    assert claimed, "the native module claims no pair of a built-in gate and oracle"
     trainer = make(_runs(claimed), "fused")
     assert engines.choose(trainer) is engine
     ours = dict(zip(claimed, _numbers(trainer)))
@@ -193,8 +181,7 @@ def test_every_declared_field_changes_the_numbers(engine):
     or the Combination lock, on the reference and on the engine that claims it."""
     probes = _probes()
     if engine == "fused":
-        if native.module is None:
-            pytest.skip("no native module")
+        require_native()
         probes = [p for p in probes if all(_claimed_run(r) for r in _probe_runs([p]))]
     runs = _probe_runs(probes)
     same = set(range(len(probes)))
@@ -210,8 +197,7 @@ def test_every_declared_field_changes_the_numbers(engine):
 
 # -- what the native module does not claim ------------------------------------------------------
 def test_a_gate_the_native_module_does_not_claim_runs_on_the_general_loop_with_one_line(monkeypatch, caplog):
-    if native.module is None:
-        pytest.skip("no native module")
+    require_native()
     gate = next(g for g in GATES if g.native and g.knob)  # a gate with a field of its own
     claims = native.claims()
     stale = dataclasses.replace(claims, gates={k: v for k, v in claims.gates.items() if k != gate.name})
@@ -232,8 +218,7 @@ def test_a_gate_the_native_module_does_not_claim_runs_on_the_general_loop_with_o
 
 
 def test_a_native_claim_of_another_version_or_field_is_not_used(monkeypatch):
-    if native.module is None:
-        pytest.skip("no native module")
+    require_native()
     gate = next(g for g in GATES if g.native and g.knob)
     claims = native.claims()
     old = dataclasses.replace(claims.gates[gate.name], version=gate.version - 1)
@@ -246,8 +231,7 @@ def test_a_native_claim_of_another_version_or_field_is_not_used(monkeypatch):
 
 def test_the_native_code_refuses_a_gate_id_it_does_not_know(monkeypatch):
     """An id past the native claims tables is an error, never a gate that never asks."""
-    if native.module is None:
-        pytest.skip("no native module")
+    require_native()
     from tsc.engines.fused import FusedAutomataLoop
 
     trainer = _automata([RunSpec(0, "always")], "fused")
