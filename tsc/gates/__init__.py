@@ -196,6 +196,23 @@ class QueryGate(nn.Module):
         return td
 
 
+class PerRunModule(nn.Module):
+    """A gate's module with per-run settings (``ctx.values(...)``: one value per run):
+    each is kept as given and, as ``<name>_copy``, repeated over the run's copies at
+    every :meth:`begin` (a new execution of ``copies`` copies per run)."""
+
+    def __init__(self, **per_run: torch.Tensor):
+        super().__init__()
+        self.per_run = per_run
+        for name, values in per_run.items():
+            setattr(self, name, values)
+        self.begin(1, False)
+
+    def begin(self, copies: int, testing: bool) -> None:
+        for name, values in self.per_run.items():
+            setattr(self, f"{name}_copy", values.repeat_interleave(copies))
+
+
 class ActionSelector(nn.Module):
     """The executed action: the oracle's answer on a query (unless the oracle gave
     none, ``("oracle", "answered")``, or the control declines it, ``("oracle",

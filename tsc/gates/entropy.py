@@ -8,9 +8,8 @@ from typing import TYPE_CHECKING
 from dataclasses import dataclass
 
 import torch
-from torch import nn
 
-from tsc.gates import Gate, GateConfig, GateContext
+from tsc.gates import Gate, GateConfig, GateContext, PerRunModule
 from tsc.plugins import per_run
 
 if TYPE_CHECKING:  # tensordict is imported by the loops that step TorchRL, never by a declaration
@@ -30,7 +29,7 @@ def entropy_bits(p: torch.Tensor) -> torch.Tensor:
     return -(p * torch.log2(p.clamp_min(1e-30))).sum(-1)
 
 
-class EntropyQuery(nn.Module):
+class EntropyQuery(PerRunModule):
     """Query iff IG(s) = H(s) - H(s|q) > beta (log base 2).
 
     H(s) is the entropy of the learner's action distribution. H(s|q) = Σ_o p(s,o)
@@ -43,12 +42,7 @@ class EntropyQuery(nn.Module):
     out_keys = [("gate", "wants"), ("gate", "info_gain")]
 
     def __init__(self, beta: torch.Tensor):
-        super().__init__()
-        self.beta = beta.float()
-        self.begin(1, False)
-
-    def begin(self, copies: int, testing: bool) -> None:
-        self.beta_copy = self.beta.repeat_interleave(copies)
+        super().__init__(beta=beta.float())
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         mask = td["action_mask"]

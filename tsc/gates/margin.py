@@ -8,9 +8,8 @@ from typing import TYPE_CHECKING
 from dataclasses import dataclass
 
 import torch
-from torch import nn
 
-from tsc.gates import Gate, GateConfig, GateContext
+from tsc.gates import Gate, GateConfig, GateContext, PerRunModule
 from tsc.plugins import per_run
 
 if TYPE_CHECKING:  # tensordict is imported by the loops that step TorchRL, never by a declaration
@@ -26,7 +25,7 @@ class MarginConfig(GateConfig):
                            low=0.0, high=1.0, probe={"values": (0.05, 0.9)})
 
 
-class MarginQuery(nn.Module):
+class MarginQuery(PerRunModule):
     """Query iff p(first) - p(second) < delta, over the learner's probabilities
     renormalised on the enabled actions (a state with one enabled action has a margin
     of 1: the control never asks there)."""
@@ -35,12 +34,7 @@ class MarginQuery(nn.Module):
     out_keys = [("gate", "wants"), ("gate", "margin")]
 
     def __init__(self, delta: torch.Tensor):
-        super().__init__()
-        self.delta = delta.float()
-        self.begin(1, False)
-
-    def begin(self, copies: int, testing: bool) -> None:
-        self.delta_copy = self.delta.repeat_interleave(copies)
+        super().__init__(delta=delta.float())
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         probs = td["learner", "probs"]

@@ -7,9 +7,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import torch
-from torch import nn
 
-from tsc.gates import Gate, GateConfig, GateContext
+from tsc.gates import Gate, GateConfig, GateContext, PerRunModule
 from tsc.plugins import per_run
 
 if TYPE_CHECKING:  # tensordict is imported by the loops that step TorchRL, never by a declaration
@@ -28,7 +27,7 @@ class UtilConfig(GateConfig):
                              "with every weight 1 that is util's own rule", probe={"values": (False, True), "with": {"beta": 0.3}})
 
 
-class UtilQuery(nn.Module):
+class UtilQuery(PerRunModule):
     """Keep the learned action iff its probability > beta, else query.
 
     A run flagged ``weighted`` asks instead when the expected cost of the learned
@@ -43,15 +42,9 @@ class UtilQuery(nn.Module):
 
     def __init__(self, beta: torch.Tensor, weighted: torch.Tensor | None = None,
                  action_weights: torch.Tensor | None = None):
-        super().__init__()
-        self.beta = beta.float()
-        self.weighted = torch.zeros(len(beta), dtype=torch.bool) if weighted is None else weighted.bool()
+        super().__init__(beta=beta.float(),
+                         weighted=torch.zeros(len(beta), dtype=torch.bool) if weighted is None else weighted.bool())
         self.action_weights = action_weights
-        self.begin(1, False)
-
-    def begin(self, copies: int, testing: bool) -> None:
-        self.beta_copy = self.beta.repeat_interleave(copies)
-        self.weighted_copy = self.weighted.repeat_interleave(copies)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         probs, learned = td["learner", "probs"], td["learner", "action"]
