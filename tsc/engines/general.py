@@ -63,9 +63,14 @@ class GeneralLoop:
         run's draws never depend on how many steps other runs of its batch took
         (Lunar Lander episodes end at different steps)."""
         seeds = self.trainer.seeds
-        self.trainer.learner.rng.reseed(stream(seeds, f"{phase}/learner", copies))
         env.base_env.set_stream_keys(stream(seeds, f"{phase}/env", copies))
         env.transform[-1].set_stream_keys(stream(seeds, f"{phase}/oracle", copies))
+        self.reseed_policy(phase, copies)
+
+    def reseed_policy(self, phase: str, copies: int) -> None:
+        """Restart the policy's streams (the learner's, the gates', the oracles' modules')."""
+        seeds = self.trainer.seeds
+        self.trainer.learner.rng.reseed(stream(seeds, f"{phase}/learner", copies))
         self.selector.rng.reseed(stream(seeds, f"{phase}/random", copies))
         self.selector.set_copies(copies)
         for name, rng in self.streams:

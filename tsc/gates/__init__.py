@@ -184,6 +184,9 @@ class QueryGate(nn.Module):
         return self.kind == index
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
+        started = td.get("is_init", None)  # a copy reset alone (TorchRL's partial reset) starts a new budget
+        if started is not None:
+            self.used = self.used.masked_fill(started.reshape(self.used.shape), 0)
         wants = torch.zeros(td.batch_size, dtype=torch.bool)
         for index, module in enumerate(self.gates):
             module(td)

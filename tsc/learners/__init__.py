@@ -118,6 +118,19 @@ class Learner(nn.Module):
         """Load :meth:`run_state`'s output into this learner (of the same job)."""
         raise NotImplementedError
 
+    def recurrent_state(self) -> dict[str, torch.Tensor]:
+        """Each copy's recurrent state by name, ``[R·C, ...]`` each (empty: the
+        learner has none): what :func:`tsc.make_policy` keeps in the tensordict."""
+        return {}
+
+    def set_recurrent_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Continue from ``state`` (:meth:`recurrent_state`'s form; zeros: an
+        execution's start)."""
+
+    def recurrent_shapes(self) -> dict[str, tuple[int, ...]]:
+        """One copy's recurrent state shapes, by name."""
+        return {name: tuple(value.shape[1:]) for name, value in self.recurrent_state().items()}
+
     def learned_tensors(self) -> list[torch.Tensor]:
         """Every tensor the learner learns, each with a leading run dimension
         (checked for NaN after training)."""

@@ -179,6 +179,14 @@ class RNNLearner(Learner):
         self.last_output = output if self.cfg.loss_input == "probs" else logits.reshape(-1, self.num_actions)
         return self.act(output.detach(), action_mask)
 
+    def recurrent_state(self) -> dict[str, torch.Tensor]:
+        return {"h": self.h.reshape(-1, self.cfg.hidden_size), "c": self.c.reshape(-1, self.cfg.hidden_size)}
+
+    def set_recurrent_state(self, state: dict[str, torch.Tensor]) -> None:
+        shape = (self.num_runs, self.copies, self.cfg.hidden_size)
+        # copies: the native engine writes its state in place
+        self.h, self.c = (state[k].reshape(shape).float().clone().contiguous() for k in ("h", "c"))
+
     # -- checkpoints ------------------------------------------------------------
     def learned_tensors(self) -> list[torch.Tensor]:
         return list(self.params.values())

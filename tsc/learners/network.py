@@ -63,6 +63,7 @@ class NetworkLearner(Learner):
         self.own_states = torch.tensor(layout.num_states or [0] * self.num_runs)
         self.offsets = torch.tensor(layout.offsets or [0] * self.num_runs)
         nets = []
+        self.input_sizes = [size + self.num_actions for size in seen]
         for seed, size in zip(layout.seeds, seen):
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(int(seed))
@@ -117,6 +118,24 @@ class NetworkLearner(Learner):
             nn.utils.clip_grad_norm_(self.nets[r].parameters(), self.cfg.clip_norm, foreach=True)
         self.optimizer.step()
 
+    def recurrent_shapes(self) -> dict[str, tuple[int, ...]]:
+        """The hidden state the network returns from none (a feed-forward one: none)."""
+        with torch.no_grad():
+            _, hidden = self.nets[0](torch.zeros(1, self.input_sizes[0]), None)
+        return {name: tuple(part.shape[1:]) for name, part in zip(_state_names(hidden), _parts(hidden))}
+
+    def recurrent_state(self) -> dict[str, torch.Tensor]:
+        shapes = self.recurrent_shapes()
+        rows = [_parts(h) if h is not None else [torch.zeros(self.copies, *s) for s in shapes.values()]
+                for h in self.hidden]
+        return {name: torch.cat([run[k] for run in rows]) for k, name in enumerate(shapes)}
+
+    def set_recurrent_state(self, state: dict[str, torch.Tensor]) -> None:
+        names = list(self.recurrent_shapes())
+        for r in range(self.num_runs):
+            parts = [state[name][r * self.copies:(r + 1) * self.copies].float() for name in names]
+            self.hidden[r] = None if not parts else parts[0] if names == ["hidden"] else tuple(parts)
+
     def run_state(self, runs: slice) -> dict[str, torch.Tensor]:
         states = [self.nets[r].state_dict() for r in range(self.num_runs)[runs]]
         return {k: torch.stack([s[k] for s in states]).clone() for k in states[0]}
@@ -128,6 +147,17 @@ class NetworkLearner(Learner):
             if set(mine) != set(theirs) or any(mine[k].shape != theirs[k].shape for k in mine):
                 raise ValueError("the checkpoint's network does not fit this config's (its sizes differ)")
             net.load_state_dict(mine)
+
+
+def _parts(hidden: Any) -> list[torch.Tensor]:
+    """A network's hidden state as a list of tensors (none, one, or a tuple's)."""
+    return [] if hidden is None else [hidden] if isinstance(hidden, torch.Tensor) else list(hidden)
+
+
+def _state_names(hidden: Any) -> list[str]:
+    """The names of a hidden state's parts: ``hidden``, or ``hidden_0``, ``hidden_1`` ... of a tuple."""
+    parts = _parts(hidden)
+    return ["hidden"] if isinstance(hidden, torch.Tensor) else [f"hidden_{k}" for k in range(len(parts))]
 
 
 class NetworkPlugin(LearnerPlugin):
