@@ -29,6 +29,7 @@ exclude_docs: |
 
 plugins:
   - search
+  - markdown-exec  # torchrl.md's examples run when the site is built, their output shown below them
   - mkdocstrings:
       handlers:
         python:
@@ -66,6 +67,7 @@ nav:
   - People in the loop: people.md
   - Several oracles: oracles.md
   - Sweeps, report, rollouts: sweeps.md
+  - tsc in your own TorchRL code: torchrl.md
   - Configuration reference: reference/configuration.md
   - Extending tsc:
       - Adding a scenario: scenarios.md
@@ -85,6 +87,7 @@ nav:
   - Performance: performance.md
   - API:
       - api/index.md
+      - tsc.api: api/api.md
       - tsc.experiment: api/experiment.md
       - tsc.config: api/config.md
       - tsc.core: api/core.md

@@ -4,7 +4,9 @@ repository, every code block that says it runs does, and the site builds with
 ``mkdocs build --strict``, its API pages with parameter tables and resolved
 cross-references.
 
-A code block runs in a test when an HTML comment on the line before its fence says so:
+A code block runs in a test when an HTML comment on the line before its fence says so
+(a block with ``exec="on"`` runs when the site is built, by markdown-exec, its output
+shown below it: the build test runs those):
 
 - ``<!-- runs -->``: as it is;
 - ``<!-- runs with: ARGS -->``: with ``ARGS`` (a tiny budget, say) added to every
@@ -142,11 +144,15 @@ def test_mkdocs_build_strict(tmp_path):
     if importlib.util.find_spec("mkdocs") is None:
         pytest.skip("mkdocs is not installed (pip install -e '.[docs]')")
     env = dict(os.environ, NO_MKDOCS_2_WARNING="1")
-    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--quiet",
+    # not --quiet: it hides the warnings from the count that --strict fails on (a broken link would pass)
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict",
                            "-f", str(ROOT / "mkdocs.yml"), "-d", str(tmp_path / "site")],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, f"mkdocs build --strict failed:\n{done.stdout}\n{done.stderr}"
+    said = [line for line in (done.stdout + done.stderr).splitlines() if "WARNING" in line or "Abort" in line]
+    assert done.returncode == 0, "mkdocs build --strict failed:\n" + "\n".join(said or [done.stderr[-3000:]])
     assert (tmp_path / "site" / "reference" / "configuration" / "index.html").is_file()
+    torchrl = (tmp_path / "site" / "torchrl" / "index.html").read_text(encoding="utf-8")
+    assert "episodes begun" in torchrl and "Traceback" not in torchrl  # its examples ran, their output shown
     api = {p.parent.name: p.read_text(encoding="utf-8") for p in (tmp_path / "site" / "api").glob("*/index.html")}
     assert {"envs_highway", "envs_oracle", "rng"} <= set(api) and "HighwaySharedEnv" in api["envs_highway"]
     for name, html in api.items():
@@ -189,15 +195,17 @@ def test_a_fields_help_metadata_is_its_description():
     assert hook.field_descriptions(Gate) == {"threshold": "from the metadata", "budget": "from its comment"}
 
 
-FENCE = re.compile(r"(?:^<!-- (?P<mark>runs(?: with: (?P<args>.*?))?|not run: .*?) -->\n)?^```(?P<lang>\w*)\n"
-                   r"(?P<code>.*?)^```$", re.M | re.S)
+FENCE = re.compile(r"(?:^<!-- (?P<mark>runs(?: with: (?P<args>.*?))?|not run: .*?) -->\n)?^```(?P<lang>\w*)"
+                   r"(?P<attrs>[^\n]*)\n(?P<code>.*?)^```$", re.M | re.S)
+BUILT = 'exec="on"'  # a block markdown-exec runs when the site is built (test_mkdocs_build_strict runs it)
 
 
 def doc_blocks():
     """Every fenced block of the docs: ``(page, language, code, mark, args)``."""
     for path in sorted((ROOT / "docs").rglob("*.md")):
         for m in FENCE.finditer(path.read_text(encoding="utf-8")):
-            yield path.relative_to(ROOT).as_posix(), m["lang"], m["code"], m["mark"] or "", m["args"]
+            mark = "built" if BUILT in m["attrs"] else m["mark"] or ""
+            yield path.relative_to(ROOT).as_posix(), m["lang"], m["code"], mark, m["args"]
 
 
 def with_args(code: str, args: str | None) -> str:

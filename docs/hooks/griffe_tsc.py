@@ -113,6 +113,8 @@ def _add_parameters(obj: griffe.Object) -> None:
     if obj.docstring is None:
         obj.docstring = griffe.Docstring("", parent=obj, parser=_parser_of(obj))
     obj.docstring.value = text + block
+    # the table shows a type where the signature has one; a parameter without is not a docs error
+    obj.docstring.parser_options = {**(obj.docstring.parser_options or {}), "warn_missing_types": False}
 
 
 def _field_descriptions(obj: griffe.Class) -> dict[str, str]:
