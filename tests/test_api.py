@@ -111,18 +111,18 @@ def test_the_recurrent_state_lives_in_the_tensordict_and_restarts_at_is_init():
     td = env.rollout(6, policy, break_when_any_done=False)
     h, c = (("learner", f"recurrent_state_{x}") for x in "hc")
     assert set(policy.shapes) == {"h", "c"}
-    assert torch.equal(td[h][:, 1:], td["next", *h][:, :-1])  # carried from step to step, as TorchRL's modules do
-    assert bool(td["next", *h].abs().sum() > 0)
+    assert torch.equal(td[h][:, 1:], td[("next", *h)][:, :-1])  # carried from step to step, as TorchRL's modules do
+    assert bool(td[("next", *h)].abs().sum() > 0)
     start = env.reset()
     zero = policy(start.clone())
     start.set(h, torch.randn(2, 5))
     start.set(c, torch.randn(2, 5))
     garbage = policy(start.clone())  # is_init: the state given is not read
     assert torch.equal(zero["learner", "probs"], garbage["learner", "probs"])
-    assert torch.equal(zero["next", *h], garbage["next", *h])
+    assert torch.equal(zero[("next", *h)], garbage[("next", *h)])
     later = td[:, 3].clone()
     later.set(h, torch.randn(2, 5))  # past the start the state given is the state used
-    assert not torch.equal(policy(later.clone())["next", *h], td[:, 3]["next", *h])
+    assert not torch.equal(policy(later.clone())[("next", *h)], td[:, 3][("next", *h)])
 
 
 def test_a_policy_without_the_primer_says_so():

@@ -49,7 +49,8 @@ def _own_hydra() -> Iterator[None]:
 
 
 def make_config(scenario: str | None = None, oracle: str | None = None, heuristic: str | None = None,
-                learner: str | None = None, overrides: Sequence[str] = (), config_dirs: Sequence[str] = ()) -> TrainConfig:
+                learner: str | None = None, overrides: Sequence[str] = (),
+                config_dirs: Sequence[str] = ()) -> TrainConfig:
     """The validated config that ``tsc-train scenario=<scenario> oracle=<oracle>
     heuristic=<heuristic> learner=<learner> <overrides>`` composes (None: the
     default's option), with the user's ``config_dirs`` (``--config-dir``) searched
@@ -213,8 +214,8 @@ class SharedControlPolicy(TensorDictModuleBase):
 
 
 def make_policy(scenario: str | None = None, heuristic: str | None = None, oracle: str | None = None,
-                learner: str | None = None, seed: int | None = None, overrides: Sequence[str] = (), run: str | None = None,
-                phase: str = "test", config_dirs: Sequence[str] = ()) -> SharedControlPolicy:
+                learner: str | None = None, seed: int | None = None, overrides: Sequence[str] = (),
+                run: str | None = None, phase: str = "test", config_dirs: Sequence[str] = ()) -> SharedControlPolicy:
     """tsc's control for the env of :func:`make_env` (the same ``scenario`` and
     ``oracle``): the ``learner``, the ``heuristic`` (gate) and the oracle's module as
     one TorchRL policy (:class:`SharedControlPolicy`) of one run, ``seed``.
