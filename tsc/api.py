@@ -52,10 +52,17 @@ def make_config(scenario: str | None = None, oracle: str | None = None, heuristi
                 learner: str | None = None, overrides: Sequence[str] = (),
                 config_dirs: Sequence[str] = ()) -> TrainConfig:
     """The validated config that ``tsc-train scenario=<scenario> oracle=<oracle>
-    heuristic=<heuristic> learner=<learner> <overrides>`` composes (None: the
-    default's option), with the user's ``config_dirs`` (``--config-dir``) searched
-    too. A bad name or value raises :class:`~tsc.core.ConfigError` saying what is
-    wrong."""
+    heuristic=<heuristic> learner=<learner> <overrides>`` composes. A bad name or value
+    raises :class:`~tsc.core.ConfigError` saying what is wrong.
+
+    Args:
+        scenario: a scenario file's name (``conf/scenario``, or one of ``config_dirs``); None: the default's.
+        oracle: an oracle option (``teacher``, ``expert``, ``lazy``, ... or a module path); None: the default's.
+        heuristic: a gate option (``util``, ``util_test``, ... or a module path); None: the default's.
+        learner: a learner option (``iosti``, ``gru``, ``mlp`` or a module path); None: the default's.
+        overrides: the command line's overrides, e.g. ``["heuristic.beta=0.5", "num_seeds=10"]``.
+        config_dirs: config folders of your own, searched as ``--config-dir`` searches them.
+    """
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
     from omegaconf import open_dict
@@ -119,17 +126,22 @@ class SharedControlEnv(TransformedEnv):
 
 def make_env(scenario: str | None = None, oracle: str | None = None, num_envs: int = 1, seed: int = 0,
              overrides: Sequence[str] = (), config_dirs: Sequence[str] = ()) -> SharedControlEnv:
-    """A TorchRL env of ``num_envs`` copies of ``scenario`` (a ``conf/scenario`` name,
-    or one of ``config_dirs``; None: the default, ``combination_lock``) with
-    ``oracle``'s answer in every observation, seeded with ``seed``.
+    """A TorchRL env of copies of ``scenario`` with ``oracle``'s answer in every observation.
 
-    ``overrides``: the command line's, e.g. ``["scenario.operator=laggy",
-    "oracle.error_rate=0.1", "env_workers=2"]``. The env carries what tsc's loops
-    step: ``InitTracker``'s ``is_init``, the control's view (``control_state``; the
-    gymnasium domains' ``features`` too) and the oracle's answer, ``("oracle",
-    "action")`` with ``("oracle", "available")``, drawn whether or not the control
-    asks. An oracle that does more than answer from its table (``lazy``, ``panel``,
-    ``drifting``, ``human``) does the rest in the policy (:func:`make_policy`)."""
+    The env carries what tsc's loops step: ``InitTracker``'s ``is_init``, the control's
+    view (``control_state``; the gymnasium domains' ``features`` too) and the oracle's
+    answer, ``("oracle", "action")`` with ``("oracle", "available")``, drawn whether or
+    not the control asks. An oracle that does more than answer from its table
+    (``lazy``, ``panel``, ``drifting``) does the rest in the policy (:func:`make_policy`).
+
+    Args:
+        scenario: a scenario file's name (``conf/scenario``, or one of ``config_dirs``); None: ``combination_lock``.
+        oracle: an oracle option; None: ``teacher``.
+        num_envs: the copies, stepped side by side (the env's batch size).
+        seed: the episodes' and the oracle's seed (``set_seed`` seeds them again).
+        overrides: the command line's, e.g. ``["scenario.operator=laggy", "oracle.error_rate=0.1", "env_workers=2"]``.
+        config_dirs: config folders of your own, searched as ``--config-dir`` searches them.
+    """
     if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
         raise ConfigError(f"num_envs={num_envs!r} must be an integer >= 1")
     cfg = make_config(scenario, oracle, overrides=overrides, config_dirs=config_dirs)
@@ -217,15 +229,24 @@ def make_policy(scenario: str | None = None, heuristic: str | None = None, oracl
                 learner: str | None = None, seed: int | None = None, overrides: Sequence[str] = (),
                 run: str | None = None, phase: str = "test", config_dirs: Sequence[str] = ()) -> SharedControlPolicy:
     """tsc's control for the env of :func:`make_env` (the same ``scenario`` and
-    ``oracle``): the ``learner``, the ``heuristic`` (gate) and the oracle's module as
-    one TorchRL policy (:class:`SharedControlPolicy`) of one run, ``seed``.
+    ``oracle``) as one TorchRL policy of one run (:class:`SharedControlPolicy`).
 
-    ``run``: a trained run's folder (its ``checkpoint.pt``): the policy acts with what
-    that run learned, the learner and the gate's learned state of its seed ``seed``
-    (None: its first); its scenario, learner and gate come from the checkpoint, and
-    ``heuristic``, ``oracle`` and ``overrides`` change what they would at
-    ``tsc-evaluate``. Without ``run`` the learner is a fresh one (untrained), built
-    from ``seed`` (None: 0)."""
+    Args:
+        scenario: a scenario file's name; None: the default's (leave it out with ``run``).
+        heuristic: the gate option; None: the default's, ``always`` (``none``: the control never asks).
+        oracle: the oracle option; None: the default's; its module (a lazy oracle's silence, a panel's
+            choice) acts in the policy.
+        learner: the learner option; None: the default's (leave it out with ``run``).
+        seed: the run's seed; with ``run``, one of that run's seeds (None: its first), else the fresh
+            learner's (None: 0).
+        overrides: the command line's; with ``run``, those ``tsc-evaluate`` takes (what was learned stays).
+        run: a trained run's folder (its ``checkpoint.pt``): the policy acts with what that run learned,
+            its learner's and its gate's learned state, and takes the run's scenario and learner. None: a
+            fresh, untrained learner.
+        phase: ``test``, asking as tsc's test does (gates with ``at_test``, the RL gate greedy), or ``train``,
+            as its training does; the learner acts frozen either way.
+        config_dirs: config folders of your own, searched as ``--config-dir`` searches them.
+    """
     if oracle == "human":
         raise ConfigError("oracle=human asks a person at a terminal: run it with tsc-train (docs: People in the loop)")
     if run is None:
