@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import sys
@@ -101,6 +102,9 @@ def cli() -> None:
 
         print(f"tsc {__version__}")
         return
+    # what the imports made (torch's modules, most of the process's objects) lives to the end: the collector
+    # skips it from here on, in the sweep's forked workers too, and at exit (about 0.7 s of collections otherwise)
+    gc.freeze()
     sys.exit(run("[tsc]", lambda: train(sys.argv[1:])))
 
 
