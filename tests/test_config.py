@@ -188,3 +188,36 @@ def test_progress_lines_say_the_epochs_and_the_test(tmp_path, monkeypatch, capsy
     run_experiment(cfg, tmp_path)
     out = capsys.readouterr().out + caplog.text  # printed, or logged where logging is set up
     assert "epoch 1/2" in out and "epoch 2/2" in out and "(1 runs): testing" in out
+
+
+@pytest.mark.parametrize("group", ["scenario", "oracle", "heuristic", "learner"])
+def test_config_container_is_omegaconfs_conversion_of_the_whole_config(group):
+    """What metrics.json's ``job`` and the checkpoint keep of a config (``config_container``:
+    its parts each converted once per process) is OmegaConf's conversion of the whole
+    config, types included (``repr``: 1 is not 1.0): for every option of every group,
+    after a value changed since the first conversion, with an int in a float field of a
+    config made in Python, and with interpolations (converted whole)."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    from tsc.experiment import config_container, to_config
+
+    def check(cfg):
+        assert repr(config_container(cfg)) == repr(OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True))
+
+    for option in sorted(p.stem for p in (ROOT / "conf" / group).glob("*.yaml")):
+        if option in ("highway",) and importlib.util.find_spec("highway_env") is None:
+            continue
+        cfg = to_config(_compose([f"{group}={option}", "heuristic=util"] if group != "heuristic" else [f"{group}={option}"]))
+        check(dataclasses.replace(cfg, output_dir="/tmp/a job"))
+        check(cfg)
+    cfg = to_config(_compose(["heuristic=util", "scenario=strategy"]))
+    check(cfg)
+    cfg.heuristic.beta, cfg.scenario.name = 0.5, "renamed"  # the same objects, changed: converted again
+    check(cfg)
+    cfg.heuristic.beta = 1  # an int where the schema says float: OmegaConf's 1.0
+    check(cfg)
+    check(dataclasses.replace(cfg, output_dir="${scenario.name}"))
+    cfg.heuristic.name = "${scenario.kind}"  # an interpolation that reads another part
+    check(cfg)

@@ -11,12 +11,14 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import fcntl
+import functools
 import importlib.util
 import itertools
 import json
 import logging
 import math
 import os
+import pickle
 import sys
 import time
 import typing
@@ -581,9 +583,46 @@ LOCK = ".tsc.lock"
 _locks: dict[Path, Any] = {}  # the run folders this process writes, each with its locked file
 
 
+PLUG_INS = ("scenario", "oracle", "heuristic", "learner")  # TrainConfig's fields typed by their plug-in (Any)
+
+
+@dataclasses.dataclass
+class _Field:
+    value: Any = None  # typed as TrainConfig's plug-in fields are: OmegaConf converts it as it converts them
+
+
+def config_container(cfg: TrainConfig) -> dict[str, Any]:
+    """``OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)``, made of
+    parts each converted once per process (a conversion takes ~10 ms): each plug-in's
+    config (a sweep's jobs share them), and the rest but ``output_dir`` (a sweep's
+    jobs differ there only). A config holding an interpolation is converted whole
+    (it may read any key), as is one whose parts pickle refuses."""
+    parts = [dataclasses.replace(cfg, output_dir=None, **dict.fromkeys(PLUG_INS)),
+             *(_Field(getattr(cfg, key)) for key in PLUG_INS)]
+    try:
+        keys = [pickle.dumps(part) for part in parts]  # each part as it is now: its types and every field
+    except Exception:  # noqa: BLE001 - a value pickle refuses
+        keys = []
+    plain_dir = cfg.output_dir is None or isinstance(cfg.output_dir, str) and "${" not in cfg.output_dir
+    if not keys or any(b"${" in key for key in keys) or not plain_dir:
+        return _converted(cfg)
+    rest, *plug_ins = (pickle.loads(_converted_once(key)) for key in keys)  # copies: the caller may change them
+    values = {key: part["value"] for key, part in zip(PLUG_INS, plug_ins)} | {"output_dir": cfg.output_dir}
+    return {key: values.get(key, value) for key, value in rest.items()}
+
+
+@functools.lru_cache(maxsize=64)
+def _converted_once(key: bytes) -> bytes:
+    return pickle.dumps(_converted(pickle.loads(key)))
+
+
+def _converted(obj: Any) -> dict[str, Any]:
+    return OmegaConf.to_container(OmegaConf.structured(obj), resolve=True)
+
+
 def job_of(cfg: TrainConfig | dict[str, Any]) -> dict[str, Any]:
     """What decides a job's numbers, as JSON keeps it (``metrics.json``'s ``job``)."""
-    config = cfg if isinstance(cfg, dict) else OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
+    config = cfg if isinstance(cfg, dict) else config_container(cfg)
     job = {k: v for k, v in config.items() if k not in RUN_ONLY}
     job["learner"] = {k: v for k, v in (job.get("learner") or {}).items() if k != "engine"}
     return json.loads(json.dumps(job, default=str))
@@ -637,8 +676,9 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
     gifs = metrics.pop("_gifs", {})
     rollouts = metrics.pop("_rollouts", None)
     learned = metrics.pop("_checkpoint", None)
+    config = config_container(cfg)
     if learned is not None:
-        save_checkpoint(cfg, *learned, output_dir)
+        save_checkpoint(cfg, *learned, output_dir, config=config)
     if rollouts is not None:
         from tsc.rollouts import save_rollouts
 
@@ -646,7 +686,7 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
     for name, frames in gifs.items():
         if frames:
             write_gif(output_dir / name, frames)
-    write_json_atomic(output_dir / "metrics.json", {**metrics, "job": job_of(cfg)})
+    write_json_atomic(output_dir / "metrics.json", {**metrics, "job": job_of(config)})
     c = metrics["config"]
     say(
         f"[tsc] {c['scenario']} oracle={c['oracle']} heuristic={c['heuristic']} at_test={c['at_test']}: "
@@ -659,8 +699,10 @@ def finish(cfg: TrainConfig, metrics: dict[str, Any], output_dir: str | os.PathL
     return metrics
 
 
-def save_checkpoint(cfg: TrainConfig, state: dict[str, Any], scenario_name: str, output_dir: Path) -> None:
-    """``checkpoint.pt``, with how Hydra composed this job's config when it did."""
+def save_checkpoint(cfg: TrainConfig, state: dict[str, Any], scenario_name: str, output_dir: Path,
+                    config: dict[str, Any] | None = None) -> None:
+    """``checkpoint.pt``, with how Hydra composed this job's config when it did
+    (``config``: the config's :func:`config_container`, if made already)."""
     from hydra.core.hydra_config import HydraConfig
 
     from tsc import checkpoint
@@ -670,7 +712,7 @@ def save_checkpoint(cfg: TrainConfig, state: dict[str, Any], scenario_name: str,
         hydra = HydraConfig.get()
         overrides = list(hydra.overrides.task)
         config_dirs = [s.path for s in hydra.runtime.config_sources if s.provider == "command-line"]
-    config = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
+    config = config_container(cfg) if config is None else config
     checkpoint.save(output_dir / checkpoint.NAME, state, config, scenario_name, overrides, config_dirs)
 
 
