@@ -145,6 +145,12 @@ class FusedStepLoop(_FusedRuns):
         ids = torch.tensor(self.stream_ids(phase), dtype=torch.long)
         native.module.copies_begin({**base, "stream_ids": addr(ids)})
         seen = env.reset()
+        # the policy's outputs, written in place every step: their addresses are passed once
+        decision = {k: torch.empty(n, dtype=torch.long) for k in ("action", "learned", "answer", "rl_choice", "row",
+                                                                   "member")}
+        decision["query"] = torch.empty(n, dtype=torch.uint8)
+        decision["followed"] = torch.empty(n, dtype=torch.uint8)
+        policy = {**base, "train": int(train), **{f"{k}_out": addr(v) for k, v in decision.items()}}
         last = torch.zeros(n, dtype=torch.long)
         failure = torch.zeros(n, dtype=torch.uint8)
         count = {k: torch.zeros(n, dtype=torch.long) for k in ("failures", "queries", "steps")}
@@ -153,18 +159,17 @@ class FusedStepLoop(_FusedRuns):
         terminated = torch.zeros(n, dtype=torch.bool)
         landed = torch.zeros(n, dtype=torch.bool)
         skip_finished = not t.reads_finished_copies(None)
+        mask = masks = None
         for _ in range(steps):
             active = alive if skip_finished else None  # the copies to step: the running ones, when nothing reads the others
-            decision = {k: torch.empty(n, dtype=torch.long)
-                        for k in ("action", "learned", "answer", "rl_choice", "row", "member")}
-            decision["query"] = torch.empty(n, dtype=torch.uint8)
-            decision["followed"] = torch.empty(n, dtype=torch.uint8)
-            inputs = {"control_state": seen["control_state"], "black_box_state": seen["black_box_state"],
-                      "last_action": last, "failure": failure, "mask": seen["mask"].to(torch.uint8)}
-            inputs = {k: v.contiguous() for k, v in inputs.items()}
-            native.module.policy_step({**base, "train": int(train), **{k: addr(v) for k, v in inputs.items()},
-                                **{f"{k}_out": addr(v) for k, v in decision.items()}})
-            step = env.step(decision["action"], active)
+            if seen["mask"] is not masks:  # (an env's mask is most often the same tensor every step)
+                masks = seen["mask"]
+                mask = masks.to(torch.uint8).contiguous()
+            inputs = {"control_state": seen["control_state"].contiguous(),
+                      "black_box_state": seen["black_box_state"].contiguous(), "last_action": last.contiguous(),
+                      "failure": failure, "mask": mask}
+            native.module.policy_step({**policy, **{k: addr(v) for k, v in inputs.items()}})
+            step = env.step(decision["action"].clone(), active)  # a tensor of its own: the env may keep it
             failed = step["failure"].to(torch.uint8).contiguous()
             if train:
                 update = {"recorded": step["recorded"].contiguous(), "next_state": step["control_state"].contiguous(),
@@ -173,9 +178,9 @@ class FusedStepLoop(_FusedRuns):
                           "member": decision["member"], "followed": decision["followed"],
                           "control_state": inputs["control_state"]}
                 native.module.update_step({**base, **{k: addr(v) for k, v in update.items()}})
-            count["failures"] += (step["failure"] & alive).long()
-            count["queries"] += (decision["query"].bool() & alive).long()
-            count["steps"] += alive.long()
+            count["failures"] += step["failure"] & alive
+            count["queries"] += decision["query"].bool() & alive
+            count["steps"] += alive
             reward += step["reward"] * alive
             terminated |= alive & step["terminated"]
             landed |= alive & step["landed"]

@@ -51,7 +51,7 @@ def _row(values: np.ndarray | None, i: int):
 
 def _chosen(n: int, which: np.ndarray | None):
     """The indices of the copies of the mask ``which`` (None: all ``n``)."""
-    return range(n) if which is None else np.flatnonzero(which)
+    return range(n) if which is None else np.flatnonzero(which).tolist()
 
 
 class Copies:
@@ -67,7 +67,7 @@ class Copies:
             env = make()
             self.envs.append(env if isinstance(env, SharedCopy) else SharedCopy(env))
         self.arrays: dict[str, np.ndarray] = {}
-        self.ended = np.zeros(len(self.envs), dtype=bool)
+        self.ended = [False] * len(self.envs)  # (a list: read and written a copy at a time)
 
     def reset(self, seeds: Sequence[int], draws: np.ndarray | None = None,
               which: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -84,6 +84,8 @@ class Copies:
     def step(self, actions: np.ndarray, draws: np.ndarray | None = None,
              active: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Step the ``active`` copies (None: all)."""
+        if isinstance(actions, np.ndarray) and actions.ndim == 1 and actions.dtype.kind in "iu":
+            actions = actions.tolist()  # Python ints, which a gymnasium Discrete space checks fastest
         rows = {}
         for i in _chosen(len(self.envs), active):
             if self.ended[i]:
@@ -104,7 +106,7 @@ class Copies:
             if not self.arrays:  # the first reset: an array per key, of its values' type
                 self.arrays = {key: np.zeros((len(self.envs), *np.shape(column[0])), dtype=np.asarray(column[0]).dtype)
                                for key, column in columns.items()}
-            index = list(rows)
+            index = np.fromiter(rows, dtype=np.intp, count=len(rows))  # (an array indexes faster than a list)
             for key, column in columns.items():
                 self.arrays[key][index] = column
         return {key: values.copy() for key, values in self.arrays.items()}
