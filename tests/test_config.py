@@ -6,6 +6,7 @@ import textwrap
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
+from omegaconf import open_dict
 
 from tests.conftest import ROOT, TINY_OVERRIDES
 from tsc.configstore import register_configs
@@ -221,3 +222,25 @@ def test_config_container_is_omegaconfs_conversion_of_the_whole_config(group):
     check(dataclasses.replace(cfg, output_dir="${scenario.name}"))
     cfg.heuristic.name = "${scenario.kind}"  # an interpolation that reads another part
     check(cfg)
+
+
+def test_config_files_read_as_omegaconf_loads_them_each_time_afresh(tmp_path):
+    """Hydra reads each file through tsc's guard, which parses a text once per process:
+    every config file gives what OmegaConf.load gives (types included), a fresh config
+    each time (a change to one is not in the next), and a changed file is read anew."""
+    from hydra._internal.core_plugins.file_config_source import FileConfigSource
+    from omegaconf import OmegaConf
+
+    source = FileConfigSource(provider="test", path=f"file://{ROOT / 'conf'}")
+    for path in sorted((ROOT / "conf").rglob("*.yaml")):
+        name = str(path.relative_to(ROOT / "conf"))
+        first = source.load_config(name).config
+        assert OmegaConf.to_yaml(first) == OmegaConf.to_yaml(OmegaConf.load(path)), name
+        with open_dict(first):
+            first["changed"] = 1
+        assert "changed" not in source.load_config(name).config
+    own = FileConfigSource(provider="test", path=f"file://{tmp_path}")
+    (tmp_path / "a.yaml").write_text("x: 1\n")
+    assert own.load_config("a.yaml").config.x == 1
+    (tmp_path / "a.yaml").write_text("x: 2.5\n")
+    assert own.load_config("a.yaml").config.x == 2.5

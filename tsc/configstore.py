@@ -17,15 +17,20 @@ bomb, no equal keys, no Python objects), and only the files a command chooses ar
 
 from __future__ import annotations
 
-import io
+import copy
+import functools
 import os
 import sys
 from pathlib import Path
+from typing import Any
+
+import yaml
 
 from hydra._internal.core_plugins.file_config_source import FileConfigSource
 from hydra.core.config_store import ConfigStore
 from hydra.plugins.config_source import ConfigLoadError, ConfigResult, ConfigSource
 from omegaconf import OmegaConf
+from omegaconf._utils import get_yaml_loader
 
 from tsc.config import LoggerConfig, TrainConfig, config_dir, short_dirname
 from tsc.core import ConfigError
@@ -79,10 +84,18 @@ def checked_load_config(self: FileConfigSource, config_path: str) -> ConfigResul
         raise ConfigLoadError(f"Config not found : {full_path}")
     group = config_path.split("/", 1)[0] if "/" in config_path else ""
     text = checked_yaml(full_path, "scenario file" if group == "scenario" else "config file")
-    cfg = OmegaConf.load(io.StringIO(text))
+    cfg = OmegaConf.create(copy.deepcopy(_parsed(text)) or {})  # OmegaConf.load's, parsed once per text
     _store_schema(group, OmegaConf.to_container(cfg, resolve=False))
     return ConfigResult(config=cfg, path=f"{self.scheme()}://{self.path}", provider=self.provider,
                         header=ConfigSource._get_header_dict(text[:512]))
+
+
+@functools.lru_cache(maxsize=256)
+def _parsed(text: str) -> Any:
+    """A YAML text as ``OmegaConf.load`` parses it (with OmegaConf's loader), once per
+    process: a sweep composes the same files for each job, and the parse, in Python,
+    is most of a file's reading. (checked_yaml still reads and checks the file each time.)"""
+    return yaml.load(text, Loader=get_yaml_loader())
 
 
 def _store_schema(group: str, raw: dict) -> None:
