@@ -593,7 +593,7 @@ class _Field:
 
 def config_container(cfg: TrainConfig) -> dict[str, Any]:
     """``OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)``, made of
-    parts each converted once per process (a conversion takes ~10 ms): each plug-in's
+    parts each converted once per process (a whole config takes ~20 ms): each plug-in's
     config (a sweep's jobs share them), and the rest but ``output_dir`` (a sweep's
     jobs differ there only). A config holding an interpolation is converted whole
     (it may read any key), as is one whose parts pickle refuses."""
