@@ -248,10 +248,19 @@ def test_only_the_chosen_scenario_file_of_a_config_folder_is_read(hostile_conf, 
 
 # --- one error boundary per entry point: Ctrl-C, odd messages (items 12, 18, 21, 22) --
 
+def _as_from_a_terminal() -> None:
+    """Ctrl-C's default disposition in the child: a process inherits an ignored SIGINT
+    (a test's in-process launcher worker may have left it so in this pytest worker), and
+    Python then never turns it into KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_in_a_training_run_is_one_line_and_exit_130(tmp_path):
+    inherited = signal.getsignal(signal.SIGINT)
     proc = subprocess.Popen([sys.executable, "-m", "tsc.train", "scenario=cases", "loop=general", "num_seeds=1",
                              "schedule.epochs=10000000", "progress=false", f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_as_from_a_terminal,
+                            env=dict(os.environ, PYTHONFAULTHANDLER="1"))  # SIGABRT: every thread's stack to stderr
     started = time.monotonic()
     while not (tmp_path / "run" / ".hydra" / "config.yaml").exists() and time.monotonic() - started < 120:
         time.sleep(0.1)  # .hydra/ is written just before the training starts
@@ -260,9 +269,13 @@ def test_ctrl_c_in_a_training_run_is_one_line_and_exit_130(tmp_path):
     try:
         out, err = proc.communicate(timeout=120)
     except subprocess.TimeoutExpired:
-        proc.kill()
-        out, err = proc.communicate()
-        pytest.fail(f"the run went on after Ctrl-C: {err[-2000:]}")
+        proc.send_signal(signal.SIGABRT)  # where it is, from the fault handler
+        try:
+            out, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
+        pytest.fail(f"the run went on after Ctrl-C (this test's process had SIGINT as {inherited}): {err[-4000:]}")
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err and err.strip().splitlines()[-1] == "[tsc] interrupted (Ctrl-C)", err[-2000:]
     assert not (tmp_path / "run" / "metrics.json").exists()

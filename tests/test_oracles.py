@@ -159,8 +159,8 @@ def test_a_2000_state_automaton_is_solved_in_seconds_and_says_how_far_it_is(path
         require_native()
     if path == "torch":
         monkeypatch.setattr(native, "available", lambda: False)
-    # the native sweeps take well under a second here: a line after every call of them
-    monkeypatch.setattr(oracles, "PROGRESS_EVERY", 0.5 if path == "torch" else 0.0)
+    # a line after every sweep (torch) or call of them (native): a free machine solves it in under a second
+    monkeypatch.setattr(oracles, "PROGRESS_EVERY", 0.0)
     import logging
 
     s = random_scenario(2000, 60)
