@@ -16,8 +16,9 @@ folder (``run=``), the policy acts with what that run learned.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -31,21 +32,6 @@ from tsc.rng import derive_keys, stream_id
 __all__ = ["SharedControlEnv", "SharedControlPolicy", "make_config", "make_env", "make_policy"]
 
 PHASES = ("test", "train")
-
-
-@contextlib.contextmanager
-def _own_hydra() -> Iterator[None]:
-    """Hydra's global state for one composition, and the caller's back after it (a
-    Hydra app or a notebook may hold its own)."""
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.initialize import get_gh_backup, restore_gh_from_backup
-
-    backup = get_gh_backup()
-    GlobalHydra.instance().clear()
-    try:
-        yield
-    finally:
-        restore_gh_from_backup(backup)
 
 
 def make_config(scenario: str | None = None, oracle: str | None = None, heuristic: str | None = None,
@@ -63,14 +49,11 @@ def make_config(scenario: str | None = None, oracle: str | None = None, heuristi
         overrides: the command line's overrides, e.g. ``["heuristic.beta=0.5", "num_seeds=10"]``.
         config_dirs: config folders of your own, searched as ``--config-dir`` searches them.
     """
-    from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
-    from omegaconf import open_dict
     from omegaconf.errors import OmegaConfBaseException
 
     from tsc.boundary import one_line
-    from tsc.config import config_dir
-    from tsc.configstore import register_config_dir, register_configs, register_named
+    from tsc.configstore import compose_train, register_config_dir, register_configs, register_named
     from tsc.experiment import to_config, validate
 
     chosen = {"scenario": scenario, "oracle": oracle, "heuristic": heuristic, "learner": learner}
@@ -80,13 +63,8 @@ def make_config(scenario: str | None = None, oracle: str | None = None, heuristi
     for folder in folders:
         register_config_dir(folder)
     register_named(args, folders)
-    searchpath = [f"hydra.searchpath=[{','.join(repr('file://' + d) for d in folders)}]"] if folders else []
     try:
-        with _own_hydra(), initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
-            composed = compose(config_name="config", overrides=[*searchpath, *args], return_hydra_config=True)
-            choice = composed.hydra.runtime.choices.scenario
-            with open_dict(composed):
-                del composed["hydra"]
+        composed, choice = compose_train(args, folders)
         cfg = to_config(composed, scenario_file=choice)
     except (HydraException, OmegaConfBaseException) as err:
         raise ConfigError(one_line(err)) from None
@@ -94,15 +72,13 @@ def make_config(scenario: str | None = None, oracle: str | None = None, heuristi
     return cfg
 
 
-def _loop(cfg: TrainConfig, seeds: list[int]):
-    """The general loop of a trainer of ``cfg`` for the runs ``seeds``."""
-    from tsc.engines.general import GeneralLoop
+def _trainer(cfg: TrainConfig, seeds: list[int]):
+    """A trainer of ``cfg`` for the runs ``seeds``, on the general loop."""
     from tsc.experiment import domain_of, scenario_of
     from tsc.runs import RunSpec
 
     runs = [RunSpec(seed, cfg.heuristic, cfg.oracle) for seed in seeds]
-    trainer = domain_of(cfg).make_trainer([scenario_of(cfg)] * len(runs), runs, cfg, loop="general")
-    return GeneralLoop(trainer)
+    return domain_of(cfg).make_trainer([scenario_of(cfg)] * len(runs), runs, cfg, loop="general")
 
 
 class SharedControlEnv(TransformedEnv):
@@ -145,8 +121,7 @@ def make_env(scenario: str | None = None, oracle: str | None = None, num_envs: i
     if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
         raise ConfigError(f"num_envs={num_envs!r} must be an integer >= 1")
     cfg = make_config(scenario, oracle, overrides=overrides, config_dirs=config_dirs)
-    loop = _loop(cfg, [seed])
-    built = loop.trainer.make_env(num_envs, "train")
+    built = _trainer(cfg, [seed]).make_env(num_envs, "train")
     env = SharedControlEnv(built.base_env, built.transform.clone())
     env.set_seed(seed)
     return env
@@ -166,12 +141,14 @@ class SharedControlPolicy(TensorDictModuleBase):
     asks as tsc's test does (gates with ``at_test``, the RL gate greedy), ``"train"``
     as its training does (every gate, exploring)."""
 
-    def __init__(self, loop, phase: str = "test"):
+    def __init__(self, trainer, phase: str = "test"):
+        from tsc.engines.general import GeneralLoop
+
         super().__init__()
         if phase not in PHASES:
             raise ConfigError(f"phase='{phase}' is unknown; choose one of {list(PHASES)}")
-        self.loop, self.phase = loop, phase
-        self.learner = loop.trainer.learner
+        self.loop, self.phase = GeneralLoop(trainer), phase
+        self.learner = trainer.learner
         self.shapes = self.learner.recurrent_shapes()
         self.state_keys = {name: ("learner", f"recurrent_state_{name}") for name in self.shapes}
         needs = [self.learner.observation_key, "last_action", "failure", "action_mask", "is_init",
@@ -251,37 +228,29 @@ def make_policy(scenario: str | None = None, heuristic: str | None = None, oracl
         raise ConfigError("oracle=human asks a person at a terminal: run it with tsc-train (docs: People in the loop)")
     if run is None:
         cfg = make_config(scenario, oracle, heuristic, learner, overrides, config_dirs)
-        return SharedControlPolicy(_loop(cfg, [0 if seed is None else seed]), phase)
+        return SharedControlPolicy(_trainer(cfg, [0 if seed is None else seed]), phase)
     if scenario is not None or learner is not None:
         raise ConfigError("make_policy(run=...) takes the scenario and learner the run trained with; leave "
                           "scenario and learner out")
-    return SharedControlPolicy(_trained_loop(run, heuristic, oracle, overrides, config_dirs, seed), phase)
+    return SharedControlPolicy(_trained(run, heuristic, oracle, overrides, config_dirs, seed), phase)
 
 
-def _trained_loop(run: str, heuristic: str | None, oracle: str | None, overrides: Sequence[str],
-                  config_dirs: Sequence[str], seed: int | None):
-    """The general loop of the run ``seed`` of the trained run in the folder ``run``,
-    with its learned state: composed and checked as ``tsc-evaluate`` does."""
+def _trained(run: str, heuristic: str | None, oracle: str | None, overrides: Sequence[str],
+             config_dirs: Sequence[str], seed: int | None):
+    """A trainer of the run ``seed`` of the trained run in the folder ``run``, with its
+    learned state: composed and checked as ``tsc-evaluate`` does."""
     from tsc import checkpoint
-    from tsc.configstore import PLUGINS, named_modules, vouched_kinds
-    from tsc.evaluate import check_belongs, check_learned_unchanged, compose, stored_config
+    from tsc.evaluate import trained_config
 
-    folder = Path(run)
-    data = checkpoint.load(folder)
-    check_belongs(folder, data)
     args = [*(f"{g}={n}" for g, n in (("heuristic", heuristic), ("oracle", oracle)) if n is not None), *overrides]
-    trusted = vouched_kinds(list(config_dirs), [data["scenario_name"]])
-    modules = {group: named_modules(args, group, list(config_dirs)) for group in PLUGINS}
-    stored = stored_config(data, trusted, modules)
-    cfg = compose(stored, args, list(config_dirs), trusted)
-    check_learned_unchanged(stored, cfg)
+    data, cfg = trained_config(Path(run), args, list(config_dirs))
     seeds = [cfg.seed + k for k in range(cfg.num_seeds)]
     chosen = seeds[0] if seed is None else seed
     if chosen not in seeds:
-        raise ConfigError(f"seed={seed} is not a seed of the run in {folder} (its seeds are {seeds})")
-    trained = _loop(cfg, seeds).trainer
+        raise ConfigError(f"seed={seed} is not a seed of the run in {run} (its seeds are {seeds})")
+    trained = _trainer(cfg, seeds)
     checkpoint.restore(trained, data)
-    loop = _loop(cfg, [chosen])
-    checkpoint.restore(loop.trainer, checkpoint.state_of(trained, slice(seeds.index(chosen), seeds.index(chosen) + 1)))
-    return loop
-
+    mine = _trainer(cfg, [chosen])
+    k = seeds.index(chosen)
+    checkpoint.restore(mine, checkpoint.state_of(trained, slice(k, k + 1)))
+    return mine

@@ -123,6 +123,30 @@ def read_files_checked() -> None:
         source.load_config = checked_load_config
 
 
+def compose_train(overrides: list[str], folders: list[str] = ()):
+    """tsc's ``config`` composed as ``tsc-train <overrides>`` composes it, with the
+    user's config ``folders`` (absolute paths) on Hydra's search path, in a Hydra
+    state of its own (a Hydra app's or a notebook's is kept as it was): the config,
+    without Hydra's node, and the scenario option chosen."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.initialize import get_gh_backup, restore_gh_from_backup
+    from omegaconf import open_dict
+
+    searchpath = [f"hydra.searchpath=[{','.join(repr('file://' + d) for d in folders)}]"] if folders else []
+    backup = get_gh_backup()
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
+            cfg = compose(config_name="config", overrides=[*searchpath, *overrides], return_hydra_config=True)
+    finally:
+        restore_gh_from_backup(backup)
+    choice = cfg.hydra.runtime.choices.get("scenario")
+    with open_dict(cfg):
+        del cfg["hydra"]
+    return cfg, choice
+
+
 def register_config_dir(folder: str) -> None:
     """A config folder of the user's (``--config-dir``): it must exist and name no
     option that tsc has built in (Hydra would take tsc's silently); its modules become

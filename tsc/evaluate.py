@@ -95,13 +95,10 @@ def compose(stored: DictConfig, overrides: list[str], config_dirs: list[str] = (
     as Hydra options (``scenario=stored``, ..., and ``+stored=run`` for the other
     fields), with ``overrides`` on top, composed with tsc's configs and the user's
     ``config_dirs``; a kind the overrides name must be built in or ``trusted``."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
     from hydra.core.config_store import ConfigStore
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from tsc.config import config_dir
-    from tsc.configstore import register_configs, register_named
+    from tsc.configstore import compose_train, register_configs, register_named
     from tsc.domains import domain_for
     from tsc.experiment import to_config
 
@@ -116,9 +113,7 @@ def compose(stored: DictConfig, overrides: list[str], config_dirs: list[str] = (
     overrides = [o for o in overrides if o not in own]  # naming the run's own plug-in trusts it and changes nothing
     chosen = {o.key_or_group for o in OverridesParser.create().parse_overrides(overrides)}
     runs = [f"{group}={STORED}" for group in GROUPS if group not in chosen]
-    dirs = [f"hydra.searchpath=[{','.join(repr('file://' + d) for d in folders)}]"] if folders else []
-    with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
-        cfg = hydra_compose(config_name="config", overrides=[*runs, f"+{STORED}=run", *dirs, *overrides])
+    cfg, _ = compose_train([*runs, f"+{STORED}=run", *overrides], folders)
     domain_for(OmegaConf.select(cfg, "scenario.kind"), trusted)  # an override may name another kind
     return to_config(cfg)
 
@@ -138,17 +133,14 @@ def check_learned_unchanged(stored: DictConfig, cfg) -> None:
                                   f"({', '.join(LEARNED)})")
 
 
-def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None = None, domains: list[str] = (),
-             config_dirs: list[str] = ()) -> dict[str, Any]:
-    """Re-test the run's checkpoint; write and return ``evaluation.json``'s content.
-    ``domains``, ``config_dirs``: what the user trusts, as ``--domain``, ``--config-dir``."""
+def trained_config(folder: Path, overrides: list[str], config_dirs: list[str] = (),
+                   domains: list[str] = ()) -> tuple[dict[str, Any], Any]:
+    """The checkpoint of the run in ``folder`` and its config composed again with
+    ``overrides`` (a TrainConfig), checked: the checkpoint belongs to the folder's run,
+    and what it learned is as trained. ``domains``, ``config_dirs``: what the user
+    trusts, as ``--domain``, ``--config-dir``."""
     from tsc.configstore import PLUGINS, named_modules, vouched_kinds
-    from tsc.experiment import ConfigError, domain_of, raw_scenario, run_specs, summarise, validate
-    from tsc.files import write_json_atomic
 
-    if name is not None and not name.replace("_", "").replace("-", "").isalnum():
-        raise ConfigError(f"--name '{name}' must be letters, digits, '-' or '_'")
-    folder = Path(run_folder)
     data = checkpoint.load(folder)
     check_belongs(folder, data)
     trusted = set(domains) | vouched_kinds(list(config_dirs), [data["scenario_name"]])
@@ -156,6 +148,20 @@ def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None
     stored = stored_config(data, trusted, modules)
     cfg = compose(stored, list(overrides), list(config_dirs), trusted)
     check_learned_unchanged(stored, cfg)
+    return data, cfg
+
+
+def evaluate(run_folder: str | Path, overrides: list[str] = (), name: str | None = None, domains: list[str] = (),
+             config_dirs: list[str] = ()) -> dict[str, Any]:
+    """Re-test the run's checkpoint; write and return ``evaluation.json``'s content.
+    ``domains``, ``config_dirs``: what the user trusts, as ``--domain``, ``--config-dir``."""
+    from tsc.experiment import ConfigError, domain_of, raw_scenario, run_specs, summarise, validate
+    from tsc.files import write_json_atomic
+
+    if name is not None and not name.replace("_", "").replace("-", "").isalnum():
+        raise ConfigError(f"--name '{name}' must be letters, digits, '-' or '_'")
+    folder = Path(run_folder)
+    data, cfg = trained_config(folder, list(overrides), list(config_dirs), list(domains))
     validate(cfg)
     domain = domain_of(cfg)
     scenario = domain.parse(raw_scenario(cfg), name=data["scenario_name"], where=f"scenario '{data['scenario_name']}'")
