@@ -19,6 +19,8 @@ import tsc
 from tsc.checkpoint import CheckpointError
 from tsc.config import config_dir
 from tsc.core import ConfigError, stream
+from tsc.gates import builtin_gates
+from tsc.oracles import builtin_oracles
 from tsc.experiment import run_experiment
 from tsc.rollouts import load_rollouts
 
@@ -190,3 +192,26 @@ def test_make_config_leaves_a_hydra_app_its_state():
         assert compose(config_name="config", overrides=["scenario=strategy"]).scenario.name == "strategy"
         assert before is not None
     assert (cfg.scenario.name, cfg.heuristic.name, cfg.heuristic.beta) == ("cases", "util", 0.5)
+
+
+GATES = [gate.name for gate in builtin_gates()]
+ORACLES = [oracle.name for oracle in builtin_oracles() if not oracle.person]
+
+
+@pytest.mark.parametrize("heuristic,oracle", [*((g, "teacher") for g in GATES), *(("always", o) for o in ORACLES)])
+def test_every_gate_and_oracle_acts_in_the_policy(heuristic, oracle):
+    """From the registries: each built-in gate and oracle in make_policy, in a TorchRL
+    rollout; the action is the oracle's answer where the control queried and the
+    oracle answered (and was followed), else the learner's (the Random baseline's own)."""
+    policy = tsc.make_policy("strategy", heuristic=heuristic, oracle=oracle, phase="train")
+    env = tsc.make_env("strategy", oracle=oracle, num_envs=3, seed=1).append_transform(policy.make_tensordict_primer())
+    td = env.rollout(30, policy, break_when_any_done=False)
+    used = td["gate", "query"]
+    for key in ("answered", "followed"):
+        if ("oracle", key) in td.keys(True):
+            used = used & td["oracle", key]
+    if heuristic != "random":
+        expected = torch.where(used, td["oracle", "action"], td["learner", "action"])
+        assert torch.equal(td["action"], expected)
+    if heuristic in ("always", "none"):
+        assert bool(td["gate", "query"].all()) == (heuristic == "always")

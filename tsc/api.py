@@ -129,9 +129,10 @@ def make_env(scenario: str | None = None, oracle: str | None = None, num_envs: i
 
 class SharedControlPolicy(TensorDictModuleBase):
     """tsc's control as a TorchRL policy (:func:`make_policy`): the learner writes
-    ``("learner", "action")``, the gate ``("gate", "query")``, the oracle's module what
-    it decides, and the action selector ``"action"``: the oracle's answer where the
-    control queries, else the learner's.
+    ``("learner", "action")``, the gate ``("gate", "query")`` (and what it decided on),
+    the oracle's module what it decides (``("oracle", "answered")``, a panel's
+    ``("oracle", "member")``), and the action selector ``"action"``: the oracle's
+    answer where the control queries, else the learner's.
 
     The learner's recurrent state is read from the tensordict (``("learner",
     "recurrent_state_<name>")``: zeros where absent or where ``is_init``) and written
@@ -154,8 +155,10 @@ class SharedControlPolicy(TensorDictModuleBase):
         needs = [self.learner.observation_key, "last_action", "failure", "action_mask", "is_init",
                  ("oracle", "action")]
         self.in_keys = [*needs, *self.state_keys.values()]
-        self.out_keys = ["action", ("learner", "probs"), ("learner", "output"), ("learner", "action"),
-                         ("gate", "wants"), ("gate", "query"), *(("next", *key) for key in self.state_keys.values())]
+        # what the loop's modules write: the learner's, each gate's, the oracle's modules', the action
+        gates = [key for gate in self.loop.gate.gates for key in getattr(gate, "out_keys", [("gate", "wants")])]
+        written = [*self.loop.policy.out_keys, *gates]
+        self.out_keys = list(dict.fromkeys([*written, *(("next", *key) for key in self.state_keys.values())]))
         self.copies = 0
 
     def _begin(self, copies: int) -> None:
