@@ -5,7 +5,8 @@
     python benchmarks/sweeps.py table1_50
 
 Runs ``python -m tsc.train -m +experiment=<name>`` (default schedule, 5 seeds) in a
-temporary folder, samples the resident memory of its whole process tree every 0.1 s,
+temporary folder, samples the resident memory of its whole process tree (every 0.05 s until
+the jobs are claimed, then every 0.5 s),
 and prints per run:
 
 - start-up: from the command to the launcher's ``Launching N jobs`` line;
@@ -86,7 +87,9 @@ def run(python: str, experiment: str, out: Path, cwd: Path, overrides: list[str]
         peak = max(peak, tree_rss(proc.pid))
         if claimed is None and jobs and len(list(out.glob("*/.tsc.lock"))) >= jobs[0]:
             claimed = time.perf_counter()
-        time.sleep(0.05)
+        # every 0.05 s until the launch phase ends, then every 0.5 s: reading /proc often
+        # takes a share of 2 cores that the batches would notice (the RSS is steady while they train)
+        time.sleep(0.05 if claimed is None else 0.5)
     wall = time.perf_counter() - start
     reader.join()
     if proc.returncode != 0:

@@ -215,3 +215,109 @@ def test_a_limit_changed_on_the_python_side_refuses_the_built_module(monkeypatch
     monkeypatch.setattr(core, "MAX_MEMBERS", core.MAX_MEMBERS + 1)
     module, missing = native._load()
     assert module is None and "other limits" in missing
+
+
+# -- the learner's kernels ------------------------------------------------------------
+
+def _floats_to_check() -> torch.Tensor:
+    """Every 8191st float32 bit pattern (every exponent, both signs), every 211th from
+    1/16 to 32 (where a learner's gates are), and each side of every branch of
+    fdlibm's tanhf: |x| = 1 and 22, 2|x| at ln2 / 2, 1.5 ln2 and k ln2 for the k where
+    expm1f changes formula, the tiny, zero, inf and NaN."""
+    import math
+
+    dense = torch.arange(0x3D800000, 0x42000000, 211, dtype=torch.int64)
+    ints = torch.cat([torch.arange(0, 2**32, 8191, dtype=torch.int64), dense, dense | 0x80000000])
+    edges = [1.0, 22.0, 2.0**-25, 2.0**-26, 0.0] + [k * math.log(2) / 2 for k in (0.5, 1.5, 2, 3, 22, 23, 56, 57)]
+    edge_bits = torch.tensor(edges, dtype=torch.float32).view(torch.int32).to(torch.int64)
+    near = (edge_bits[:, None] + torch.arange(-3, 4)).flatten()
+    ints = torch.cat([ints, near, near | 0x80000000, torch.tensor([0x7F800000, 0xFF800000, 0x7FC00000])])
+    return (ints & 0xFFFFFFFF).to(torch.int64).apply_(lambda u: u - 2**32 if u >= 2**31 else u).to(torch.int32).view(
+        torch.float32)
+
+
+def _native_tanh(x: torch.Tensor, avx2: bool) -> torch.Tensor:
+    out = torch.empty_like(x)
+    native.module.tanh({"values": x.data_ptr(), "out": out.data_ptr(), "n": x.numel(), "avx2": int(avx2)})
+    return out
+
+
+def _fdlibm_tanhf():
+    """The C library's tanhf where it is fdlibm's algorithm (glibc before 2.41), else None."""
+    import ctypes
+    import ctypes.util
+    import platform
+
+    lib, version = platform.libc_ver()
+    if lib != "glibc" or tuple(int(v) for v in version.split(".")[:2]) >= (2, 41):
+        return None
+    tanhf = ctypes.CDLL(ctypes.util.find_library("m")).tanhf
+    tanhf.restype, tanhf.argtypes = ctypes.c_float, [ctypes.c_float]
+    return tanhf
+
+
+def test_the_learners_tanh_is_fdlibms_tanhf_bit_for_bit_with_either_kernel_set():
+    """The learner computes tanh 8 lanes at a time, every branch of fdlibm's tanhf
+    for every lane: each lane must give tanhf's bits. Checked against the C library
+    where it is fdlibm's (glibc before 2.41, as on CI), and everywhere against tanh
+    in float64 (within 3 ulp: fdlibm's tanhf is off by up to 2.05) and between the two
+    kernel sets."""
+    x = _floats_to_check()
+    ours = _native_tanh(x, avx2=False)
+    if native.module.kernels() == "avx2":
+        assert torch.equal(ours.view(torch.int32), _native_tanh(x, avx2=True).view(torch.int32))
+    finite = torch.isfinite(x)
+    exact = torch.tanh(x[finite].double())
+    ulp = (exact.float().nextafter(torch.tensor(float("inf"))) - exact.float()).double().abs()
+    assert ((ours[finite].double() - exact).abs() <= 3 * ulp).all()
+    assert torch.isnan(ours[torch.isnan(x)]).all()
+    tanhf = _fdlibm_tanhf()
+    if tanhf is None:
+        pytest.skip("the C library's tanhf is not fdlibm's here: checked against float64 only")
+    theirs = torch.tensor([tanhf(v) for v in x.tolist()], dtype=torch.float32)
+    same = ours.view(torch.int32) == theirs.view(torch.int32)
+    assert (same | (torch.isnan(ours) & torch.isnan(theirs))).all(), x[~same][:5]
+
+
+KERNEL_RUN = """
+import hashlib, json, torch
+from tests.conftest import every_gate, load_scenario
+from tsc import native
+from tsc.domains.automata import AutomataTrainer
+from tsc.learners.iosti import IostiConfig
+from tsc.config import Schedule
+trainer = AutomataTrainer(load_scenario("cases"), every_gate(seed=4, native=True, query_cost=1.0),
+                          Schedule(epochs=3, max_length=8, repeats=2, test_executions=10, test_steps=40),
+                          IostiConfig(engine="fused"), loop="auto")
+trainer.train()
+results = trainer.test()
+digest = hashlib.sha256()
+for name, value in sorted(trainer.learner.params.items()):
+    digest.update(value.numpy().tobytes())
+digest.update(json.dumps([(r.test_failure_pct, r.train_failure_pct_per_epoch) for r in results]).encode())
+print(native.module.kernels(), digest.hexdigest())
+"""
+
+
+def test_the_avx2_and_baseline_kernels_train_to_the_same_bits():
+    """The learner's kernels are compiled for the baseline CPU and for AVX2 (the ones
+    that run where the CPU has it): a training with each gives the same parameters,
+    bit for bit, and the same numbers."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    if native.module.kernels() != "avx2":
+        pytest.skip("this CPU runs the baseline kernels only")
+    root = Path(__file__).resolve().parents[1]
+
+    def run_with(kernels: str) -> list[str]:
+        env = {**os.environ, "TSC_NATIVE_KERNELS": kernels}
+        out = subprocess.run([sys.executable, "-c", KERNEL_RUN], cwd=root, env=env, capture_output=True, text=True,
+                             check=True)
+        return out.stdout.split()
+
+    avx2, baseline = run_with("auto"), run_with("baseline")
+    assert avx2[0] == "avx2" and baseline[0] == "baseline"
+    assert avx2[1] == baseline[1]

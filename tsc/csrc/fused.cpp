@@ -34,6 +34,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <memory>
@@ -47,6 +48,12 @@
 #endif
 
 namespace {
+
+#if defined(__GNUC__)
+#define TSC_ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define TSC_ALWAYS_INLINE __forceinline
+#endif
 
 #if !defined(TSC_ABI_VERSION) || !defined(TSC_SOURCE_HASH)
 #error "build fused.cpp through setup.py: it passes tsc/core.py's constants as TSC_* macros"
@@ -244,16 +251,139 @@ Params params_of(float* w_in, float* w_h, float* b, float* w_out, float* b_out, 
   return {w_in + r * cfg.n_in * G, w_h + r * G * H, b + r * G, w_out + r * A * H, b_out + r * A};
 }
 
+// ------------------------------------------------------------ tanh, 8 lanes at a time
+// tanhf as fdlibm computes it (and glibc up to 2.40: the same bits for every float,
+// tests/test_fused.py), every branch computed for 8 lanes and the right one selected:
+// each lane takes exactly the scalar algorithm's operations. The rare arguments it
+// leaves to the C library (|x| < 2^-25, inf, NaN). A compiler without GCC's vector
+// extensions takes the C library's tanhf throughout.
+#if defined(__GNUC__)
+#define TSC_VECTOR 1
+#pragma GCC diagnostic ignored "-Wpsabi"  // 32-byte vectors only inside always-inlined code (to the end)
+typedef float vf8 __attribute__((vector_size(32)));
+typedef int32_t vi8 __attribute__((vector_size(32)));
+typedef uint32_t vu8 __attribute__((vector_size(32)));
+
+TSC_ALWAYS_INLINE vf8 load8(const float* p) {
+  vf8 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+TSC_ALWAYS_INLINE void store8(float* p, vf8 v) { std::memcpy(p, &v, sizeof v); }
+TSC_ALWAYS_INLINE vu8 bits8(vf8 f) {
+  vu8 u;
+  std::memcpy(&u, &f, sizeof u);
+  return u;
+}
+TSC_ALWAYS_INLINE vf8 floats8(vu8 u) {
+  vf8 f;
+  std::memcpy(&f, &u, sizeof f);
+  return f;
+}
+TSC_ALWAYS_INLINE vf8 splat8(uint32_t bits) { return floats8(vu8{} + bits); }
+// lanes where m is all ones take a, the others b
+TSC_ALWAYS_INLINE vf8 pick(vi8 m, vf8 a, vf8 b) {
+  const vu8 mu = reinterpret_cast<vu8>(m);
+  return floats8((mu & bits8(a)) | (~mu & bits8(b)));
+}
+TSC_ALWAYS_INLINE vi8 pick(vi8 m, vi8 a, vi8 b) { return (m & a) | (~m & b); }
+
+// fdlibm's tanhf(x) = ±(1 - 2 / (expm1(2|x|) + 2)) for |x| >= 1, ±(-t / (t + 2)) with
+// t = expm1(-2|x|) below, ±1 from 22 on; expm1f reduces its argument by k ln 2 (k = 0,
+// -1 or rounded) and rebuilds 2^k (1 + expm1 of the rest) by one of four formulas.
+TSC_ALWAYS_INLINE vf8 tanh_lanes(vf8 x) {
+  const vf8 ln2_hi = splat8(0x3f317180u), ln2_lo = splat8(0x3717f7d1u), invln2 = splat8(0x3fb8aa3bu);
+  const vf8 q1 = splat8(0xbd088889u), q2 = splat8(0x3ad00d01u), q3 = splat8(0xb8a670cdu), q4 = splat8(0x36867e54u),
+            q5 = splat8(0xb457edbbu);
+  const vu8 xb = bits8(x), ix = xb & 0x7fffffffu, sign = xb & 0x80000000u;
+  const vf8 a = floats8(ix);
+  const vi8 big = reinterpret_cast<vi8>(ix >= 0x3f800000u);
+  const vf8 y = pick(big, 2.0f * a, -2.0f * a);  // expm1f's argument
+  const vu8 hy = bits8(y) & 0x7fffffffu;
+  const vi8 kr = __builtin_convertvector(invln2 * y + pick(big, vf8{} + 0.5f, vf8{} - 0.5f), vi8);
+  const vf8 tk = __builtin_convertvector(kr, vf8);
+  const vi8 none = reinterpret_cast<vi8>(hy <= 0x3eb17218u);                                  // |y| <= ln2 / 2
+  const vi8 one = reinterpret_cast<vi8>(hy > 0x3eb17218u) & reinterpret_cast<vi8>(hy < 0x3f851592u);  // k = -1 (y < 0)
+  const vf8 hi = pick(one, y + ln2_hi, y - tk * ln2_hi);
+  const vf8 lo = pick(one, vf8{} - ln2_lo, tk * ln2_lo);
+  const vf8 reduced = hi - lo;
+  const vf8 xr = pick(none, y, reduced);
+  const vf8 c = pick(none, vf8{}, (hi - reduced) - lo);
+  const vi8 k = pick(none, vi8{}, pick(one, vi8{} - 1, kr));
+  const vf8 hfx = 0.5f * xr;
+  const vf8 hxs = xr * hfx;
+  const vf8 r1 = 1.0f + hxs * (q1 + hxs * (q2 + hxs * (q3 + hxs * (q4 + hxs * q5))));
+  const vf8 t = 3.0f - r1 * hfx;
+  const vf8 e = hxs * ((r1 - t) / (6.0f - xr * t));
+  const vf8 e2 = (xr * (e - c) - c) - hxs;
+  const vu8 scale = reinterpret_cast<vu8>(k) << 23;            // 2^k, added to the exponent
+  const vf8 p = floats8(reinterpret_cast<vu8>(127 - k) << 23);  // 2^-k
+  const vf8 far = floats8(bits8(1.0f - (e2 - xr)) + scale) - 1.0f;
+  const vf8 mid = floats8(bits8((1.0f - p) - (e2 - xr)) + scale);
+  const vf8 high = floats8(bits8((xr - (e2 + p)) + 1.0f) + scale);
+  vf8 em = pick((k <= -2) | (k > 56), far, pick(k < 23, mid, high));
+  em = pick(k == 0, xr - (xr * e - hxs), pick(k == -1, 0.5f * (xr - e2) - 0.5f, em));
+  const vf8 z = pick(reinterpret_cast<vi8>(ix >= 0x41b00000u), vf8{} + 1.0f,
+                     pick(big, 1.0f - 2.0f / (em + 2.0f), -em / (em + 2.0f)));
+  return floats8(bits8(z) ^ sign);
+}
+
+// out[0..n) = tanh(in[0..n)); in and out hold n rounded up to 8 floats.
+TSC_ALWAYS_INLINE void tanh_span(const float* in, float* out, int n) {
+  for (int k = 0; k < n; k += 8) {
+    const vf8 x = load8(in + k);
+    store8(out + k, tanh_lanes(x));
+    const vu8 ix = bits8(x) & 0x7fffffffu;
+    const vi8 rare = reinterpret_cast<vi8>(ix < 0x33000000u) | reinterpret_cast<vi8>(ix >= 0x7f800000u);
+    for (int l = 0; l < 8 && k + l < n; ++l)
+      if (rare[l]) out[k + l] = std::tanh(in[k + l]);
+  }
+}
+#else
+#define TSC_VECTOR 0
+TSC_ALWAYS_INLINE void tanh_span(const float* in, float* out, int n) {
+  for (int k = 0; k < n; ++k) out[k] = std::tanh(in[k]);
+}
+#endif
+
+// The learner's kernels are compiled twice, for the baseline CPU and for AVX2, and the
+// AVX2 ones run where the CPU has it: the same operations (nothing is contracted), so
+// the same numbers. TSC_NATIVE_KERNELS=baseline runs the baseline ones (a test compares).
+#if TSC_VECTOR && defined(__x86_64__)
+#define TSC_KERNELS_AVX2 1
+#define TSC_TARGET_AVX2 __attribute__((target("avx2")))
+#else
+#define TSC_KERNELS_AVX2 0
+#define TSC_TARGET_AVX2
+#endif
+
+bool avx2_cpu() {
+#if TSC_KERNELS_AVX2
+  return __builtin_cpu_supports("avx2");
+#else
+  return false;
+#endif
+}
+
+bool avx2_kernels() {
+  static const bool yes = [] {
+    const char* forced = std::getenv("TSC_NATIVE_KERNELS");
+    return avx2_cpu() && !(forced && std::string(forced) == "baseline");
+  }();
+  return yes;
+}
+
 // One LSTM step: z = sign·w_in[row] + W_h h + b; gates i, f (forget bias inside),
 // o, g; (h, c) updated in place; out = softmax(logits). With rec, the step is
 // recorded for the backward sweeps.
 // HS > 0: the hidden size known at compile time (the paper's 5), so that the
 // small loops unroll; HS = 0: any hidden size.
 template <int HS>
-void cell_forward_h(const LearnerConfig& cfg, const Layout& L, const Params& p, int64_t row, float sign, float* h,
-                    float* c, float* out, float* logits, float* rec) {
+TSC_ALWAYS_INLINE void cell_forward_h(const LearnerConfig& cfg, const Layout& L, const Params& p, int64_t row,
+                                      float sign, float* h, float* c, float* out, float* logits, float* rec) {
   const int H = HS > 0 ? HS : cfg.H, A = cfg.A, G = 4 * H;
-  float z[4 * MAX_HIDDEN];
+  constexpr int PAD = 4 * MAX_HIDDEN + 8;
+  float z[PAD];
   const float* win = p.w_in + row * G;
   for (int g = 0; g < G; ++g) {
     const float* w = p.w_h + g * H;
@@ -261,6 +391,7 @@ void cell_forward_h(const LearnerConfig& cfg, const Layout& L, const Params& p, 
     for (int k = 0; k < H; ++k) acc += h[k] * w[k];
     z[g] = (sign * win[g] + acc) + p.b[g];
   }
+  std::fill(z + G, z + G + 8, 0.0f);  // tanh_span reads up to 8 past the g gates
   if (rec) {
     std::memcpy(rec + L.hprev, h, sizeof(float) * H);
     std::memcpy(rec + L.cprev, c, sizeof(float) * H);
@@ -268,17 +399,21 @@ void cell_forward_h(const LearnerConfig& cfg, const Layout& L, const Params& p, 
     std::memcpy(rec + L.wout, p.w_out, sizeof(float) * A * H);
     rec[L.sign] = sign;
   }
+  float ig[MAX_HIDDEN], fg[MAX_HIDDEN], og[MAX_HIDDEN], gg[MAX_HIDDEN + 8], cn[MAX_HIDDEN + 8], tc[MAX_HIDDEN + 8];
+  tanh_span(z + 3 * H, gg, H);
   for (int j = 0; j < H; ++j) {
-    const float i = sigmoid(z[j]), f = sigmoid(z[H + j] + cfg.forget_bias), o = sigmoid(z[2 * H + j]);
-    const float g = std::tanh(z[3 * H + j]);
-    const float cn = f * c[j] + i * g;
-    const float t = std::tanh(cn);
-    c[j] = cn;
-    h[j] = o * t;
+    ig[j] = sigmoid(z[j]), fg[j] = sigmoid(z[H + j] + cfg.forget_bias), og[j] = sigmoid(z[2 * H + j]);
+    cn[j] = fg[j] * c[j] + ig[j] * gg[j];
+  }
+  std::fill(cn + H, cn + H + 8, 0.0f);
+  tanh_span(cn, tc, H);
+  for (int j = 0; j < H; ++j) {
+    c[j] = cn[j];
+    h[j] = og[j] * tc[j];
     if (rec) {
       float* gates = rec + L.gates;
-      gates[j] = i, gates[H + j] = f, gates[2 * H + j] = o, gates[3 * H + j] = g;
-      rec[L.tc + j] = t;
+      gates[j] = ig[j], gates[H + j] = fg[j], gates[2 * H + j] = og[j], gates[3 * H + j] = gg[j];
+      rec[L.tc + j] = tc[j];
     }
   }
   float mx = -INFINITY;
@@ -303,10 +438,18 @@ void cell_forward_h(const LearnerConfig& cfg, const Layout& L, const Params& p, 
   }
 }
 
-void cell_forward(const LearnerConfig& cfg, const Layout& L, const Params& p, int64_t row, float sign, float* h,
-                  float* c, float* out, float* logits, float* rec) {
-  if (cfg.H == 5) return cell_forward_h<5>(cfg, L, p, row, sign, h, c, out, logits, rec);
-  cell_forward_h<0>(cfg, L, p, row, sign, h, c, out, logits, rec);
+#define TSC_CELL_ARGS                                                                                         \
+  const LearnerConfig &cfg, const Layout &L, const Params &p, int64_t row, float sign, float *h, float *c, \
+      float *out, float *logits, float *rec
+template <int HS>
+void cell_baseline(TSC_CELL_ARGS) { cell_forward_h<HS>(cfg, L, p, row, sign, h, c, out, logits, rec); }
+template <int HS>
+TSC_TARGET_AVX2 void cell_avx2(TSC_CELL_ARGS) { cell_forward_h<HS>(cfg, L, p, row, sign, h, c, out, logits, rec); }
+
+void cell_forward(TSC_CELL_ARGS) {
+  const bool avx2 = avx2_kernels();
+  if (cfg.H == 5) return (avx2 ? cell_avx2<5> : cell_baseline<5>)(cfg, L, p, row, sign, h, c, out, logits, rec);
+  (avx2 ? cell_avx2<0> : cell_baseline<0>)(cfg, L, p, row, sign, h, c, out, logits, rec);
 }
 
 // RNNLearner.act: renormalise the output over the enabled actions, sample.
@@ -352,13 +495,29 @@ Scratch& reused_scratch(const LearnerConfig& cfg) {
 }
 
 // sum of squares in 8 lanes (a vectorised reduction's order)
-inline float squares(const float* v, int n) {
+TSC_ALWAYS_INLINE float squares(const float* v, int n) {
+#if TSC_VECTOR
+  vf8 lanes = {};
+  int i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const vf8 x = load8(v + i);
+    lanes += x * x;
+  }
+  if (i < n) {  // the other lanes add +0: a lane is never -0
+    float tail[8] = {};
+    std::memcpy(tail, v + i, sizeof(float) * (n - i));
+    const vf8 x = load8(tail);
+    lanes += x * x;
+  }
+  return ((lanes[0] + lanes[4]) + (lanes[1] + lanes[5])) + ((lanes[2] + lanes[6]) + (lanes[3] + lanes[7]));
+#else
   float lane[8] = {0, 0, 0, 0, 0, 0, 0, 0};
   int i = 0;
   for (; i + 8 <= n; i += 8)
     for (int k = 0; k < 8; ++k) lane[k] += v[i + k] * v[i + k];
   for (int k = 0; i < n; ++i, ++k) lane[k] += v[i] * v[i];
   return ((lane[0] + lane[4]) + (lane[1] + lane[5])) + ((lane[2] + lane[6]) + (lane[3] + lane[7]));
+#endif
 }
 
 // The SGD step after step t of an execution whose steps 0..t are recorded:
@@ -367,13 +526,13 @@ inline float squares(const float* v, int n) {
 // each with the weights it used; the gradients of every step's use of the
 // parameters are summed, clipped to global norm `clip`, and the current
 // parameters take one SGD step. `active` 0: the run does not learn.
-template <int HS>
-void learn_h(const LearnerConfig& cfg, const Layout& L, const Params& p, const float* rec, const int32_t* irec, int t,
-             bool active, Scratch& s) {
-  const int H = HS > 0 ? HS : cfg.H, A = cfg.A, G = 4 * H;
+//
+// This part: the loss of step `step` into the head's gradients (s.g_wout, s.g_bout)
+// and dl/dh at that step (gh).
+TSC_ALWAYS_INLINE void loss_gradient(const LearnerConfig& cfg, const Layout& L, const float* rec, const int32_t* irec,
+                                     int t, int step, Scratch& s, float* gh) {
+  const int H = cfg.H, A = cfg.A;
   const int window = cfg.lookahead + 1;
-  const int step = t - cfg.lookahead;
-  if (step < 0 || !active) return;  // an inactive run's update adds exactly zero
   float k = 0.0f;
   for (int q = step; q <= t; ++q) k += static_cast<float>(irec[q * IREC + 2]);
   const float* rp = rec + static_cast<size_t>(step) * L.size;
@@ -409,7 +568,6 @@ void learn_h(const LearnerConfig& cfg, const Layout& L, const Params& p, const f
   // the head's gradients, and dl/dh through the head that step used
   const float* hp = rp + L.h;
   const float* wout = rp + L.wout;
-  float gh[MAX_HIDDEN], gc[MAX_HIDDEN], dz[4 * MAX_HIDDEN];
   for (int a = 0; a < A; ++a) {
     s.g_bout[a] = gy[a];
     for (int j = 0; j < H; ++j) s.g_wout[a * H + j] = gy[a] * hp[j];
@@ -418,48 +576,23 @@ void learn_h(const LearnerConfig& cfg, const Layout& L, const Params& p, const f
     float acc = 0.0f;
     for (int a = 0; a < A; ++a) acc += gy[a] * wout[a * H + j];
     gh[j] = acc;
-    gc[j] = 0.0f;
   }
-  std::fill(s.g_wh.begin(), s.g_wh.end(), 0.0f);
-  std::fill(s.g_b.begin(), s.g_b.end(), 0.0f);
-  s.rows.clear();
-  const int first = cfg.history ? 0 : step;
-  for (int q = step; q >= first; --q) {
-    const float* r = rec + static_cast<size_t>(q) * L.size;
-    const float* gt = r + L.gates;
-    const float* cprev = r + L.cprev;
-    const float* tc = r + L.tc;
-    for (int j = 0; j < H; ++j) {
-      const float i = gt[j], f = gt[H + j], o = gt[2 * H + j], g = gt[3 * H + j], t2 = tc[j];
-      const float dc = gc[j] + gh[j] * (o * (1.0f - t2 * t2));
-      dz[j] = dc * (g * i * (1.0f - i));
-      dz[H + j] = dc * (cprev[j] * f * (1.0f - f));
-      dz[2 * H + j] = gh[j] * (t2 * o * (1.0f - o));
-      dz[3 * H + j] = dc * (i * (1.0f - g * g));
-      gc[j] = dc * f;
-    }
-    const float* hprev = r + L.hprev;
-    for (int g = 0; g < G; ++g) {
-      s.g_b[g] += dz[g];
-      float* row = s.g_wh.data() + g * H;
-      for (int j = 0; j < H; ++j) row[j] += dz[g] * hprev[j];
-    }
-    const int64_t row = irec[q * IREC + 0];
-    if (!s.seen[row]) {
-      s.seen[row] = 1;
-      s.rows.push_back(row);
-    }
-    float* gin = s.g_in.data() + row * G;
-    const float sign = r[L.sign];
-    for (int g = 0; g < G; ++g) gin[g] += sign * dz[g];
-    if (q > first) {  // into step q-1 through the recurrent weights step q used
-      const float* wh = r + L.wh;
-      for (int j = 0; j < H; ++j) gh[j] = 0.0f;
-      for (int g = 0; g < G; ++g)
-        for (int j = 0; j < H; ++j) gh[j] += wh[g * H + j] * dz[g];
-    }
+}
+
+// The input row step q used gets its gradient (rows seen once, in order).
+TSC_ALWAYS_INLINE float* input_gradient(const int32_t* irec, int q, int G, Scratch& s) {
+  const int64_t row = irec[q * IREC + 0];
+  if (!s.seen[row]) {
+    s.seen[row] = 1;
+    s.rows.push_back(row);
   }
-  // global norm (repeated input rows summed first), clip, SGD
+  return s.g_in.data() + row * G;
+}
+
+// This part: the global norm (repeated input rows summed first), the clip and the SGD
+// step; the input gradient is left zeroed.
+TSC_ALWAYS_INLINE void sgd_step(const LearnerConfig& cfg, const Params& p, Scratch& s) {
+  const int H = cfg.H, A = cfg.A, G = 4 * H;
   float norm2 = squares(s.g_wh.data(), G * H) + squares(s.g_b.data(), G) + squares(s.g_wout.data(), A * H) +
                 squares(s.g_bout.data(), A);
   for (int64_t row : s.rows) norm2 += squares(s.g_in.data() + row * G, G);
@@ -480,10 +613,129 @@ void learn_h(const LearnerConfig& cfg, const Layout& L, const Params& p, const f
   }
 }
 
-void learn(const LearnerConfig& cfg, const Layout& L, const Params& p, const float* rec, const int32_t* irec, int t,
-           bool active, Scratch& s) {
-  if (cfg.H == 5) return learn_h<5>(cfg, L, p, rec, irec, t, active, s);
-  learn_h<0>(cfg, L, p, rec, irec, t, active, s);
+// The backward sweep, one element at a time (HS: as in cell_forward_h).
+template <int HS>
+TSC_ALWAYS_INLINE void sweep_any(const LearnerConfig& cfg, const Layout& L, const float* rec, const int32_t* irec,
+                                 int step, int first, Scratch& s, float* gh) {
+  const int H = HS > 0 ? HS : cfg.H, G = 4 * H;
+  float gc[MAX_HIDDEN], dz[4 * MAX_HIDDEN];
+  std::fill(gc, gc + H, 0.0f);
+  for (int q = step; q >= first; --q) {
+    const float* r = rec + static_cast<size_t>(q) * L.size;
+    const float* gt = r + L.gates;
+    const float* cprev = r + L.cprev;
+    const float* tc = r + L.tc;
+    for (int j = 0; j < H; ++j) {
+      const float i = gt[j], f = gt[H + j], o = gt[2 * H + j], g = gt[3 * H + j], t2 = tc[j];
+      const float dc = gc[j] + gh[j] * (o * (1.0f - t2 * t2));
+      dz[j] = dc * (g * i * (1.0f - i));
+      dz[H + j] = dc * (cprev[j] * f * (1.0f - f));
+      dz[2 * H + j] = gh[j] * (t2 * o * (1.0f - o));
+      dz[3 * H + j] = dc * (i * (1.0f - g * g));
+      gc[j] = dc * f;
+    }
+    const float* hprev = r + L.hprev;
+    for (int g = 0; g < G; ++g) {
+      s.g_b[g] += dz[g];
+      float* row = s.g_wh.data() + g * H;
+      for (int j = 0; j < H; ++j) row[j] += dz[g] * hprev[j];
+    }
+    float* gin = input_gradient(irec, q, G, s);
+    const float sign = r[L.sign];
+    for (int g = 0; g < G; ++g) gin[g] += sign * dz[g];
+    if (q > first) {  // into step q-1 through the recurrent weights step q used
+      const float* wh = r + L.wh;
+      for (int j = 0; j < H; ++j) gh[j] = 0.0f;
+      for (int g = 0; g < G; ++g)
+        for (int j = 0; j < H; ++j) gh[j] += wh[g * H + j] * dz[g];
+    }
+  }
+}
+
+#if TSC_VECTOR
+// The same sweep for the paper's hidden size, 5, with the 5 lanes of each gate (i, f,
+// o, g) in one vector: each lane takes sweep_any's operations in sweep_any's order.
+// The loads read up to 3 floats past a field, inside the step's record (lanes 5..7
+// are masked off); the gradients are kept by gate, the recurrent weights' transposed
+// ([j][gate][lane]), and put back in place at the end.
+TSC_ALWAYS_INLINE void sweep_5(const Layout& L, const float* rec, const int32_t* irec, int step, int first,
+                               Scratch& s, const float* gh_in) {
+  constexpr int H = 5, G = 20;
+  const vi8 lanes = {-1, -1, -1, -1, -1, 0, 0, 0};
+  vf8 gb[4] = {}, gwh[H][4] = {};
+  alignas(32) float dz[4][8];
+  vf8 gh = pick(lanes, load8(gh_in), vf8{}), gc = {};  // gh_in holds MAX_HIDDEN + 8 floats
+  for (int q = step; q >= first; --q) {
+    const float* r = rec + static_cast<size_t>(q) * L.size;
+    const float* gt = r + L.gates;
+    const vf8 i = load8(gt), f = load8(gt + H), o = load8(gt + 2 * H), g = load8(gt + 3 * H), t2 = load8(r + L.tc);
+    const vf8 cprev = load8(r + L.cprev);
+    const vf8 dc = gc + gh * (o * (1.0f - t2 * t2));
+    const vf8 d[4] = {dc * (g * i * (1.0f - i)), dc * (cprev * f * (1.0f - f)), gh * (t2 * o * (1.0f - o)),
+                      dc * (i * (1.0f - g * g))};
+    gc = pick(lanes, dc * f, vf8{});
+    const float* hprev = r + L.hprev;
+    for (int k = 0; k < 4; ++k) {
+      store8(dz[k], d[k]);
+      gb[k] += d[k];
+      for (int j = 0; j < H; ++j) gwh[j][k] += d[k] * hprev[j];
+    }
+    float* gin = input_gradient(irec, q, G, s);
+    const float sign = r[L.sign];
+    for (int k = 0; k < 4; ++k)
+      for (int j = 0; j < H; ++j) gin[k * H + j] += sign * dz[k][j];
+    if (q > first) {
+      const float* wh = r + L.wh;
+      vf8 acc = {};
+      for (int k = 0; k < 4; ++k)
+        for (int j = 0; j < H; ++j) acc += load8(wh + (k * H + j) * H) * dz[k][j];
+      gh = pick(lanes, acc, vf8{});
+    }
+  }
+  for (int k = 0; k < 4; ++k)
+    for (int l = 0; l < H; ++l) {
+      s.g_b[k * H + l] = gb[k][l];
+      for (int j = 0; j < H; ++j) s.g_wh[(k * H + l) * H + j] = gwh[j][k][l];
+    }
+}
+#endif
+
+// VEC: the hidden size 5's sweep in vectors (sweep_5)
+template <int HS, bool VEC>
+TSC_ALWAYS_INLINE void learn_h(const LearnerConfig& cfg, const Layout& L, const Params& p, const float* rec,
+                               const int32_t* irec, int t, bool active, Scratch& s) {
+  const int step = t - cfg.lookahead;
+  if (step < 0 || !active) return;  // an inactive run's update adds exactly zero
+  float gh[MAX_HIDDEN + 8];
+  std::fill(gh + cfg.H, gh + cfg.H + 8, 0.0f);
+  loss_gradient(cfg, L, rec, irec, t, step, s, gh);
+  s.rows.clear();
+  const int first = cfg.history ? 0 : step;
+#if TSC_VECTOR
+  if constexpr (HS == 5 && VEC) {
+    sweep_5(L, rec, irec, step, first, s, gh);
+  } else
+#endif
+  {
+    std::fill(s.g_wh.begin(), s.g_wh.end(), 0.0f);
+    std::fill(s.g_b.begin(), s.g_b.end(), 0.0f);
+    sweep_any<HS>(cfg, L, rec, irec, step, first, s, gh);
+  }
+  sgd_step(cfg, p, s);
+}
+
+#define TSC_LEARN_ARGS                                                                                           \
+  const LearnerConfig &cfg, const Layout &L, const Params &p, const float *rec, const int32_t *irec, int t, \
+      bool active, Scratch &s
+template <int HS>
+void learn_baseline(TSC_LEARN_ARGS) { learn_h<HS, false>(cfg, L, p, rec, irec, t, active, s); }
+template <int HS>
+TSC_TARGET_AVX2 void learn_avx2(TSC_LEARN_ARGS) { learn_h<HS, true>(cfg, L, p, rec, irec, t, active, s); }
+
+void learn(TSC_LEARN_ARGS) {
+  const bool avx2 = avx2_kernels();
+  if (cfg.H == 5) return (avx2 ? learn_avx2<5> : learn_baseline<5>)(cfg, L, p, rec, irec, t, active, s);
+  (avx2 ? learn_avx2<0> : learn_baseline<0>)(cfg, L, p, rec, irec, t, active, s);
 }
 
 // ------------------------------------------------------------ workers
@@ -1316,11 +1568,6 @@ __attribute__((target("avx2"))) inline double finish_avx2(double* best, const do
 #define TSC_VALUE_AVX2 0
 #endif
 
-#if defined(__GNUC__)
-#define TSC_ALWAYS_INLINE inline __attribute__((always_inline))
-#else
-#define TSC_ALWAYS_INLINE __forceinline
-#endif
 
 // Rows [e0, e1) of `next` from `value` (both padded: n_c + 1 columns, the last -inf);
 // returns their largest absolute change (NaN if any is). Per action, the failure's row
@@ -1598,6 +1845,32 @@ PyObject* derive(PyObject*, PyObject* args) {
   return PyLong_FromLongLong(static_cast<long long>(derive_key(seed, sid, copy)));
 }
 
+// tanh(args): out[n] = the learner's tanh of values[n] (float32), with the baseline
+// kernels (avx2 = 0) or the AVX2 ones (avx2 = 1, where the CPU has AVX2).
+void tanh_baseline(const float* in, float* out, int n) { tanh_span(in, out, n); }
+TSC_TARGET_AVX2 void tanh_avx2(const float* in, float* out, int n) { tanh_span(in, out, n); }
+
+PyObject* tanh_values(PyObject*, PyObject* args) {
+  return guarded(args, [](const Args& a) {
+    const float* in = a.ptr<float>("values");
+    float* out = a.ptr<float>("out");
+    const int64_t n = a.i("n");
+    const bool avx2 = a.i("avx2") != 0;
+    if (avx2 && !(TSC_KERNELS_AVX2 && avx2_cpu())) throw std::invalid_argument("fused engine: no AVX2 kernels here");
+    float x[8] = {}, y[8];
+    for (int64_t k = 0; k < n; k += 8) {  // 8 at a time, padded, as the learner calls it
+      const int m = static_cast<int>(std::min<int64_t>(8, n - k));
+      std::copy(in + k, in + k + m, x);
+      std::fill(x + m, x + 8, 0.0f);
+      (avx2 ? tanh_avx2 : tanh_baseline)(x, y, m);
+      std::copy(y, y + m, out + k);
+    }
+  });
+}
+
+// kernels(): which learner kernels run here ("avx2" or "baseline").
+PyObject* kernels(PyObject*, PyObject*) { return PyUnicode_FromString(avx2_kernels() ? "avx2" : "baseline"); }
+
 PyMethodDef methods[] = {
     {"train_executions", train_executions, METH_VARARGS, "Train every run of a batch through some executions."},
     {"test_executions", test_executions, METH_VARARGS, "Test every run of a batch."},
@@ -1615,6 +1888,8 @@ PyMethodDef methods[] = {
     {"record_size", record_size, METH_VARARGS, "Floats a training step records, for (hidden_size, num_actions)."},
     {"derive_key", derive, METH_VARARGS, "rng.derive_keys(seed, stream_id, copy) as an int64."},
     {"value_iteration", value_iteration, METH_VARARGS, "Sweeps of the teacher's value iteration (tsc.oracles)."},
+    {"tanh", tanh_values, METH_VARARGS, "The learner's tanh of float32 values, with either kernel set."},
+    {"kernels", kernels, METH_NOARGS, "Which learner kernels run here: 'avx2' or 'baseline'."},
     {nullptr, nullptr, 0, nullptr},
 };
 
