@@ -400,15 +400,29 @@ def scenario_of(cfg: TrainConfig):
     return domain_for(raw.get("kind")).parse(raw, name=name, where=where)
 
 
-def work_of(cfg: TrainConfig) -> int:
-    """A job's training and test steps, all seeds together: what the batched launcher
-    balances its batches by. An episodic domain's (``episode_steps``, ``test_episodes``)
-    epoch is one episode; an automaton's is the schedule's executions."""
+# What one step of the learner's backward sweep costs, in steps of an automaton's
+# execution (the policy, the env, the learner's forward pass): Table I's batches with the
+# native engine, 81 ns against 0.45 us, on 2 cores.
+SWEEP_STEP_COST = 0.2
+
+
+def work_of(cfg: TrainConfig) -> float:
+    """A job's cost in steps, all seeds together: what the batched launcher balances
+    its batches by. An episodic domain's (``episode_steps``, ``test_episodes``) epoch is
+    one episode. An automaton's is the schedule's executions and the test's; a run that
+    learns also sweeps back through the execution so far at each step (``grad_mode``
+    history; one step when truncated), each sweep step :data:`SWEEP_STEP_COST` of a
+    step, and a run whose gate does not learn (the Random baseline) costs its steps
+    only: about half as much in Table I."""
     raw, s = raw_scenario(cfg), cfg.schedule
     if "episode_steps" in raw and "test_episodes" in raw:
         steps = int(raw["episode_steps"]) * (s.epochs + int(raw["test_episodes"]))
     else:
         steps = s.epochs * sum(s.lengths()) + s.test_executions * s.test_steps
+        if gate_for(gate_of(cfg).name).learns:
+            history = getattr(config_of(cfg), "grad_mode", "history") == "history"
+            sweeps = sum(n * (n + 1) // 2 if history else n for n in s.lengths())
+            steps += SWEEP_STEP_COST * s.epochs * sweeps
     return cfg.num_seeds * steps
 
 

@@ -469,6 +469,10 @@ struct Scratch {
   std::vector<float> g_in, g_wh, g_b, g_wout, g_bout;
   std::vector<uint8_t> seen;
   std::vector<int64_t> rows;
+#if TSC_VECTOR
+  // sweep_5's gradients by gate, [gate] and [j][gate] (zero between sweeps)
+  vf8 gb[4] = {}, gwh[5][4] = {};
+#endif
 
   explicit Scratch(const LearnerConfig& cfg) {
     const int G = 4 * cfg.H;
@@ -503,13 +507,10 @@ TSC_ALWAYS_INLINE float squares(const float* v, int n) {
     const vf8 x = load8(v + i);
     lanes += x * x;
   }
-  if (i < n) {  // the other lanes add +0: a lane is never -0
-    float tail[8] = {};
-    std::memcpy(tail, v + i, sizeof(float) * (n - i));
-    const vf8 x = load8(tail);
-    lanes += x * x;
-  }
-  return ((lanes[0] + lanes[4]) + (lanes[1] + lanes[5])) + ((lanes[2] + lanes[6]) + (lanes[3] + lanes[7]));
+  alignas(32) float lane[8];
+  store8(lane, lanes);
+  for (int k = 0; i < n; ++i, ++k) lane[k] += v[i] * v[i];
+  return ((lane[0] + lane[4]) + (lane[1] + lane[5])) + ((lane[2] + lane[6]) + (lane[3] + lane[7]));
 #else
   float lane[8] = {0, 0, 0, 0, 0, 0, 0, 0};
   int i = 0;
@@ -662,7 +663,8 @@ TSC_ALWAYS_INLINE void sweep_5(const Layout& L, const float* rec, const int32_t*
                                Scratch& s, const float* gh_in) {
   constexpr int H = 5, G = 20;
   const vi8 lanes = {-1, -1, -1, -1, -1, 0, 0, 0};
-  vf8 gb[4] = {}, gwh[H][4] = {};
+  vf8* gb = s.gb;
+  vf8(*gwh)[4] = s.gwh;
   alignas(32) float dz[4][8];
   vf8 gh = pick(lanes, load8(gh_in), vf8{}), gc = {};  // gh_in holds MAX_HIDDEN + 8 floats
   for (int q = step; q >= first; --q) {
@@ -692,10 +694,14 @@ TSC_ALWAYS_INLINE void sweep_5(const Layout& L, const float* rec, const int32_t*
       gh = pick(lanes, acc, vf8{});
     }
   }
-  for (int k = 0; k < 4; ++k)
-    for (int l = 0; l < H; ++l) {
-      s.g_b[k * H + l] = gb[k][l];
-      for (int j = 0; j < H; ++j) s.g_wh[(k * H + l) * H + j] = gwh[j][k][l];
+  for (int k = 0; k < 4; ++k) {
+    for (int l = 0; l < H; ++l) s.g_b[k * H + l] = gb[k][l];
+    gb[k] = vf8{};
+  }
+  for (int j = 0; j < H; ++j)
+    for (int k = 0; k < 4; ++k) {
+      for (int l = 0; l < H; ++l) s.g_wh[(k * H + l) * H + j] = gwh[j][k][l];
+      gwh[j][k] = vf8{};
     }
 }
 #endif
