@@ -233,3 +233,30 @@ def test_batches_are_balanced_by_work():
     assert _split([[(0, 9)], [(1, 1)]], 2, work) == [[(0, 9)], [(1, 1)]]  # a single job is never split
     table1 = [[(i, 1) for i in range(48)]]  # one group of equal jobs: two halves, no more
     assert [len(b) for b in _split(table1, 2, work)] == [24, 24]
+
+
+def test_a_job_that_does_not_learn_weighs_less_and_table1_splits_even():
+    """work_of counts the learner's backward sweeps of the runs that learn: a Random
+    job (its runs do not learn) costs its steps only, about half a learning job in Table
+    I (measured 0.63 s against 1.12-1.20 s); Table I's 48 jobs then split into two
+    batches of equal work, the six Random jobs three and three."""
+    import tsc
+    from hydra_plugins.tsc_launcher.batched_launcher import _split
+    from tsc.experiment import to_config, work_of
+
+    def cost(scenario, heuristic, *overrides):
+        return work_of(to_config(tsc.make_config(scenario, heuristic=heuristic, overrides=list(overrides))))
+
+    learning, random = cost("strategy", "none"), cost("strategy", "random")
+    assert 0.4 < random / learning < 0.6
+    assert cost("strategy", "always") == learning  # the gate's queries do not change the estimate
+    # truncated gradients sweep one step back: less than the history's sweeps, more than no learning
+    assert random < cost("strategy", "none", "learner.grad_mode=truncated") < learning
+    assert cost("strategy", "none", "num_seeds=10") == 2 * learning
+
+    heuristics = ["none", "random", "always", "always_test", "entropy_test", "util_test", "rl", "rl_test"]
+    jobs = [(h, cost(s, h)) for s in ("cases", "strategy", "combination_lock") for _ in ("teacher", "expert")
+            for h in heuristics]
+    batches = _split([jobs], 2, lambda group: sum(w for _, w in group))
+    assert [sum(w for _, w in b) for b in batches] == [sum(w for _, w in jobs) / 2] * 2
+    assert [sum(h == "random" for h, _ in b) for b in batches] == [3, 3]
