@@ -19,7 +19,7 @@ from pathlib import Path
 
 from setuptools import Extension, find_namespace_packages, find_packages, setup
 
-flags = [] if sys.platform == "win32" else ["-O3", "-std=c++17", "-ffp-contract=off", "-fvisibility=hidden"]
+flags = [] if sys.platform == "win32" else ["-O3", "-std=c++17", "-ffp-contract=off", "-fvisibility=hidden", "-Wno-psabi"]
 # conf/ and each of its folders, as the packages tsc.conf, tsc.conf.scenario, ...
 
 
