@@ -256,8 +256,8 @@ Params params_of(float* w_in, float* w_h, float* b, float* w_out, float* b_out, 
 // tests/test_fused.py), every branch computed for 8 lanes and the right one selected:
 // each lane takes exactly the scalar algorithm's operations. The rare arguments it
 // leaves to the C library (|x| < 2^-25, inf, NaN). A compiler without GCC's vector
-// extensions takes the C library's tanhf throughout.
-#if defined(__GNUC__)
+// extensions (or a build with -DTSC_NO_VECTOR) takes the C library's tanhf throughout.
+#if defined(__GNUC__) && !defined(TSC_NO_VECTOR)
 #define TSC_VECTOR 1
 #pragma GCC diagnostic ignored "-Wpsabi"  // 32-byte vectors only inside always-inlined code (to the end)
 typedef float vf8 __attribute__((vector_size(32)));
