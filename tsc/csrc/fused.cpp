@@ -252,8 +252,9 @@ Params params_of(float* w_in, float* w_h, float* b, float* w_out, float* b_out, 
 }
 
 // ------------------------------------------------------------ tanh, 8 lanes at a time
-// tanhf as fdlibm computes it (and glibc up to 2.40: the same bits for every float,
-// tests/test_fused.py), every branch computed for 8 lanes and the right one selected:
+// tanhf as fdlibm computes it, which is glibc's before its correctly rounded one (2.36:
+// the same bits for every float32, checked; tests/test_fused.py checks a sample), every
+// branch computed for 8 lanes and the right one selected:
 // each lane takes exactly the scalar algorithm's operations. The rare arguments it
 // leaves to the C library (|x| < 2^-25, inf, NaN). A compiler without GCC's vector
 // extensions (or a build with -DTSC_NO_VECTOR) takes the C library's tanhf throughout.
