@@ -232,8 +232,8 @@ def _floats_to_check() -> torch.Tensor:
     edge_bits = torch.tensor(edges, dtype=torch.float32).view(torch.int32).to(torch.int64)
     near = (edge_bits[:, None] + torch.arange(-3, 4)).flatten()
     ints = torch.cat([ints, near, near | 0x80000000, torch.tensor([0x7F800000, 0xFF800000, 0x7FC00000])])
-    return (ints & 0xFFFFFFFF).to(torch.int64).apply_(lambda u: u - 2**32 if u >= 2**31 else u).to(torch.int32).view(
-        torch.float32)
+    ints = ints & 0xFFFFFFFF
+    return torch.where(ints >= 2**31, ints - 2**32, ints).to(torch.int32).view(torch.float32)
 
 
 def _native_tanh(x: torch.Tensor, avx2: bool) -> torch.Tensor:

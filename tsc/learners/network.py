@@ -64,6 +64,7 @@ class NetworkLearner(Learner):
         self.offsets = torch.tensor(layout.offsets or [0] * self.num_runs)
         nets = []
         self.input_sizes = [size + self.num_actions for size in seen]
+        self._shapes: dict[str, tuple[int, ...]] | None = None  # recurrent_shapes, probed on first use
         for seed, size in zip(layout.seeds, seen):
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(int(seed))
@@ -119,10 +120,13 @@ class NetworkLearner(Learner):
         self.optimizer.step()
 
     def recurrent_shapes(self) -> dict[str, tuple[int, ...]]:
-        """The hidden state the network returns from none (a feed-forward one: none)."""
-        with torch.no_grad():
-            _, hidden = self.nets[0](torch.zeros(1, self.input_sizes[0]), None)
-        return {name: tuple(part.shape[1:]) for name, part in zip(_state_names(hidden), _parts(hidden))}
+        """The hidden state the network returns from none (a feed-forward one: none),
+        probed once: recurrent_state and set_recurrent_state read it at every step."""
+        if self._shapes is None:
+            with torch.no_grad():
+                _, hidden = self.nets[0](torch.zeros(1, self.input_sizes[0]), None)
+            self._shapes = {name: tuple(part.shape[1:]) for name, part in zip(_state_names(hidden), _parts(hidden))}
+        return self._shapes
 
     def recurrent_state(self) -> dict[str, torch.Tensor]:
         shapes = self.recurrent_shapes()
